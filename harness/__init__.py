@@ -1,0 +1,1 @@
+"""Harness: runs scenes, logs tests to MCAP, identifies, scores and diagnoses."""

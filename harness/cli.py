@@ -1,0 +1,55 @@
+"""The ``modal-harness`` console script: one entry point for the whole product.
+
+Each verb lives in its own module under :mod:`harness.commands` and exposes
+``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: Verbs in the order ``modal-harness --help`` lists them.
+VERBS: tuple[str, ...] = (
+    "paper",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="modal-harness",
+        description=(
+            "Normal modes and the full modal damping matrix from complex modes "
+            "(Alvin, Peterson & Park 1997), validated on simulated and measured data."
+        ),
+    )
+    sub = parser.add_subparsers(dest="verb", metavar="VERB")
+    sub.required = True
+    for verb in VERBS:
+        module = importlib.import_module(f"harness.commands.{verb}")
+        p = sub.add_parser(verb, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+class UserError(Exception):
+    """An error caused by the user's input; printed without a traceback."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except (UserError, ValueError, FileNotFoundError) as exc:
+        print(f"modal-harness {args.verb}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"modal-harness {args.verb}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
