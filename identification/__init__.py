@@ -1,0 +1,48 @@
+"""Identification: ERA -> continuous-time complex modes -> CBSI -> damping correction.
+
+Alvin, Peterson & Park, "Extraction of Normal Modes and Full Modal Damping from Complex
+Modal Parameters", AIAA J. 35(7), 1997. numpy and scipy only; nothing here knows of
+MuJoCo or files.
+"""
+
+from .cbsi import CbsiModel, cbsi
+from .correction import CorrectedModel, consistency_residual, correct, generalized_matrices
+from .era import EraResult, block_hankel, era, leading_svd, suggest_order
+from .errors import IdentificationError
+from .indicators import emac, mac, mpc, select_modes_by_mpc, standard_real_mode
+from .modal import (
+    ComplexModes,
+    complex_modes_continuous,
+    complex_modes_discrete,
+    to_continuous,
+    to_discrete,
+)
+from .realization import ContinuousRealization, DiscreteRealization, markov_parameters
+
+__all__ = [
+    "CbsiModel",
+    "ComplexModes",
+    "ContinuousRealization",
+    "CorrectedModel",
+    "DiscreteRealization",
+    "EraResult",
+    "IdentificationError",
+    "block_hankel",
+    "cbsi",
+    "complex_modes_continuous",
+    "complex_modes_discrete",
+    "consistency_residual",
+    "correct",
+    "emac",
+    "era",
+    "generalized_matrices",
+    "leading_svd",
+    "mac",
+    "markov_parameters",
+    "mpc",
+    "select_modes_by_mpc",
+    "standard_real_mode",
+    "suggest_order",
+    "to_continuous",
+    "to_discrete",
+]

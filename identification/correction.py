@@ -1,0 +1,327 @@
+"""Damping correction of the CBSI model: the paper's Eqs. 16-33 and its Appendix.
+
+The corrected displacement basis is ``eta_hat = xi_d + Vd xi_v`` (Eq. 16). ``Vd`` must
+satisfy the constraints of Eq. 22 at the sensors used,
+
+    Theta_u = B1 + phi_u Vd^T = 0,      Theta_y = H2 - phi_y Vd = 0,
+
+and the displacement consistency criterion of Eq. 29, ``Vd + Vd^T - Vd Xi Vd^T = 0``.
+
+* l >= n sensors (well- or over-determined): ``Vd`` is the least-squares solution of
+  ``phi_y Vd = H2`` (Sec. IV.B).
+* l < n (under-determined): ``Vd = Vp + Q Sn^T`` (Eq. 30-31) with ``Sn`` found by the
+  Appendix's two-stage SQP so that Eq. 32 holds (NOTES.md section 4, including the minus
+  sign of ``Sn0``).
+
+Then the generalized matrices of Eq. 28, the eigenproblem of Eq. 23 with ``T^T Mh T = I``,
+and Eq. 25: ``Om2``, the full ``Xi = T^T Dh T``, ``phi_y = phi_y~ T``,
+``phi_u^T = T^-1 S phi_u~^T`` with ``S = I - Vd Xi~ + Vd Om2~ Vd`` (Eq. 21).
+
+A modal subset couples only the chosen modes: ``Vd`` is zero outside their block, so the
+other modes come out exactly as CBSI gives them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._validate import index_list
+from .cbsi import CbsiModel
+from .errors import IdentificationError
+
+
+@dataclass(frozen=True)
+class SqpReport:
+    """How the under-determined solve went (the Appendix's two-stage iteration)."""
+
+    outer_iterations: int
+    inner_iterations: int
+    residual_r: float
+    null_space_dim: int
+
+
+@dataclass(frozen=True)
+class Definiteness:
+    """Smallest eigenvalues of the generalized matrices of Eq. 28 and what they imply."""
+
+    min_eig_k: float
+    min_eig_m: float
+    min_eig_d: float
+    k_positive_definite: bool
+    m_positive_definite: bool
+    d_positive_semidefinite: bool
+
+
+@dataclass(frozen=True)
+class CorrectedModel:
+    """Normal modes and the full modal damping matrix after the correction (Eqs. 24-25).
+
+    Attributes
+    ----------
+    omega2 : (n,) squared natural frequencies, (rad/s)^2, increasing.
+    Xi : (n, n) full modal damping matrix ``Phi^T D Phi`` in the mass-normalized basis, rad/s.
+    phi_y : (p, n) normal mode shapes at every output (not only the sensors used).
+    phi_u : (m, n) normal mode shapes at the inputs.
+    Vd : (n, n) perturbation matrix of Eq. 16, seconds; indexed like the CBSI modes.
+    T : (n, n) eigenvectors of Eq. 23 (CBSI-mode index x corrected-mode index).
+    Kh, Mh, Dh : (n, n) generalized matrices of Eq. 28.
+    case : "well-determined", "over-determined" or "under-determined".
+    sensors, modes : the output indices and CBSI mode indices used.
+    residual_theta_y : ||H2 - phi_y Vd|| / ||H2|| at the sensors and modes used (Eq. 22).
+    residual_theta_u : ||B1 + phi_u Vd^T|| / ||B1|| over the modes used (Eq. 22).
+    residual_consistency : ||Vd + Vd^T - Vd Xi Vd^T|| / ||Vd|| (Eq. 29).
+    definiteness : the definiteness of Kh, Mh, Dh.
+    sqp : the SQP report for the under-determined case, else None.
+    """
+
+    omega2: np.ndarray
+    Xi: np.ndarray
+    phi_y: np.ndarray
+    phi_u: np.ndarray
+    Vd: np.ndarray
+    T: np.ndarray
+    Kh: np.ndarray
+    Mh: np.ndarray
+    Dh: np.ndarray
+    case: str
+    sensors: tuple[int, ...]
+    modes: tuple[int, ...]
+    residual_theta_y: float
+    residual_theta_u: float
+    residual_consistency: float
+    definiteness: Definiteness
+    sqp: SqpReport | None = None
+
+    @property
+    def n_modes(self) -> int:
+        return self.omega2.shape[0]
+
+
+def generalized_matrices(
+    omega2: np.ndarray, xi: np.ndarray, Vd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Kh, Mh, Dh of the paper's Eq. 28 for diagonal CBSI ``omega2``, ``xi`` and ``Vd``."""
+    n = omega2.shape[0]
+    I = np.eye(n)
+    Om2 = np.diag(omega2)
+    X = np.diag(xi)
+    X2mO = X @ X - Om2
+    Kh = np.linalg.inv(np.diag(1.0 / omega2) - Vd @ Vd.T)
+    Mh = np.linalg.inv(I - X @ Vd.T - Vd @ X + Vd @ X2mO @ Vd.T)
+    inner = X + Vd @ (X @ X @ X - Om2 @ X - X @ Om2) @ Vd.T - Vd @ X2mO - X2mO @ Vd.T
+    Dh = Mh @ inner @ Mh
+    sym = lambda a: 0.5 * (a + a.T)  # noqa: E731 - round-off only; Eq. 28 is symmetric
+    return sym(Kh), sym(Mh), sym(Dh)
+
+
+def consistency_residual(Vd: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Left side of the displacement consistency criterion, Eq. 29."""
+    return Vd + Vd.T - Vd @ np.diag(xi) @ Vd.T
+
+
+def _sqp_scalar(b: np.ndarray, N2: np.ndarray, s: float, tol: float, max_iter: int):
+    """min |x|^2/2 s.t. 2 b.x - x.N2.x + s = 0 by SQP (the paper's Eqs. A3-A5)."""
+    r = b.shape[0]
+    x = np.zeros(r)
+    lam = 0.0
+    scale = max(abs(s), 1e-300)
+    for it in range(1, max_iter + 1):
+        phi = 2 * b @ x - x @ N2 @ x + s
+        grad = 2 * (b - N2 @ x)
+        W = np.eye(r) + 2 * lam * N2
+        kkt = np.zeros((r + 1, r + 1))
+        kkt[:r, :r] = W
+        kkt[:r, r] = -grad
+        kkt[r, :r] = -grad
+        rhs = np.concatenate([-x, [phi]])
+        try:
+            sol = np.linalg.solve(kkt, rhs)
+        except np.linalg.LinAlgError:
+            return x, it, False
+        dx, lam = sol[:r], float(sol[r])
+        x = x + dx
+        phi_new = 2 * b @ x - x @ N2 @ x + s
+        if abs(phi_new) <= tol * scale and np.linalg.norm(dx) <= 1e-10 * max(
+            np.linalg.norm(x), 1e-300
+        ) + 1e-14:
+            return x, it, True
+    return x, max_iter, abs(2 * b @ x - x @ N2 @ x + s) <= 1e-8 * scale
+
+
+def underdetermined_vd(
+    phi_y: np.ndarray,
+    h2: np.ndarray,
+    xi: np.ndarray,
+    tol: float = 1e-12,
+    max_outer: int = 200,
+    max_inner: int = 100,
+) -> tuple[np.ndarray, SqpReport]:
+    """``Vd`` for fewer independent sensors than modes (Eqs. 30-33 and the Appendix).
+
+    Parameters
+    ----------
+    phi_y, h2 : (l, n) CBSI shapes at the sensors used, ``l < n``.
+    xi : (n,) CBSI diagonal damping.
+    tol : stop when ``||R|| <= tol * max(||R0||, ||Vp||)``.
+
+    Returns
+    -------
+    Vd (n, n) satisfying Eq. 22 at the sensors and Eq. 29, and the iteration report.
+
+    Raises
+    ------
+    IdentificationError if an inner SQP or the outer iteration does not converge.
+    """
+    l, n = phi_y.shape
+    X = np.diag(xi)
+    u, sv, vt = np.linalg.svd(phi_y)
+    rank = int(np.sum(sv > max(l, n) * np.finfo(float).eps * sv[0]))
+    Q = vt[rank:].T  # null(phi_y), n x r
+    r = Q.shape[1]
+    Vp = np.linalg.pinv(phi_y, rcond=max(l, n) * np.finfo(float).eps) @ h2
+    G = np.eye(n) - Vp @ X
+    try:
+        Ginv = np.linalg.inv(G)
+    except np.linalg.LinAlgError:
+        raise IdentificationError(
+            "I - Vp Xi is singular: the minimum-norm Vd cannot seed the under-determined "
+            "correction; use more sensors or a modal subset"
+        ) from None
+    Sn = -Ginv @ Vp @ Q
+    N2 = Q.T @ Ginv.T @ X @ Ginv @ Q
+    GQ = Ginv @ Q
+
+    def residual(S):
+        return S.T @ Q + Q.T @ S - S.T @ X @ S
+
+    R = residual(Sn)
+    bound = tol * max(np.linalg.norm(R), np.linalg.norm(Vp), 1e-300)
+    inner_total = 0
+    for outer in range(1, max_outer + 1):
+        if np.linalg.norm(R) <= bound:
+            return Vp + Q @ Sn.T, SqpReport(outer - 1, inner_total, float(np.linalg.norm(R)), r)
+        N1 = Q.T @ Ginv.T @ (Q - X @ Sn)
+        svals, P = np.linalg.eigh(0.5 * (R + R.T))  # Eq. A1
+        Snn = np.zeros((r, r))
+        for i in range(r):
+            if abs(svals[i]) <= 1e-300:
+                continue
+            x, its, ok = _sqp_scalar(N1 @ P[:, i], N2, float(svals[i]), 1e-13, max_inner)
+            inner_total += its
+            if not ok:
+                raise IdentificationError(
+                    "the under-determined damping correction did not converge: the SQP for "
+                    f"projection {i} of Eq. 32 has no solution near x = 0 (outer iteration "
+                    f"{outer}, |R| = {np.linalg.norm(R):.3e}). Use more sensors, fewer coupled "
+                    "modes (modes=...), or the over-determined case"
+                )
+            Snn += np.outer(x, P[:, i])  # Eq. A6
+        Sn = Sn + GQ @ Snn  # Eq. A7
+        R = residual(Sn)
+    raise IdentificationError(
+        f"the under-determined damping correction did not converge in {max_outer} outer "
+        f"iterations (|R| = {np.linalg.norm(R):.3e} > {bound:.1e}): use more sensors, fewer "
+        "coupled modes (modes=...), or the over-determined case"
+    )
+
+
+def _definiteness(Kh: np.ndarray, Mh: np.ndarray, Dh: np.ndarray) -> Definiteness:
+    ek = float(np.linalg.eigvalsh(Kh)[0])
+    em = float(np.linalg.eigvalsh(Mh)[0])
+    ed = float(np.linalg.eigvalsh(Dh)[0])
+    tol_d = 1e-9 * max(np.abs(np.linalg.eigvalsh(Dh)).max(), 1e-300)
+    return Definiteness(ek, em, ed, ek > 0, em > 0, ed >= -tol_d)
+
+
+def correct(
+    cb: CbsiModel,
+    sensors: list[int] | None = None,
+    modes: list[int] | None = None,
+    tol: float = 1e-12,
+) -> CorrectedModel:
+    """Correct the CBSI pseudo-normal modes for non-proportional damping.
+
+    Parameters
+    ----------
+    cb : the CBSI model.
+    sensors : output indices whose phase information is used (Eq. 22); default all.
+    modes : CBSI mode indices to couple; default all. The other modes are kept as CBSI
+        gives them (``Vd`` is zero in their rows and columns), as in the paper's Eq. 41.
+    tol : convergence bound of the under-determined iteration, relative.
+
+    Returns
+    -------
+    CorrectedModel: omega2 (n,), Xi (n, n), phi_y (p, n), phi_u (m, n), Vd (n, n), the
+    residuals of Eqs. 22 and 29 and the definiteness of Kh, Mh, Dh.
+
+    Raises
+    ------
+    IdentificationError for bad indices, a non-converging under-determined solve, or a
+    generalized mass that is not positive definite (no physical normal modes).
+    """
+    if not isinstance(cb, CbsiModel):
+        raise IdentificationError(f"correct needs a CbsiModel (from cbsi), got {type(cb).__name__}")
+    p, n = cb.phi_y.shape
+    sens = np.arange(p) if sensors is None else index_list(sensors, "sensors", p, "output")
+    sub = np.arange(n) if modes is None else np.sort(index_list(modes, "modes", n, "mode"))
+    py = cb.phi_y[np.ix_(sens, sub)]
+    h2 = cb.h2[np.ix_(sens, sub)]
+    xi_s = cb.xi[sub]
+    l, ns = py.shape
+    rank = np.linalg.matrix_rank(py)
+    sqp = None
+    if rank >= ns:
+        vd_s = np.linalg.lstsq(py, h2, rcond=None)[0]
+        case = "well-determined" if l == ns else "over-determined"
+    else:
+        vd_s, sqp = underdetermined_vd(py, h2, xi_s, tol=tol)
+        case = "under-determined"
+    Vd = np.zeros((n, n))
+    Vd[np.ix_(sub, sub)] = vd_s
+    Kh, Mh, Dh = generalized_matrices(cb.omega2, cb.xi, Vd)
+    definiteness = _definiteness(Kh, Mh, Dh)
+    if not definiteness.m_positive_definite:
+        raise IdentificationError(
+            "the corrected generalized mass (Eq. 28) is not positive definite "
+            f"(smallest eigenvalue {definiteness.min_eig_m:.3e}): Vd is too large for a "
+            "physical model. Couple fewer modes (modes=..., e.g. the low-MPC ones) or use "
+            "more sensors"
+        )
+    omega2, T = sla.eigh(Kh, Mh)  # Eq. 23 with T^T Mh T = I
+    phi_y = cb.phi_y @ T  # Eq. 25
+    k0 = next(iter(cb.collocated.values()))
+    signs = np.where(phi_y[k0] < 0, -1.0, 1.0)
+    T = T * signs
+    phi_y = phi_y * signs
+    Xi = T.T @ Dh @ T
+    S = np.eye(n) - Vd @ np.diag(cb.xi) + Vd @ np.diag(cb.omega2) @ Vd  # Eq. 21
+    phi_u = (T.T @ Mh @ S @ cb.phi_u.T).T  # Eq. 25, T^-1 = T^T Mh
+    theta_y = h2 - py @ vd_s
+    theta_u = cb.b1[:, sub] + cb.phi_u[:, sub] @ vd_s.T
+    h2n = np.linalg.norm(h2)
+    b1n = np.linalg.norm(cb.b1[:, sub])
+    vdn = np.linalg.norm(Vd)
+    return CorrectedModel(
+        omega2=omega2,
+        Xi=0.5 * (Xi + Xi.T),
+        phi_y=phi_y,
+        phi_u=phi_u,
+        Vd=Vd,
+        T=T,
+        Kh=Kh,
+        Mh=Mh,
+        Dh=Dh,
+        case=case,
+        sensors=tuple(int(i) for i in sens),
+        modes=tuple(int(i) for i in sub),
+        residual_theta_y=float(np.linalg.norm(theta_y) / h2n) if h2n > 0 else 0.0,
+        residual_theta_u=float(np.linalg.norm(theta_u) / b1n) if b1n > 0 else float(
+            np.linalg.norm(theta_u)),
+        residual_consistency=float(np.linalg.norm(consistency_residual(Vd, cb.xi)) / vdn)
+        if vdn > 0 else 0.0,
+        definiteness=definiteness,
+        sqp=sqp,
+    )

@@ -1,0 +1,335 @@
+"""Eigensystem Realization Algorithm (Juang & Pappa 1985) and ERA/DC (Juang, Cooper & Wright 1988).
+
+Conventions: ``markov`` has shape (N, p, m); ``markov[0]`` is the direct term D and
+``markov[k] = C A^(k-1) B`` is the response at sample k to a unit pulse held over one sample
+(zero-order hold). The block Hankel matrix H(k) has ``rows`` block rows and ``cols`` block
+columns, ``H(k)[i, j] = markov[1 + k + i + j]``, so ERA needs ``N >= rows + cols + 1``.
+
+Only the leading ``order`` singular triplets of H(0) are used, so only those are computed:
+a LAPACK thin SVD when the smaller side of H(0) is short, a randomized range finder with
+power iterations (Halko, Martinsson & Tropp 2011) when it is long. On exact data of rank
+``order`` both are exact to round-off; on noisy data the power iterations make the leading
+subspace converge at the rate (s_{k+l}/s_k)^(2q+1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._validate import positive_float, real_array
+from .errors import IdentificationError
+from .realization import DiscreteRealization
+
+#: Extra columns of the randomized range finder beyond ``order``.
+_OVERSAMPLE = 16
+#: Power iterations of the randomized range finder.
+_POWER_ITERATIONS = 3
+#: Below this many columns (of the smaller side) a thin LAPACK SVD is cheaper than the
+#: (2q + 2) passes over the matrix that the randomized finder makes.
+_THIN_SVD_MAX_SIDE = 700
+
+
+@dataclass(frozen=True)
+class HankelSVD:
+    """The leading singular triplets of a Hankel matrix: H ~ U diag(s) Vt."""
+
+    U: np.ndarray
+    s: np.ndarray
+    Vt: np.ndarray
+    method: str
+
+
+def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
+    """Leading ``k`` singular triplets of ``h``, without a full SVD.
+
+    Parameters
+    ----------
+    h : (M, N) real matrix.
+    k : number of triplets wanted, ``1 <= k <= min(M, N)``.
+    seed : seed of the Gaussian test matrix of the randomized method (results are
+        deterministic for a given seed).
+
+    Returns
+    -------
+    HankelSVD with ``U`` (M, k'), ``s`` (k',), ``Vt`` (k', N), k' >= k: the randomized
+    method returns its oversampled triplets too (they are cheap and show where the
+    singular values fall off), the thin SVD returns ``min(M, N)`` values.
+    """
+    M, N = h.shape
+    small = min(M, N)
+    if k > small:
+        raise IdentificationError(f"asked for {k} singular values of a {M} x {N} matrix")
+    ell = min(small, k + max(_OVERSAMPLE, k // 4))
+    if small <= _THIN_SVD_MAX_SIDE or ell >= small // 2:
+        U, s, Vt = sla.svd(h, full_matrices=False, lapack_driver="gesdd", check_finite=False)
+        return HankelSVD(U, s, Vt, "thin")
+    rng = np.random.default_rng(seed)
+    # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
+    wide = N > M
+    a = h.T if wide else h
+    omega = rng.standard_normal((a.shape[1], ell))
+    y = a @ omega
+    q, _ = np.linalg.qr(y)
+    for _ in range(_POWER_ITERATIONS):
+        z, _ = np.linalg.qr(a.T @ q)
+        q, _ = np.linalg.qr(a @ z)
+    b = q.T @ a
+    ub, s, vt = np.linalg.svd(b, full_matrices=False)
+    u = q @ ub
+    if wide:
+        return HankelSVD(vt.T, s, u.T, "randomized")
+    return HankelSVD(u, s, vt, "randomized")
+
+
+@dataclass(frozen=True)
+class EraResult(DiscreteRealization):
+    """Discrete realization from ERA plus what ERA saw.
+
+    Attributes (beyond :class:`DiscreteRealization`)
+    ----------
+    rows, cols : block rows and columns of H(0).
+    svd_method : "thin" or "randomized".
+    observability_last : (p, order) last block row of the observability matrix
+        (``C A^(rows-1)`` in the realization's basis), for EMAC.
+    controllability_last : (order, m) last block column of the controllability matrix
+        (``A^(cols-1) B``), for EMAC.
+    """
+
+    rows: int = 0
+    cols: int = 0
+    svd_method: str = ""
+    observability_last: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    controllability_last: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
+    """Model order from the Hankel singular values: the even order at the largest log-gap.
+
+    Singular values below ``floor * s[0]`` are treated as round-off. Structural modes come
+    in conjugate pairs, so only even orders are proposed. This is a first guess: a
+    stabilization diagram (``identification.stabilization``) is the better tool on noisy data.
+    """
+    s = np.asarray(singular_values, dtype=float)
+    if s.size < 2 or s[0] <= 0:
+        return max(2, 2 * (s.size // 2))
+    s = np.maximum(s, floor * s[0] * 1e-3)
+    gaps = np.log10(s[:-1]) - np.log10(s[1:])  # gaps[i] separates order i+1 from i+2
+    orders = np.arange(1, s.size)
+    even = orders % 2 == 0
+    above = s[:-1] > floor * s[0]
+    candidates = even & above
+    if not np.any(candidates):
+        return 2
+    best = np.argmax(np.where(candidates, gaps, -np.inf))
+    return int(orders[best])
+
+
+def _default_blocks(n_markov: int, p: int, m: int, order: int) -> tuple[int, int]:
+    """Block rows/cols giving a Hankel of at least ~4x the order on each side, within N."""
+    target = max(4 * order, 40)
+    rows = max(int(np.ceil(target / p)), 2)
+    cols = max(int(np.ceil(target / m)), 2)
+    avail = n_markov - 1
+    if rows + cols > avail:
+        scale = avail / (rows + cols)
+        rows = max(int(rows * scale), 1)
+        cols = max(avail - rows, 1)
+    return rows, cols
+
+
+def block_hankel(markov: np.ndarray, rows: int, cols: int, shift: int = 0) -> np.ndarray:
+    """H(shift) of shape (rows*p, cols*m): block (i, j) is ``markov[1 + shift + i + j]``.
+
+    Built as a strided view and copied once (the copy is needed by LAPACK anyway).
+    """
+    n, p, m = markov.shape
+    need = 1 + shift + rows + cols - 1
+    if need > n:
+        raise IdentificationError(
+            f"a {rows} x {cols} block Hankel (shift {shift}) needs {need} Markov parameters, "
+            f"got {n}: use fewer block rows/columns or a longer record"
+        )
+    tail = markov[1 + shift :]
+    s0, s1, s2 = tail.strides
+    view = np.lib.stride_tricks.as_strided(
+        tail, shape=(rows, p, cols, m), strides=(s0, s1, s0, s2), writeable=False
+    )
+    return np.ascontiguousarray(view).reshape(rows * p, cols * m)
+
+
+def _check_markov(markov: object, dt: object) -> tuple[np.ndarray, float]:
+    y = real_array(markov, "markov", ndim=3)
+    n, p, m = y.shape
+    if n < 3:
+        raise IdentificationError(
+            f"markov has {n} samples: ERA needs at least 3 (the direct term and two pulses)"
+        )
+    if not np.any(y[1:]):
+        raise IdentificationError("markov is all zeros after the direct term: nothing to identify")
+    return y, positive_float(dt, "dt")
+
+
+def era(
+    markov: np.ndarray,
+    dt: float,
+    order: int | None = None,
+    rows: int | None = None,
+    cols: int | None = None,
+    method: str = "era",
+    dc_lags: int = 0,
+    dc_tau: int = 1,
+    seed: int = 0,
+) -> EraResult:
+    """Identify a discrete state-space realization from Markov parameters.
+
+    Parameters
+    ----------
+    markov : (N, p, m) array, ``markov[0]`` the direct term, ``markov[k] = C A^(k-1) B``
+        for a unit pulse held over one sample, in output units per input unit.
+    dt : sampling interval, seconds.
+    order : state dimension (twice the number of modes). ``None``: the order suggested
+        by :func:`suggest_order` from the Hankel singular values.
+    rows, cols : block rows and columns of H(0). ``None``: about 4x the order on each
+        side, within the record.
+    method : "era" (Juang & Pappa 1985) or "era/dc" (data correlations, Juang, Cooper &
+        Wright 1988), which works on R(k) = H(k) H(0)^T and filters noise further.
+    dc_lags, dc_tau : for ERA/DC, the number of extra block lags of the correlation
+        Hankel on each side and their spacing in samples (0 lags: R(0) and R(1) alone).
+    seed : seed of the randomized SVD.
+
+    Returns
+    -------
+    EraResult with A (order, order), B (order, m), C (p, order), D (p, m), dt, the singular
+    values computed, the suggested order, rows, cols and the SVD method used.
+
+    Notes
+    -----
+    With H(0) = U S V^T truncated to ``order``: A = S^-1/2 U^T H(1) V S^-1/2,
+    B = first m columns of S^1/2 V^T, C = first p rows of U S^1/2 (Juang & Pappa 1985,
+    Eqs. 20-26). H(1) is never formed: U^T H(1) is read from an H(0) with one more block
+    column.
+    """
+    y, dt = _check_markov(markov, dt)
+    n_markov, p, m = y.shape
+    if method not in ("era", "era/dc"):
+        raise IdentificationError(f"method must be 'era' or 'era/dc', got {method!r}")
+    if order is not None:
+        if not isinstance(order, (int, np.integer)) or order < 1:
+            raise IdentificationError(f"order must be a positive integer, got {order!r}")
+        order = int(order)
+    guess = order if order is not None else min(2 * (n_markov // 4), 200)
+    if rows is None or cols is None:
+        r0, c0 = _default_blocks(n_markov, p, m, max(guess, 2))
+        rows = r0 if rows is None else rows
+        cols = c0 if cols is None else cols
+    for name, val in (("rows", rows), ("cols", cols)):
+        if not isinstance(val, (int, np.integer)) or val < 1:
+            raise IdentificationError(f"{name} must be a positive integer, got {val!r}")
+    rows, cols = int(rows), int(cols)
+    if method == "era":
+        if rows + cols + 1 > n_markov:
+            raise IdentificationError(
+                f"rows + cols + 1 = {rows + cols + 1} Markov parameters are needed for a "
+                f"{rows} x {cols} block Hankel and its shift, got {n_markov}: "
+                "use fewer block rows/columns or a longer record"
+            )
+        hext = block_hankel(y, rows, cols + 1)
+        h0 = hext[:, : cols * m]
+        h1_cols = slice(m, (cols + 1) * m)
+        bases = (h0, hext, h1_cols)
+    else:
+        bases = _dc_matrices(y, rows, cols, dc_lags, dc_tau)
+    h0 = bases[0]
+    max_order = min(h0.shape)
+    if order is not None and order > max_order:
+        raise IdentificationError(
+            f"order {order} exceeds the rank a {h0.shape[0]} x {h0.shape[1]} Hankel can have "
+            f"({max_order}): use more block rows/columns (rows={rows}, cols={cols}) or a "
+            "lower order"
+        )
+    k = order if order is not None else min(max_order, max(guess, 2))
+    svd = leading_svd(h0, k, seed=seed)
+    suggested = suggest_order(svd.s)
+    if order is None:
+        order = min(suggested, max_order)
+    s = svd.s[:order]
+    if s[-1] <= 1e-14 * s[0]:
+        raise IdentificationError(
+            f"order {order} is beyond the numerical rank of the Hankel matrix "
+            f"(singular value {order} is {s[-1] / s[0]:.1e} of the first): "
+            f"use order <= {suggested} (the suggested order)"
+        )
+    U = svd.U[:, :order]
+    V = svd.Vt[:order].T
+    sq = np.sqrt(s)
+    if method == "era":
+        _, hext, h1_cols = bases
+        uh = (U.T @ hext)[:, h1_cols]
+        A = (uh @ V) / sq[:, None] / sq[None, :]
+        B = sq[:, None] * svd.Vt[:order, :m]
+        C = U[:p] * sq[None, :]
+        obs_last = U[(rows - 1) * p : rows * p] * sq[None, :]
+        ctrl_last = sq[:, None] * svd.Vt[:order, (cols - 1) * m : cols * m]
+    else:
+        A, B, C, obs_last, ctrl_last = _dc_realization(bases, U, V, s, p, m)
+    return EraResult(
+        A=A,
+        B=B,
+        C=C,
+        D=y[0].copy(),
+        dt=dt,
+        singular_values=svd.s.copy(),
+        suggested_order=suggested,
+        rows=rows,
+        cols=cols,
+        svd_method=svd.method,
+        observability_last=obs_last,
+        controllability_last=ctrl_last,
+    )
+
+
+def _dc_matrices(
+    y: np.ndarray, rows: int, cols: int, lags: int, tau: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Correlation Hankels R_hh(0), R_hh(1) of ERA/DC and H(0), with R(k) = H(k) H(0)^T."""
+    if lags < 0 or tau < 1:
+        raise IdentificationError(f"dc_lags must be >= 0 and dc_tau >= 1, got {lags}, {tau}")
+    kmax = 2 * lags * tau + 1
+    n_markov = y.shape[0]
+    if rows + cols + kmax > n_markov:
+        raise IdentificationError(
+            f"ERA/DC with {lags} lags of {tau} samples on a {rows} x {cols} block Hankel needs "
+            f"{rows + cols + kmax} Markov parameters, got {n_markov}"
+        )
+    m = y.shape[2]
+    hbig = block_hankel(y, rows, cols + kmax)
+    h0 = hbig[:, : cols * m]
+    corr = {}
+    for kk in sorted({i * tau for i in range(2 * lags + 1)} | {i * tau + 1 for i in range(2 * lags + 1)}):
+        corr[kk] = hbig[:, kk * m : (kk + cols) * m] @ h0.T
+    def assemble(shift: int) -> np.ndarray:
+        return np.block(
+            [[corr[(i + j) * tau + shift] for j in range(lags + 1)] for i in range(lags + 1)]
+        )
+    return assemble(0), assemble(1), h0, hbig
+
+
+def _dc_realization(
+    bases: tuple, U: np.ndarray, V: np.ndarray, s: np.ndarray, p: int, m: int
+) -> tuple[np.ndarray, ...]:
+    """A, B, C of ERA/DC: R_hh(0) = U S V^T, A = S^-1/2 U^T R_hh(1) V S^-1/2.
+
+    The observability matrix of H(0) is P = U[:rows p] S^1/2 (first block of the lagged
+    observability matrix); its controllability matrix Q solves H(0) = P Q by least squares,
+    B is the first m columns of Q and C the first p rows of P.
+    """
+    _, r1, h0, _ = bases
+    sq = np.sqrt(s)
+    A = (U.T @ r1 @ V) / sq[:, None] / sq[None, :]
+    rp = h0.shape[0]
+    P = U[:rp] * sq[None, :]
+    Q = np.linalg.lstsq(P, h0, rcond=None)[0]
+    return A, Q[:, :m], P[:p], P[rp - p :], Q[:, -m:]

@@ -1,0 +1,166 @@
+"""Mode indicators and the paper's baseline: MAC, MPC, EMAC, the "standard technique" real
+mode, and the choice of the modal subset to correct from MPC."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import complex_array
+from .era import EraResult
+from .errors import IdentificationError
+from .modal import ComplexModes
+
+
+def mac(a: np.ndarray, b: np.ndarray) -> np.ndarray | float:
+    """Modal assurance criterion ``|a^H b|^2 / ((a^H a)(b^H b))`` (Ewins 1984).
+
+    Parameters
+    ----------
+    a : (p,) or (p, na) mode shapes (real or complex), one per column.
+    b : (p,) or (p, nb) mode shapes.
+
+    Returns
+    -------
+    float for two vectors, else the (na, nb) MAC matrix, each entry in [0, 1].
+    """
+    av = complex_array(a, "a")
+    bv = complex_array(b, "b")
+    vec = av.ndim == 1 and bv.ndim == 1
+    a2 = av.reshape(av.shape[0], -1)
+    b2 = bv.reshape(bv.shape[0], -1)
+    if a2.shape[0] != b2.shape[0]:
+        raise IdentificationError(
+            f"mac: the shapes have {a2.shape[0]} and {b2.shape[0]} components: "
+            "compare shapes at the same sensors"
+        )
+    na = np.sum(np.abs(a2) ** 2, axis=0)
+    nb = np.sum(np.abs(b2) ** 2, axis=0)
+    if np.any(na == 0) or np.any(nb == 0):
+        raise IdentificationError("mac: a mode shape is all zeros")
+    m = np.abs(a2.conj().T @ b2) ** 2 / np.outer(na, nb)
+    m = np.clip(m, 0.0, 1.0)
+    return float(m[0, 0]) if vec else m
+
+
+def mpc(psi: np.ndarray) -> np.ndarray | float:
+    """Modal phase collinearity (Pappa, Elliott & Schenk 1993), 1 for a real (mono-phase)
+    mode, 0 for a circular one.
+
+    With ``Sxx = Re.Re``, ``Syy = Im.Im``, ``Sxy = Re.Im`` and ``l1 >= l2`` the eigenvalues
+    of ``[[Sxx, Sxy], [Sxy, Syy]]``: ``MPC = ((l1 - l2) / (l1 + l2))^2``. It is invariant to
+    the scale and phase of ``psi``.
+
+    Parameters
+    ----------
+    psi : (p,) complex mode shape, or (p, n) one per column.
+    """
+    z = complex_array(psi, "psi")
+    vec = z.ndim == 1
+    z2 = z.reshape(z.shape[0], -1)
+    re, im = z2.real, z2.imag
+    sxx = np.sum(re * re, axis=0)
+    syy = np.sum(im * im, axis=0)
+    sxy = np.sum(re * im, axis=0)
+    tot = sxx + syy
+    if np.any(tot == 0):
+        raise IdentificationError("mpc: a mode shape is all zeros")
+    # (l1 - l2)^2 = (sxx - syy)^2 + 4 sxy^2 without forming the eigenvalues.
+    out = ((sxx - syy) ** 2 + 4 * sxy**2) / tot**2
+    return float(out[0]) if vec else out
+
+
+def standard_real_mode(psi: np.ndarray, reference: int | None = None) -> np.ndarray:
+    """The paper's "standard technique": real mode from a complex one (NOTES.md section 5).
+
+    Each component keeps its magnitude; its sign comes from rounding its phase, relative
+    to the reference component (default: the largest), to 0 or pi.
+
+    Parameters
+    ----------
+    psi : (p,) or (p, n) complex shapes.
+    reference : component whose phase is the reference; default the largest per mode.
+    """
+    z = complex_array(psi, "psi")
+    vec = z.ndim == 1
+    z2 = z.reshape(z.shape[0], -1)
+    ref = np.argmax(np.abs(z2), axis=0) if reference is None else np.full(z2.shape[1], reference)
+    phase = np.angle(z2 / z2[ref, np.arange(z2.shape[1])])
+    sign = np.where(np.abs(phase) <= np.pi / 2, 1.0, -1.0)
+    out = np.abs(z2) * sign
+    return out[:, 0] if vec else out
+
+
+def emac(r: EraResult, modes: ComplexModes) -> np.ndarray:
+    """Extended modal amplitude coherence (Pappa, Elliott & Schenk 1993), per mode, in [0, 1].
+
+    A physical mode identified by ERA propagates consistently through the Hankel matrix:
+    its shape in the last block row of the observability matrix equals its first-row
+    shape times ``z^(rows-1)``, and likewise for the controllability matrix with
+    ``z^(cols-1)``. For each component the amplitude ratio (<= 1) times a phase weight
+    ``max(0, 1 - |phase error| / (pi/4))`` is averaged with weights ``|shape|^2``;
+    EMAC = output EMAC x input EMAC. Exact data give 1; noise modes score low.
+
+    Parameters
+    ----------
+    r : the ERA result (it carries the last block row/column of the Hankel factors).
+    modes : the complex modes of ``r`` (from :func:`identification.complex_modes_discrete`).
+
+    Returns
+    -------
+    (n_modes,) EMAC per mode, in the order of ``modes``.
+    """
+    if r.observability_last.size == 0:
+        raise IdentificationError("emac needs an EraResult from identification.era")
+    z, W = np.linalg.eig(r.A)
+    Winv = np.linalg.inv(W)
+    lam_all = np.log(z.astype(complex)) / r.dt
+    out = np.zeros(modes.n_modes)
+    for i, lam in enumerate(modes.lam):
+        k = int(np.argmin(np.abs(lam_all - lam)))
+        c0 = r.C @ W[:, k]
+        c_last = r.observability_last @ W[:, k]
+        b0 = Winv[k] @ r.B
+        b_last = Winv[k] @ r.controllability_last
+        out[i] = _coherence(c_last, c0 * z[k] ** (r.rows - 1)) * _coherence(
+            b_last, b0 * z[k] ** (r.cols - 1)
+        )
+    return out
+
+
+def _coherence(actual: np.ndarray, predicted: np.ndarray) -> float:
+    amp_a, amp_p = np.abs(actual), np.abs(predicted)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where((amp_a > 0) & (amp_p > 0), np.minimum(amp_a / amp_p, amp_p / amp_a), 0.0)
+        dphi = np.abs(np.angle(actual / predicted))
+    weight = np.clip(1 - np.nan_to_num(dphi, nan=np.pi) / (np.pi / 4), 0.0, 1.0)
+    w = amp_p**2
+    if w.sum() == 0:
+        return 0.0
+    return float(np.sum(ratio * weight * w) / w.sum())
+
+
+def select_modes_by_mpc(
+    mpc_values: np.ndarray, count: int | None = None, threshold: float | None = None
+) -> np.ndarray:
+    """The modal subset to correct: the most complex modes by MPC (the paper's Table 1).
+
+    Parameters
+    ----------
+    mpc_values : (n,) MPC of each mode.
+    count : take the ``count`` modes of lowest MPC (the paper's "12 modes").
+    threshold : or take every mode with MPC below ``threshold``.
+    Exactly one of ``count`` and ``threshold`` is given.
+
+    Returns
+    -------
+    Sorted mode indices.
+    """
+    v = np.asarray(mpc_values, dtype=float)
+    if (count is None) == (threshold is None):
+        raise IdentificationError("select_modes_by_mpc: give exactly one of count and threshold")
+    if count is not None:
+        if not 1 <= count <= v.size:
+            raise IdentificationError(f"count must be in 1..{v.size}, got {count}")
+        return np.sort(np.argsort(v, kind="stable")[:count])
+    sel = np.flatnonzero(v < threshold)
+    return sel

@@ -1,0 +1,510 @@
+"""Markov parameters from arbitrary input/output data: OKID.
+
+Observer/Kalman filter identification (OKID; Juang, Phan, Horta & Longman, "Identification of
+observer/Kalman filter Markov parameters: theory and experiments", J. Guidance, Control and
+Dynamics 16(2), 1993; Juang, *Applied System Identification*, Prentice Hall 1994, Ch. 6).
+
+The sampled system is
+
+    x[k+1] = A x[k] + B u[k],    y[k] = C x[k] + D u[k],
+
+with ``y[k]`` the response at ``t = k dt`` and ``u[k]`` held constant over ``[k dt, (k+1) dt)``
+(zero-order hold). Its Markov parameters are ``Y_0 = D`` and ``Y_k = C A^(k-1) B``: the response
+to a unit pulse held over one sample, the convention ERA consumes.
+
+Adding ``G (y[k] - y[k])`` = 0 to the state equation gives the observer form
+
+    x[k+1] = Abar x[k] + Bbar v[k],   Abar = A + G C,  Bbar = [B + G D, -G],  v = [u; y],
+
+whose Markov parameters ``Ybar_j = C Abar^(j-1) Bbar`` are the coefficients of the ARX model
+
+    y[k] = D u[k] + sum_{j=1..p} Ybar_j v[k-j] + C Abar^p x[k-p].
+
+With ``G`` chosen so that ``Abar^p`` is negligible (a deadbeat observer for noise-free data, the
+steady Kalman filter for noisy data) the last term drops and the ``p (m + q) + m`` coefficients
+per output follow from one linear least-squares problem, for any input that is rich enough
+(persistently exciting) and from any initial state: the first ``p`` samples of each record only
+serve as regressors. The system Markov parameters then follow exactly from the observer ones by
+the recursion of Juang (1994), eqs. (6.17)-(6.21).
+
+Everything here is dimensionless in time: ``dt`` is not needed and not taken.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+
+from .errors import IdentificationError
+
+__all__ = ["OkidResult", "OrderSelection", "as_records", "okid"]
+
+# Regressor columns above which the default search for the observer order stops: the one QR
+# factorization that scores all candidate orders costs rows * columns**2.
+_MAX_DEFAULT_COLUMNS = 1000
+
+
+@dataclass(frozen=True)
+class OrderSelection:
+    """How the observer order was chosen from the data.
+
+    Attributes
+    ----------
+    orders : (n_candidates,) int array, the candidate observer orders ``1 .. max``.
+    relative_residual : (n_candidates,) one-step prediction residual of each candidate,
+        ``||E||_F / ||Y||_F`` with every output scaled to unit RMS, all candidates fitted on the
+        same equations (those from sample ``max`` of each record on).
+    criterion : (n_candidates,) information criterion of each candidate (see ``rule``).
+    rule : ``"exact-fit"`` when some candidate reproduced the data to ``exact_fit_tol`` (noise-
+        free data: the smallest such order is taken), else ``"aic"`` or ``"bic"`` (minimum).
+    chosen : the observer order used.
+    """
+
+    orders: np.ndarray
+    relative_residual: np.ndarray
+    criterion: np.ndarray
+    rule: str
+    chosen: int
+
+
+@dataclass(frozen=True)
+class OkidResult:
+    """System and observer Markov parameters identified by :func:`okid`.
+
+    Attributes
+    ----------
+    markov : (n_markov, p, m) system Markov parameters, ``markov[0] = D``,
+        ``markov[k] = C A^(k-1) B`` (unit pulse held over one sample), in output units per input
+        unit.
+    observer_markov : (observer_order + 1, p, m + p) observer Markov parameters: ``[0] = [D, 0]``
+        and ``[j] = C Abar^(j-1) [B + G D, -G]`` for ``j = 1 .. observer_order`` (Juang 1994,
+        eq. 6.9): the identified ARX coefficients of ``v[k-j] = [u[k-j]; y[k-j]]``.
+    observer_gain_markov : (n_markov, p, p) observer gain Markov parameters ``[0] = 0`` and
+        ``[k] = C A^(k-1) G`` (Juang 1994, eq. 6.21); with the observability matrix of an ERA
+        realization they give the observer (Kalman) gain ``G`` by least squares.
+    observer_order : number of past samples ``p`` in the observer model.
+    relative_residual : one-step prediction residual of the final fit, ``||E||_F / ||Y||_F`` with
+        every output scaled to unit RMS (about the noise-to-signal ratio for noisy data,
+        round-off for exact data).
+    residual_rms : (p,) RMS of the one-step prediction error of each output, in output units.
+    n_equations : number of equations (rows) of the least-squares problem, all records.
+    n_parameters : unknowns per output, ``m + observer_order (m + p)``.
+    regressor_rank : numerical rank of the regressor. Below ``n_parameters`` is normal for
+        noise-free data when ``observer_order * p`` exceeds the state dimension (the lagged
+        outputs are then linearly dependent); the minimum-norm solution is used and gives the
+        same system Markov parameters.
+    input_condition : condition number of the lagged-input block of the regressor (inputs scaled
+        to unit RMS); large means the input is barely persistently exciting.
+    selection : how the observer order was chosen, or ``None`` when it was given.
+    """
+
+    markov: np.ndarray
+    observer_markov: np.ndarray
+    observer_gain_markov: np.ndarray
+    observer_order: int
+    relative_residual: float
+    residual_rms: np.ndarray
+    n_equations: int
+    n_parameters: int
+    regressor_rank: int
+    input_condition: float
+    selection: OrderSelection | None
+
+
+Record = tuple[np.ndarray, np.ndarray]
+
+
+def _as_2d(a: object, name: str) -> np.ndarray:
+    arr = np.asarray(a)
+    if np.iscomplexobj(arr):
+        raise IdentificationError(
+            f"{name} is complex: time records must be real; pass the real signal"
+        )
+    try:
+        arr = arr.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise IdentificationError(f"{name} is not numeric ({exc}); pass a float array") from exc
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2:
+        raise IdentificationError(
+            f"{name} has shape {arr.shape}: expected (N,) or (N, channels), samples along axis 0"
+        )
+    if arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise IdentificationError(f"{name} is empty (shape {arr.shape}): pass recorded samples")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        k, c = np.argwhere(bad)[0]
+        raise IdentificationError(
+            f"{name} has {int(bad.sum())} non-finite values (first at sample {k}, channel {c}): "
+            "remove or repair those samples (e.g. split the record there) before identification"
+        )
+    return arr
+
+
+def as_records(u: object, y: object = None) -> tuple[Record, ...]:
+    """Normalize the accepted forms of input/output data to a tuple of ``(u, y)`` records.
+
+    Parameters
+    ----------
+    u, y : either one record, ``u`` of shape (N, m) (or (N,) for one input) and ``y`` of shape
+        (N, p) (or (N,)) sampled at the same instants; or sequences ``u = [u_1, u_2, ...]``,
+        ``y = [y_1, y_2, ...]`` of such arrays (one per test); or ``u`` a sequence of ``(u_i, y_i)``
+        pairs and ``y=None``. Records may differ in length but not in channel counts.
+
+    Returns
+    -------
+    tuple of (u_i, y_i) float64 arrays of shapes (N_i, m) and (N_i, p), all finite.
+
+    Raises
+    ------
+    IdentificationError
+        For a sample-count or channel-count mismatch, non-finite or complex values, empty data.
+    """
+    if y is None:
+        if isinstance(u, np.ndarray) or not isinstance(u, Sequence) or len(u) == 0:
+            raise IdentificationError(
+                "y is None: pass u and y arrays, or u as a non-empty list of (u, y) pairs"
+            )
+        pairs = list(u)
+        if not all(isinstance(r, Sequence) and len(r) == 2 for r in pairs):
+            raise IdentificationError("with y=None, u must be a list of (u, y) pairs")
+        us = [r[0] for r in pairs]
+        ys = [r[1] for r in pairs]
+    elif isinstance(u, np.ndarray) or isinstance(y, np.ndarray):
+        us, ys = [u], [y]
+    elif isinstance(u, Sequence) and isinstance(y, Sequence) and _is_list_of_arrays(u):
+        us, ys = list(u), list(y)
+        if len(us) != len(ys):
+            raise IdentificationError(
+                f"{len(us)} input records but {len(ys)} output records: pass one y per u"
+            )
+    else:
+        us, ys = [u], [y]
+
+    records = []
+    for i, (ui, yi) in enumerate(zip(us, ys, strict=True)):
+        tag = f" of record {i}" if len(us) > 1 else ""
+        ua = _as_2d(ui, "u" + tag)
+        ya = _as_2d(yi, "y" + tag)
+        if ua.shape[0] != ya.shape[0]:
+            hint = ""
+            if ua.shape[1] > ua.shape[0] or ya.shape[1] > ya.shape[0]:
+                hint = " (more channels than samples: did you pass (channels, N)? transpose it)"
+            raise IdentificationError(
+                f"u{tag} has {ua.shape[0]} samples but y{tag} has {ya.shape[0]}: u[k] and y[k] "
+                f"must be sampled at the same instants, samples along axis 0{hint}"
+            )
+        records.append((ua, ya))
+    m, p = records[0][0].shape[1], records[0][1].shape[1]
+    for i, (ua, ya) in enumerate(records):
+        if ua.shape[1] != m or ya.shape[1] != p:
+            raise IdentificationError(
+                f"record {i} has {ua.shape[1]} inputs and {ya.shape[1]} outputs but record 0 has "
+                f"{m} and {p}: every record must measure the same channels"
+            )
+    return tuple(records)
+
+
+def _is_list_of_arrays(seq: Sequence) -> bool:
+    return len(seq) > 0 and all(np.ndim(s) >= 1 and not np.isscalar(s) for s in seq) and any(
+        np.ndim(s) == 2 or isinstance(s, np.ndarray) for s in seq
+    )
+
+
+def _regressor(u: np.ndarray, y: np.ndarray, order: int, first: int) -> np.ndarray:
+    """Rows ``[u[k], v[k-1], ..., v[k-order]]`` for ``k = first .. N-1``, ``v = [u, y]``.
+
+    Built from a strided view of ``v`` (no loop over samples): the window starting at ``k-order``
+    holds ``v[k-order .. k-1]``, reversed to put lag 1 first.
+    """
+    v = np.concatenate([u, y], axis=1)
+    rows = u.shape[0] - first
+    win = np.lib.stride_tricks.sliding_window_view(v, order, axis=0)  # (N-order+1, m+q, order)
+    lagged = win[first - order : first - order + rows, :, ::-1]  # (rows, m+q, order), lag 1 first
+    lagged = lagged.transpose(0, 2, 1).reshape(rows, -1)
+    return np.concatenate([u[first:], lagged], axis=1)
+
+
+def _n_params(order: int, m: int, q: int) -> int:
+    return m + order * (m + q)
+
+
+def _n_rows(lengths: Sequence[int], first: int) -> int:
+    return sum(max(n - first, 0) for n in lengths)
+
+
+def _default_max_order(lengths: Sequence[int], m: int, q: int) -> int:
+    """Largest order with at least two equations per unknown (plus q) and a bounded cost."""
+    best = 0
+    order = 1
+    while _n_params(order, m, q) <= _MAX_DEFAULT_COLUMNS:
+        if _n_rows(lengths, order) < 2 * _n_params(order, m, q) + q:
+            break
+        best = order
+        order += 1
+    return best
+
+
+def _input_condition(phi: np.ndarray, order: int, m: int, q: int) -> float:
+    cols = np.concatenate(
+        [np.arange(m)] + [m + (j - 1) * (m + q) + np.arange(m) for j in range(1, order + 1)]
+    )
+    r = scipy.linalg.qr(phi[:, cols], mode="r", check_finite=False)[0]
+    s = scipy.linalg.svdvals(r, check_finite=False)
+    return float(np.inf) if s[-1] == 0.0 else float(s[0] / s[-1])
+
+
+def _select_order(
+    records: Sequence[Record],
+    max_order: int,
+    criterion: str,
+    exact_fit_tol: float,
+) -> OrderSelection:
+    """Score observer orders ``1 .. max_order`` with one QR factorization.
+
+    All candidates are fitted on the same equations (rows from ``max_order`` on in each record),
+    so their regressors are the leading columns of one matrix. With ``[Phi Y] = Q R``, the
+    residual of ``Y`` on the first ``c`` columns is ``R[c:, Y]``, so every candidate's residual
+    covariance costs one small product.
+    """
+    m, q = records[0][0].shape[1], records[0][1].shape[1]
+    phi = np.concatenate([_regressor(u, y, max_order, max_order) for u, y in records])
+    yy = np.concatenate([y[max_order:] for _, y in records])
+    n_rows = phi.shape[0]
+    c_max = phi.shape[1]
+    r = scipy.linalg.qr(np.concatenate([phi, yy], axis=1), mode="r", check_finite=False)[0]
+    r_y = r[:, c_max:]
+    total = float(np.sum(yy**2))
+    orders = np.arange(1, max_order + 1)
+    rel = np.empty(orders.size)
+    crit = np.empty(orders.size)
+    penalty = 2.0 if criterion == "aic" else np.log(n_rows)
+    # Floor on the residual covariance so that an exactly predicted output (round-off residual)
+    # cannot drive log det to -inf; outputs are scaled to unit RMS, so this is 1e-12 relative.
+    floor = 1e-24 * np.eye(q)
+    for i, order in enumerate(orders):
+        rest = r_y[_n_params(order, m, q) :]
+        cov = rest.T @ rest / n_rows
+        rel[i] = np.sqrt(max(np.trace(cov) * n_rows, 0.0) / total)
+        crit[i] = n_rows * np.linalg.slogdet(cov + floor)[1] + penalty * q * _n_params(order, m, q)
+    exact = np.flatnonzero(rel <= exact_fit_tol)
+    if exact.size:
+        return OrderSelection(orders, rel, crit, "exact-fit", int(orders[exact[0]]))
+    return OrderSelection(orders, rel, crit, criterion, int(orders[np.argmin(crit)]))
+
+
+def _recover_markov(
+    d: np.ndarray, hu: np.ndarray, hy: np.ndarray, n_markov: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """System and observer-gain Markov parameters from the ARX (observer) coefficients.
+
+    With ``hu[j-1] = C Abar^(j-1) (B + G D)`` and ``hy[j-1] = -C Abar^(j-1) G`` (coefficients of
+    ``u[k-j]`` and ``y[k-j]``), Juang (1994) eqs. (6.17)-(6.21) read, for ``Z_k = [Y_k, Y^o_k]``,
+
+        Z_0 = [D, 0],   Z_k = [hu_k, -hy_k] + sum_{i=1..min(k, p)} hy_i Z_{k-i},
+
+    with ``hu_k = hy_k = 0`` for ``k > p``: this is the pulse response of the ARX model, and
+    ``Y^o_k = C A^(k-1) G``.
+    """
+    q, m = d.shape
+    order = hu.shape[0]
+    z = np.zeros((n_markov, q, m + q))
+    z[0, :, :m] = d
+    for k in range(1, n_markov):
+        if k <= order:
+            z[k, :, :m] = hu[k - 1]
+            z[k, :, m:] = -hy[k - 1]
+        lags = min(k, order)
+        # z[k-1], z[k-2], ..., z[k-lags] paired with hy_1 .. hy_lags.
+        z[k] += np.einsum("iab,ibc->ac", hy[:lags], z[k - lags : k][::-1])
+    return z[:, :, :m], z[:, :, m:]
+
+
+def okid(
+    u: object,
+    y: object,
+    n_markov: int,
+    observer_order: int | None = None,
+    *,
+    max_observer_order: int | None = None,
+    criterion: Literal["aic", "bic"] = "aic",
+    exact_fit_tol: float = 1e-8,
+    rcond: float = 1e-10,
+    input_condition_limit: float = 1e8,
+) -> OkidResult:
+    """System Markov parameters from arbitrary input/output records by OKID.
+
+    Parameters
+    ----------
+    u, y : input (N, m) and output (N, p) samples at the same instants ``t = k dt`` (1-D arrays
+        mean one channel), ``u[k]`` held over ``[k dt, (k+1) dt)``; or several records (tests),
+        see :func:`as_records`. Each record's regression rows are built separately and stacked,
+        so records need not join up in time. Units are kept: ``markov`` is in output units per
+        input unit.
+    n_markov : number of system Markov parameters to return (``Y_0 .. Y_{n_markov-1}``); may
+        exceed ``observer_order + 1`` (the recursion continues, eq. 6.19 of Juang 1994).
+    observer_order : number of past samples ``p_o`` in the observer (ARX) model. For exact data
+        it must satisfy ``p_o * p >= n`` (more precisely: at least the observability index of the
+        ``n``-state system), for noisy data larger, so that ``Abar^p_o`` of the Kalman observer is
+        negligible. ``None``: chosen from the data, see Notes.
+    max_observer_order : largest candidate order when choosing it. Default: the largest order
+        with at least two equations per unknown and at most 1000 unknowns per output.
+    criterion : ``"aic"`` (default; Akaike, errs towards larger orders, which only cost variance
+        in OKID) or ``"bic"`` (Schwarz; consistent, smaller orders) for noisy data.
+    exact_fit_tol : relative one-step residual below which the data count as reproduced exactly.
+    rcond : relative singular-value cutoff of the least-squares solve (complete orthogonal
+        factorization, LAPACK ``gelsy``): smaller singular values of the unit-RMS-scaled regressor
+        are treated as zero, which is what makes exact data with redundant lagged outputs solvable.
+    input_condition_limit : largest accepted condition number of the lagged-input block.
+
+    Returns
+    -------
+    OkidResult
+        ``markov[0] = D``, ``markov[k] = C A^(k-1) B``, plus observer Markov parameters and fit
+        diagnostics.
+
+    Raises
+    ------
+    IdentificationError
+        Shape/sample-count mismatch, non-finite values, an identically zero input channel, too
+        few samples for the observer order, or an input that is not persistently exciting of
+        order ``observer_order + 1`` (dependent channels, too few sinusoids, a constant).
+
+    Notes
+    -----
+    Inputs and outputs are scaled to unit RMS per channel before the solve, so the rank and
+    conditioning decisions do not depend on units; results are scaled back.
+
+    Choosing the observer order (``observer_order=None``): orders ``1 .. max_observer_order`` are
+    fitted on the same equations by one QR factorization of ``[Phi Y]``. If some order
+    reproduces the outputs to ``exact_fit_tol`` (noise-free data, where the deadbeat observer
+    makes the ARX model exact), the smallest such order is taken: it is the observability index,
+    where the one-step prediction residual stops improving. Otherwise (noisy data: the residual
+    keeps creeping down as orders are added) the order minimizing the information criterion
+    ``N_eq log det(Sigma_p) + penalty * p_out * n_params(p_o)`` is taken, with ``Sigma_p`` the
+    one-step residual covariance (scaled outputs), penalty 2 (AIC) or ``log N_eq`` (BIC).
+
+    Persistent excitation: the lagged-input columns ``[u[k], ..., u[k-p_o]]`` must have full rank
+    with condition number below ``input_condition_limit``; otherwise the Markov parameters are
+    not determined by the data and an error says so. Rank deficiency in the lagged *outputs* is
+    expected for exact data and harmless (minimum-norm solution).
+
+    Cost: one ``gelsy`` solve of an ``N_eq x (m + p_o (m + p))`` matrix; about 0.3 s for 18
+    outputs, 2 inputs, 4000 samples, ``p_o = 40`` on two cores.
+
+    References
+    ----------
+    Juang, J.-N., Phan, M., Horta, L. G. and Longman, R. W. (1993), J. Guid. Control Dyn. 16(2),
+    320-329. Juang, J.-N. (1994), *Applied System Identification*, Ch. 6.
+    """
+    records = as_records(u, y)
+    m, q = records[0][0].shape[1], records[0][1].shape[1]
+    lengths = [r[0].shape[0] for r in records]
+    if not isinstance(n_markov, int | np.integer) or n_markov < 1:
+        raise IdentificationError(f"n_markov must be a positive integer, got {n_markov!r}")
+    if criterion not in ("aic", "bic"):
+        raise IdentificationError(f"criterion must be 'aic' or 'bic', got {criterion!r}")
+
+    u_all = np.concatenate([r[0] for r in records])
+    y_all = np.concatenate([r[1] for r in records])
+    su = np.sqrt(np.mean(u_all**2, axis=0))
+    sy = np.sqrt(np.mean(y_all**2, axis=0))
+    dead = np.flatnonzero(su == 0.0)
+    if dead.size:
+        raise IdentificationError(
+            f"input channel(s) {dead.tolist()} are identically zero in every record: the data "
+            "carry no information on their Markov parameters; drop those channels or excite them"
+        )
+    sy = np.where(sy == 0.0, 1.0, sy)  # a silent output has zero Markov parameters: keep units
+    scaled = [(ur / su, yr / sy) for ur, yr in records]
+
+    selection = None
+    if observer_order is None:
+        max_order = (
+            _default_max_order(lengths, m, q) if max_observer_order is None else max_observer_order
+        )
+        if not isinstance(max_order, int | np.integer) or max_order < 1:
+            raise IdentificationError(
+                f"too few samples to choose an observer order: {sum(lengths)} samples in "
+                f"{len(lengths)} record(s) for {m} inputs and {q} outputs (order 1 needs "
+                f"{2 * _n_params(1, m, q) + q + 1}); record longer or pass observer_order"
+            )
+        _check_rows(lengths, max_order, m, q, "max_observer_order")
+        selection = _select_order(scaled, int(max_order), criterion, exact_fit_tol)
+        order = selection.chosen
+    else:
+        if not isinstance(observer_order, int | np.integer) or observer_order < 1:
+            raise IdentificationError(
+                f"observer_order must be a positive integer, got {observer_order!r}"
+            )
+        order = int(observer_order)
+        _check_rows(lengths, order, m, q, "observer_order")
+
+    usable = [(ur, yr) for ur, yr in scaled if ur.shape[0] > order]
+    phi = np.concatenate([_regressor(ur, yr, order, order) for ur, yr in usable])
+    target = np.concatenate([yr[order:] for _, yr in usable])
+
+    cond_u = _input_condition(phi, order, m, q)
+    if not cond_u < input_condition_limit:
+        raise IdentificationError(
+            f"the input is not persistently exciting of order {order + 1}: the lagged-input block "
+            f"of the regressor has condition number {cond_u:.3g} (limit "
+            f"{input_condition_limit:.3g}), so the Markov parameters are not determined by the "
+            "data. Causes: input channels that are equal, proportional or zero, or an input with "
+            "too few frequency components (a sum of s sines excites order 2s at most). Use "
+            "broadband, independent excitation (random or multisine on every input), drop "
+            "dependent channels, or lower observer_order"
+        )
+
+    coef, _, rank, _ = scipy.linalg.lstsq(
+        phi, target, cond=rcond, lapack_driver="gelsy", check_finite=False
+    )
+    resid = target - phi @ coef
+    rel = float(np.linalg.norm(resid) / np.linalg.norm(target))
+    coef = coef.T  # (q, n_params)
+    blocks = coef[:, m:].reshape(q, order, m + q).transpose(1, 0, 2)  # (order, q, m+q)
+    d_s, hu_s, hy_s = coef[:, :m], blocks[:, :, :m], blocks[:, :, m:]
+
+    markov_s, gain_s = _recover_markov(d_s, hu_s, hy_s, n_markov)
+    to_u = sy[:, None] / su[None, :]  # scaled -> physical, per (output, input)
+    to_y = sy[:, None] / sy[None, :]
+    obs = np.zeros((order + 1, q, m + q))
+    obs[0, :, :m] = d_s * to_u
+    obs[1:, :, :m] = hu_s * to_u
+    obs[1:, :, m:] = hy_s * to_y
+    return OkidResult(
+        markov=markov_s * to_u,
+        observer_markov=obs,
+        observer_gain_markov=gain_s * to_y,
+        observer_order=order,
+        relative_residual=rel,
+        residual_rms=np.sqrt(np.mean(resid**2, axis=0)) * sy,
+        n_equations=phi.shape[0],
+        n_parameters=phi.shape[1],
+        regressor_rank=int(rank),
+        input_condition=cond_u,
+        selection=selection,
+    )
+
+
+def _check_rows(lengths: Sequence[int], order: int, m: int, q: int, what: str) -> None:
+    if not isinstance(order, int | np.integer) or order < 1:
+        raise IdentificationError(f"{what} must be a positive integer, got {order!r}")
+    rows = _n_rows(lengths, order)
+    need = _n_params(order, m, q)
+    if rows < need:
+        feasible = 0
+        while _n_rows(lengths, feasible + 1) >= _n_params(feasible + 1, m, q):
+            feasible += 1
+        hint = f"the largest feasible order is {feasible}" if feasible else "no order is feasible"
+        raise IdentificationError(
+            f"too few samples for {what}={order}: {m} inputs and {q} outputs need at least {need} "
+            f"equations (samples after the first {order} of each record), the {len(lengths)} "
+            f"record(s) of {list(lengths)} samples give {rows}; record longer or more tests, or "
+            f"lower the order ({hint})"
+        )
