@@ -36,8 +36,9 @@ def _check(a: np.ndarray, name: str, ndim: int | None) -> None:
         raise IdentificationError(f"{name} is empty (shape {a.shape})")
     if not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))
+        first = tuple(int(i) for i in bad[0])
         raise IdentificationError(
-            f"{name} holds {len(bad)} NaN/inf value(s), first at index {tuple(bad[0])}: "
+            f"{name} holds {len(bad)} NaN/inf value(s), first at index {first}: "
             "remove or interpolate those samples before identification"
         )
 
@@ -72,3 +73,8 @@ def index_list(
     if len(set(a.tolist())) != a.size:
         raise IdentificationError(f"{name} has repeated indices: {a.tolist()}")
     return a.astype(int)
+
+
+def symmetrize(a: np.ndarray) -> np.ndarray:
+    """Symmetric part of a matrix that is symmetric in exact arithmetic (drops round-off)."""
+    return 0.5 * (a + a.T)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from ._validate import index_list
+from ._validate import index_list, symmetrize
 from .cbsi import CbsiModel
 from .errors import IdentificationError
 
@@ -113,8 +113,7 @@ def generalized_matrices(
     Mh = np.linalg.inv(I - X @ Vd.T - Vd @ X + Vd @ X2mO @ Vd.T)
     inner = X + Vd @ (X @ X @ X - Om2 @ X - X @ Om2) @ Vd.T - Vd @ X2mO - X2mO @ Vd.T
     Dh = Mh @ inner @ Mh
-    sym = lambda a: 0.5 * (a + a.T)  # noqa: E731 - round-off only; Eq. 28 is symmetric
-    return sym(Kh), sym(Mh), sym(Dh)
+    return symmetrize(Kh), symmetrize(Mh), symmetrize(Dh)
 
 
 def consistency_residual(Vd: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -264,6 +263,14 @@ def correct(
     """
     if not isinstance(cb, CbsiModel):
         raise IdentificationError(f"correct needs a CbsiModel (from cbsi), got {type(cb).__name__}")
+    if cb.gauge != "symmetric":
+        # Eqs. 26-29 rest on a realization that is symmetric at the collocated pair; in the
+        # input-phase gauge the exact Vd violates Eq. 29 and Mh is indefinite (measured on
+        # the paper's example: consistency residual 0.73, min eig(Mh) -0.81).
+        raise IdentificationError(
+            f"the damping correction needs the symmetric CBSI gauge, got {cb.gauge!r}: "
+            "re-run cbsi(..., gauge='symmetric')"
+        )
     p, n = cb.phi_y.shape
     sens = np.arange(p) if sensors is None else index_list(sensors, "sensors", p, "output")
     sub = np.arange(n) if modes is None else np.sort(index_list(modes, "modes", n, "mode"))
@@ -306,7 +313,7 @@ def correct(
     vdn = np.linalg.norm(Vd)
     return CorrectedModel(
         omega2=omega2,
-        Xi=0.5 * (Xi + Xi.T),
+        Xi=symmetrize(Xi),
         phi_y=phi_y,
         phi_u=phi_u,
         Vd=Vd,

@@ -127,11 +127,22 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     return int(orders[best])
 
 
+#: Largest H(0) (entries) the default block sizes build: about 64 MB of float64.
+_DEFAULT_MAX_ENTRIES = 8_000_000
+
+
 def _default_blocks(n_markov: int, p: int, m: int, order: int) -> tuple[int, int]:
-    """Block rows/cols giving a Hankel of at least ~4x the order on each side, within N."""
-    target = max(4 * order, 40)
-    rows = max(int(np.ceil(target / p)), 2)
-    cols = max(int(np.ceil(target / m)), 2)
+    """Default block rows/cols: each side at least 10x the order, spanning at least half
+    the record when that fits in ``_DEFAULT_MAX_ENTRIES`` (short Hankels extrapolate poorly
+    over long records), never more than the record allows."""
+    rows = max(int(np.ceil(10 * order / p)), 2)
+    cols = max(int(np.ceil(10 * order / m)), 2)
+    span = (n_markov - 1) // 2
+    if rows + cols < span:
+        grow = span / (rows + cols)
+        grow = min(grow, np.sqrt(_DEFAULT_MAX_ENTRIES / (rows * p * cols * m)))
+        if grow > 1:
+            rows, cols = int(rows * grow), int(cols * grow)
     avail = n_markov - 1
     if rows + cols > avail:
         scale = avail / (rows + cols)
@@ -192,8 +203,8 @@ def era(
     dt : sampling interval, seconds.
     order : state dimension (twice the number of modes). ``None``: the order suggested
         by :func:`suggest_order` from the Hankel singular values.
-    rows, cols : block rows and columns of H(0). ``None``: about 4x the order on each
-        side, within the record.
+    rows, cols : block rows and columns of H(0). ``None``: at least 10x the order on each
+        side and half the record when that fits in 8e6 entries, within the record.
     method : "era" (Juang & Pappa 1985) or "era/dc" (data correlations, Juang, Cooper &
         Wright 1988), which works on R(k) = H(k) H(0)^T and filters noise further.
     dc_lags, dc_tau : for ERA/DC, the number of extra block lags of the correlation
@@ -308,8 +319,10 @@ def _dc_matrices(
     hbig = block_hankel(y, rows, cols + kmax)
     h0 = hbig[:, : cols * m]
     corr = {}
-    for kk in sorted({i * tau for i in range(2 * lags + 1)} | {i * tau + 1 for i in range(2 * lags + 1)}):
+    lag_shifts = {i * tau + shift for i in range(2 * lags + 1) for shift in (0, 1)}
+    for kk in sorted(lag_shifts):
         corr[kk] = hbig[:, kk * m : (kk + cols) * m] @ h0.T
+
     def assemble(shift: int) -> np.ndarray:
         return np.block(
             [[corr[(i + j) * tau + shift] for j in range(lags + 1)] for i in range(lags + 1)]

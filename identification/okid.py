@@ -12,7 +12,7 @@ with ``y[k]`` the response at ``t = k dt`` and ``u[k]`` held constant over ``[k 
 (zero-order hold). Its Markov parameters are ``Y_0 = D`` and ``Y_k = C A^(k-1) B``: the response
 to a unit pulse held over one sample, the convention ERA consumes.
 
-Adding ``G (y[k] - y[k])`` = 0 to the state equation gives the observer form
+Adding ``G (C x[k] + D u[k] - y[k]) = 0`` to the state equation gives the observer form
 
     x[k+1] = Abar x[k] + Bbar v[k],   Abar = A + G C,  Bbar = [B + G D, -G],  v = [u; y],
 
@@ -46,6 +46,9 @@ __all__ = ["OkidResult", "OrderSelection", "as_records", "okid"]
 # Regressor columns above which the default search for the observer order stops: the one QR
 # factorization that scores all candidate orders costs rows * columns**2.
 _MAX_DEFAULT_COLUMNS = 1000
+# For exact data the chosen order is the first whose residual is within this factor of the
+# smallest candidate residual (the round-off floor, which creeps down slowly with the order).
+_ROUNDOFF_FACTOR = 100.0
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,8 @@ class OrderSelection:
         same equations (those from sample ``max`` of each record on).
     criterion : (n_candidates,) information criterion of each candidate (see ``rule``).
     rule : ``"exact-fit"`` when some candidate reproduced the data to ``exact_fit_tol`` (noise-
-        free data: the smallest such order is taken), else ``"aic"`` or ``"bic"`` (minimum).
+        free data: the smallest order on the round-off floor is taken), else ``"aic"`` or
+        ``"bic"`` (the order minimizing it).
     chosen : the observer order used.
     """
 
@@ -152,9 +156,9 @@ def as_records(u: object, y: object = None) -> tuple[Record, ...]:
     Parameters
     ----------
     u, y : either one record, ``u`` of shape (N, m) (or (N,) for one input) and ``y`` of shape
-        (N, p) (or (N,)) sampled at the same instants; or sequences ``u = [u_1, u_2, ...]``,
-        ``y = [y_1, y_2, ...]`` of such arrays (one per test); or ``u`` a sequence of ``(u_i, y_i)``
-        pairs and ``y=None``. Records may differ in length but not in channel counts.
+        (N, p) (or (N,)) sampled at the same instants; or lists ``u = [u_1, u_2, ...]``,
+        ``y = [y_1, y_2, ...]`` of numpy arrays, one per record (test); or ``u`` a list of
+        ``(u_i, y_i)`` pairs and ``y=None``. Records may differ in length, not in channel counts.
 
     Returns
     -------
@@ -166,23 +170,21 @@ def as_records(u: object, y: object = None) -> tuple[Record, ...]:
         For a sample-count or channel-count mismatch, non-finite or complex values, empty data.
     """
     if y is None:
-        if isinstance(u, np.ndarray) or not isinstance(u, Sequence) or len(u) == 0:
+        if not isinstance(u, list | tuple) or len(u) == 0:
             raise IdentificationError(
                 "y is None: pass u and y arrays, or u as a non-empty list of (u, y) pairs"
             )
-        pairs = list(u)
-        if not all(isinstance(r, Sequence) and len(r) == 2 for r in pairs):
+        if not all(isinstance(r, list | tuple) and len(r) == 2 for r in u):
             raise IdentificationError("with y=None, u must be a list of (u, y) pairs")
-        us = [r[0] for r in pairs]
-        ys = [r[1] for r in pairs]
-    elif isinstance(u, np.ndarray) or isinstance(y, np.ndarray):
-        us, ys = [u], [y]
-    elif isinstance(u, Sequence) and isinstance(y, Sequence) and _is_list_of_arrays(u):
-        us, ys = list(u), list(y)
-        if len(us) != len(ys):
+        us = [r[0] for r in u]
+        ys = [r[1] for r in u]
+    elif _is_record_list(u) or _is_record_list(y):
+        if not (_is_record_list(u) and _is_record_list(y)) or len(u) != len(y):
             raise IdentificationError(
-                f"{len(us)} input records but {len(ys)} output records: pass one y per u"
+                f"u is {_describe(u)} but y is {_describe(y)}: pass one array each, or lists of "
+                "the same number of arrays (one per record)"
             )
+        us, ys = list(u), list(y)
     else:
         us, ys = [u], [y]
 
@@ -210,10 +212,13 @@ def as_records(u: object, y: object = None) -> tuple[Record, ...]:
     return tuple(records)
 
 
-def _is_list_of_arrays(seq: Sequence) -> bool:
-    return len(seq) > 0 and all(np.ndim(s) >= 1 and not np.isscalar(s) for s in seq) and any(
-        np.ndim(s) == 2 or isinstance(s, np.ndarray) for s in seq
-    )
+def _is_record_list(x: object) -> bool:
+    # Several records are a list/tuple of numpy arrays; a list of numbers is one channel.
+    return isinstance(x, list | tuple) and len(x) > 0 and all(isinstance(a, np.ndarray) for a in x)
+
+
+def _describe(x: object) -> str:
+    return f"a list of {len(x)} arrays" if _is_record_list(x) else "one array"
 
 
 def _regressor(u: np.ndarray, y: np.ndarray, order: int, first: int) -> np.ndarray:
@@ -292,9 +297,12 @@ def _select_order(
         cov = rest.T @ rest / n_rows
         rel[i] = np.sqrt(max(np.trace(cov) * n_rows, 0.0) / total)
         crit[i] = n_rows * np.linalg.slogdet(cov + floor)[1] + penalty * q * _n_params(order, m, q)
-    exact = np.flatnonzero(rel <= exact_fit_tol)
-    if exact.size:
-        return OrderSelection(orders, rel, crit, "exact-fit", int(orders[exact[0]]))
+    if rel.min() <= exact_fit_tol:
+        # The residual of exact data falls to round-off in steps (a weakly observable part can
+        # leave 1e-12 for an order or two): take the first order on the round-off floor.
+        floor_level = min(exact_fit_tol, _ROUNDOFF_FACTOR * rel.min())
+        chosen = int(orders[np.flatnonzero(rel <= floor_level)[0]])
+        return OrderSelection(orders, rel, crit, "exact-fit", chosen)
     return OrderSelection(orders, rel, crit, criterion, int(orders[np.argmin(crit)]))
 
 
@@ -383,7 +391,8 @@ def okid(
     Choosing the observer order (``observer_order=None``): orders ``1 .. max_observer_order`` are
     fitted on the same equations by one QR factorization of ``[Phi Y]``. If some order
     reproduces the outputs to ``exact_fit_tol`` (noise-free data, where the deadbeat observer
-    makes the ARX model exact), the smallest such order is taken: it is the observability index,
+    makes the ARX model exact), the smallest order whose residual is within a factor 100 of the
+    smallest candidate residual (the round-off floor) is taken: it is the observability index,
     where the one-step prediction residual stops improving. Otherwise (noisy data: the residual
     keeps creeping down as orders are added) the order minimizing the information criterion
     ``N_eq log det(Sigma_p) + penalty * p_out * n_params(p_o)`` is taken, with ``Sigma_p`` the

@@ -1,0 +1,157 @@
+"""Invariants of the identification over random non-proportionally damped systems."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from systems import align_signs, random_system
+
+import identification as idn
+
+DT = 0.05
+N_SAMPLES = 600
+SETTINGS = settings(max_examples=20, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+systems = st.tuples(st.integers(0, 10_000), st.integers(2, 5), st.integers(1, 2))
+
+
+def _identify(seed, n, m):
+    sysm = random_system(seed, n, m)
+    markov = sysm.markov(DT, N_SAMPLES)
+    r = idn.era(markov, dt=DT, order=2 * n)
+    return sysm, markov, r
+
+
+def _rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+@SETTINGS
+@given(systems)
+def test_era_reproduces_exact_markov_parameters(args):
+    _, markov, r = _identify(*args)
+    assert _rel(idn.markov_parameters(r, N_SAMPLES), markov) < 1e-9
+
+
+@SETTINGS
+@given(systems)
+def test_cbsi_is_a_similarity_transform(args):
+    """CBSI's Eq. 15 model reproduces the Markov parameters to 1e-9 relative."""
+    _, markov, r = _identify(*args)
+    cb = idn.cbsi(r, collocated={0: 0})
+    rd = idn.to_discrete(cb.realization(), DT)
+    assert _rel(idn.markov_parameters(rd, N_SAMPLES), markov) < 1e-9
+
+
+@SETTINGS
+@given(systems)
+def test_correction_with_all_sensors_returns_the_truth(args):
+    """l >= n on exact data: true Om2, Phi at the sensors and Phi^T D Phi to 1e-8."""
+    sysm, markov, r = _identify(*args)
+    cm = idn.correct(idn.cbsi(r, collocated={0: 0}))
+    om2, phi, xi = sysm.normal_modes()
+    assert _rel(cm.omega2, om2) < 1e-8
+    shapes = align_signs(cm.phi_y, phi)
+    assert _rel(shapes, phi) < 1e-8
+    s = np.sign(np.sum(cm.phi_y * phi, axis=0))
+    assert _rel(cm.Xi * np.outer(s, s), xi) < 1e-8
+    assert cm.residual_consistency < 1e-8
+    assert cm.definiteness.m_positive_definite and cm.definiteness.k_positive_definite
+
+
+@SETTINGS
+@given(systems)
+def test_corrected_second_order_model_reproduces_markov(args):
+    """Eq. 24 (normal-mode form, full Xi) is a similarity transform of the data on exact data."""
+    sysm, markov, r = _identify(*args)
+    cm = idn.correct(idn.cbsi(r, collocated={0: 0}))
+    n = cm.n_modes
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(cm.omega2), -cm.Xi]])
+    B = np.vstack([np.zeros((n, cm.phi_u.shape[0])), cm.phi_u.T])
+    C = np.hstack([cm.phi_y, np.zeros_like(cm.phi_y)])
+    rd = idn.to_discrete(idn.ContinuousRealization(A, B, C, r.D), DT)
+    assert _rel(idn.markov_parameters(rd, N_SAMPLES), markov) < 1e-8
+
+
+@SETTINGS
+@given(st.integers(0, 10_000), st.integers(3, 5), st.integers(1, 2))
+def test_consistency_criterion_holds_at_the_sqp_solution(seed, n, n_sensors):
+    _, _, r = _identify(seed, n, 1)
+    cb = idn.cbsi(r, collocated={0: 0})
+    try:
+        cm = idn.correct(cb, sensors=list(range(n_sensors)))
+    except idn.IdentificationError as exc:
+        # A non-converging SQP must say so, never return garbage.
+        assert "did not converge" in str(exc) or "not positive definite" in str(exc)
+        return
+    assert cm.case == "under-determined"
+    vd = cm.Vd
+    eq29 = idn.consistency_residual(vd, cb.xi)
+    assert np.abs(eq29).max() < 1e-9 * max(1.0, np.abs(vd).max())
+    theta_y = cb.h2[:n_sensors] - cb.phi_y[:n_sensors] @ vd
+    assert np.abs(theta_y).max() < 1e-9 * np.abs(cb.h2).max()
+
+
+@SETTINGS
+@given(st.integers(0, 10_000), st.integers(2, 5))
+def test_proportional_damping_gives_vd_zero(seed, n):
+    sysm = random_system(seed, n, 1, proportional=True)
+    r = idn.era(sysm.markov(DT, N_SAMPLES), dt=DT, order=2 * n)
+    cb = idn.cbsi(r, collocated={0: 0})
+    assert np.abs(cb.h2).max() < 1e-8 * np.abs(cb.phi_y).max()
+    cm = idn.correct(cb)
+    assert np.abs(cm.Vd).max() < 1e-8
+    om2, phi, xi = sysm.normal_modes()
+    assert np.allclose(np.diag(cm.Xi), np.diag(xi), rtol=1e-7)
+
+
+def test_mpc_and_mac_invariances():
+    rng = np.random.default_rng(0)
+    psi = rng.standard_normal(6) + 1j * rng.standard_normal(6)
+    assert idn.mpc(psi) == pytest.approx(idn.mpc(3.7 * np.exp(0.4j) * psi), rel=1e-12)
+    real = rng.standard_normal(6)
+    assert idn.mpc(real * np.exp(1.1j)) == pytest.approx(1.0, abs=1e-12)
+    # A circular mode (components at 90 degrees with equal norms) has MPC 0.
+    assert idn.mpc(np.array([1.0, 1j, -1.0, -1j])) == pytest.approx(0.0, abs=1e-12)
+    assert idn.mac(real, -2.0 * real) == pytest.approx(1.0)
+    a = rng.standard_normal((6, 3))
+    m = idn.mac(a, a)
+    assert m.shape == (3, 3) and np.allclose(np.diag(m), 1.0)
+
+
+def test_emac_is_one_on_exact_data_and_low_for_noise_modes():
+    sysm = random_system(3, 4, 1)
+    markov = sysm.markov(DT, N_SAMPLES)
+    r = idn.era(markov, dt=DT, order=8)
+    modes = idn.complex_modes_discrete(r)
+    assert np.allclose(idn.emac(r, modes), 1.0, atol=1e-6)
+    rng = np.random.default_rng(1)
+    noisy = markov + 0.02 * np.abs(markov).max() * rng.standard_normal(markov.shape)
+    r2 = idn.era(noisy, dt=DT, order=30)
+    modes2 = idn.complex_modes_discrete(r2)
+    e = idn.emac(r2, modes2)
+    true_w = np.sqrt(sysm.normal_modes()[0])
+    physical = [np.min(np.abs(np.abs(lam) - true_w)) < 0.02 * np.abs(lam) for lam in modes2.lam]
+    assert np.min(e[physical]) > 0.7
+    assert np.median(e[~np.array(physical)]) < 0.5
+
+
+def test_standard_technique_rounds_phase():
+    psi = np.array([1.0, 0.5 * np.exp(0.2j), 0.3 * np.exp(2.9j)]) * np.exp(0.7j)
+    assert np.allclose(idn.standard_real_mode(psi), [1.0, 0.5, -0.3])
+
+
+def test_inverse_problem_rebuilds_m_d_k_and_eq6_holds():
+    from identification.inverse import physical_from_complex_modes, physical_from_normal_modes
+
+    sysm = random_system(11, 4, 1)
+    r = idn.era(sysm.markov(DT, N_SAMPLES), dt=DT, order=8)
+    cm = idn.correct(idn.cbsi(r, collocated={0: 0}))
+    pm = physical_from_normal_modes(cm)
+    for got, want in ((pm.M, sysm.M), (pm.D, sysm.D), (pm.K, sysm.K)):
+        assert _rel(got, want) < 1e-8
+    pc = physical_from_complex_modes(idn.complex_modes_discrete(r), {0: 0})
+    assert pc.eq6_residual < 1e-9
+    assert _rel(pc.K, sysm.K) < 1e-8 and _rel(pc.D, sysm.D) < 1e-8
