@@ -1,1 +1,8 @@
 """Harness: runs scenes, logs tests to MCAP, identifies, scores and diagnoses."""
+
+from .experiment import Experiment, ExperimentError, Test, TruthRecord
+from .mcap_io import MCAPFormatError, read_experiment, write_experiment
+from .simulate import simulate_batch, simulate_experiment
+
+__all__ = ["Experiment", "ExperimentError", "MCAPFormatError", "Test", "TruthRecord",
+           "read_experiment", "simulate_batch", "simulate_experiment", "write_experiment"]

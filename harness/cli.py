@@ -13,6 +13,8 @@ import sys
 #: Verbs in the order ``modal-harness --help`` lists them.
 VERBS: tuple[str, ...] = (
     "paper",
+    "scenes",
+    "simulate",
 )
 
 

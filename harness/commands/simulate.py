@@ -1,0 +1,54 @@
+"""``modal-harness simulate``: impulse tests of a scene, written to an MCAP file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+HELP = "simulate pulse tests of a scene (MuJoCo RK4 or exact) and write an MCAP file"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scene", nargs="?", default="planar_truss_36dof",
+                        help="scene name (default planar_truss_36dof; see 'modal-harness scenes')")
+    parser.add_argument("--noise", type=float, default=0.0,
+                        help="measurement noise std as a fraction of each channel's RMS")
+    parser.add_argument("--process-noise", type=float, default=0.0,
+                        help="std of a random force on every DOF, force units")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the noise")
+    parser.add_argument("--out", required=True, help="output .mcap file")
+    parser.add_argument("--samples", type=int, default=None, help="samples per test")
+    parser.add_argument("--dt", type=float, default=None, help="sampling interval, s")
+    parser.add_argument("--substeps", type=int, default=None, help="integrator steps per sample")
+    parser.add_argument("--integrator", default="RK4",
+                        choices=("RK4", "Euler", "implicit", "implicitfast"))
+    parser.add_argument("--amplitude", type=float, action="append", default=None,
+                        help="pulse amplitude (repeat for several tests per input; default 1)")
+    parser.add_argument("--exact", action="store_true",
+                        help="use the exact (matrix exponential) response instead of MuJoCo")
+
+
+def run(args: argparse.Namespace) -> int:
+    import harness
+    import scenes
+    from harness.cli import UserError
+
+    if args.scene not in scenes.names():
+        raise UserError(f"unknown scene {args.scene!r}; choose one of {', '.join(scenes.names())}")
+    if not args.out.endswith(".mcap"):
+        raise UserError(f"--out must name a .mcap file, got {args.out!r}")
+    scene = scenes.load(args.scene)
+    start = time.perf_counter()
+    exp = harness.simulate_experiment(
+        scene, noise=args.noise, seed=args.seed, process_noise=args.process_noise,
+        dt=args.dt, n_samples=args.samples, substeps=args.substeps, integrator=args.integrator,
+        amplitudes=tuple(args.amplitude or (1.0,)), method="exact" if args.exact else "mujoco",
+        progress=True)
+    print(f"simulated in {time.perf_counter() - start:.1f} s; writing {args.out}",
+          file=sys.stderr)
+    harness.write_experiment(args.out, exp)
+    n = sum(t.y.shape[0] for t in exp.tests)
+    print(f"wrote {args.out}: {len(exp.tests)} test(s), {n} samples, "
+          f"{len(exp.outputs)} outputs, dt {exp.dt} s")
+    return 0
