@@ -225,8 +225,9 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
 
     Parameters
     ----------
-    seeds : one experiment per seed (``numpy.random.default_rng(seed)``); per seed the
-        process noise is drawn first (all tests), then the measurement noise.
+    seeds : one experiment per seed and variant, each with its own
+        ``numpy.random.default_rng(seed)``: the process noise is drawn first (all tests,
+        shape (tests, N, n)), then the measurement noise (tests, N, p).
     noise : measurement noise std as a fraction of each channel's RMS.
     process_noise : std of a random generalized force on every DOF, in force units
         (N for SI scenes), white and held over each sample.
@@ -249,16 +250,18 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
     m = len(scene.inputs)
     u_tests = np.stack([pulse(m, j, s.n_samples, a) for j, a in plan])
     variants = [None] if damping is None else [np.asarray(D, float) for D in damping]
-    rngs = [np.random.default_rng(seed) for seed in seeds]
+    # a fresh Generator per (variant, seed): each experiment equals simulate_experiment
+    # with that seed, and variants share their random forces (common random numbers)
+    rngs = [[np.random.default_rng(seed) for seed in seeds] for _ in variants]
     # without process noise the seeds only differ in measurement noise: simulate once
-    runs_per_variant = len(rngs) if process_noise > 0 else 1
+    runs_per_variant = len(seeds) if process_noise > 0 else 1
     u_all, pf_all, d_all = [], [], []
-    for D in variants:
+    for v, D in enumerate(variants):
         for r in range(runs_per_variant):
             u_all.append(u_tests)
             d_all += [D] * len(plan)
             if process_noise > 0:
-                pf_all.append(process_noise * rngs[r].standard_normal(
+                pf_all.append(process_noise * rngs[v][r].standard_normal(
                     (len(plan), s.n_samples, scene.n)))
     u_b = np.concatenate(u_all)
     pf = np.concatenate(pf_all) if pf_all else None
@@ -283,7 +286,7 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
         sc = scene if D is None else _with_damping(scene, D)
         for r, seed in enumerate(seeds):
             y = y_b[v, r if process_noise > 0 else 0]
-            y = add_measurement_noise(y, noise, rngs[r])
+            y = add_measurement_noise(y, noise, rngs[v][r])
             tests = tuple(
                 Test(input=scene.input_names[j], excitation="pulse", t=t, u=u_tests[i], y=y[i],
                      topic=f"/test/{i}")

@@ -1,0 +1,205 @@
+"""Simulated impulse tests: accuracy against the exact ZOH response, alignment, noise, batches.
+
+Integrators (max |y - y_exact| / max |y_exact| at each scene's default sub-steps), measured:
+
+=============  ===========  ===========  ==================
+scene          RK4          Euler        implicit(fast)
+=============  ===========  ===========  ==================
+3-DOF          6e-9         1e-2         1e-2
+truss (16)     5.4e-7       1.1e-2       1.1e-2
+=============  ===========  ===========  ==================
+
+Only RK4 (the default) meets 1e-6; the others are first order in h (and the implicit ones
+miss the cross-body part of tendon damping).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+import harness
+import scenes
+from harness.simulate import (
+    compile_model,
+    exact_response,
+    mujoco_response,
+    pulse,
+    relative_error,
+    simulate_batch,
+    simulate_experiment,
+)
+
+
+@pytest.fixture(scope="module")
+def truss():
+    return scenes.load("planar_truss_36dof")
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return scenes.load("spring_mass_3dof")
+
+
+def pulses(s: scenes.Scene, n: int | None = None) -> np.ndarray:
+    n = s.n_samples if n is None else n
+    return np.stack([pulse(len(s.inputs), j, n) for j in range(len(s.inputs))])
+
+
+def test_rk4_matches_exact_on_3dof(paper):
+    u = pulses(paper)
+    assert relative_error(mujoco_response(paper, u), exact_response(paper, u)) < 1e-6
+
+
+def test_rk4_matches_exact_on_truss(truss):
+    u = pulses(truss)
+    y_exact = exact_response(truss, u)
+    y = mujoco_response(truss, u)
+    assert y.shape == (2, 4000, 18)
+    assert relative_error(y, y_exact) < 1e-6
+
+
+@pytest.mark.parametrize("integrator", ["Euler", "implicit", "implicitfast"])
+def test_other_integrators_do_not_meet_1e6(paper, integrator):
+    u = pulses(paper)
+    err = relative_error(mujoco_response(paper, u, integrator=integrator),
+                         exact_response(paper, u))
+    assert err > 1e-3
+
+
+def test_exact_response_is_the_markov_sequence(truss):
+    mk = truss.markov()
+    y = exact_response(truss, pulses(truss))
+    np.testing.assert_allclose(np.moveaxis(mk, 2, 0), y, rtol=0, atol=1e-13 * np.abs(y).max())
+
+
+def test_sample_alignment_y_k_is_at_k_dt(paper):
+    """y[k] is the state at t = k*dt: y[0] = 0 exactly (the pulse has not acted yet) and
+    y[k] tracks exact[k], not exact[k+1] (MuJoCo's sensordata lags the state by a step)."""
+    u = pulses(paper)[0]
+    y = mujoco_response(paper, u)
+    ye = exact_response(paper, u)
+    np.testing.assert_array_equal(y[0], np.zeros(3))
+    assert np.abs(y[1]).max() > 0
+    assert relative_error(y, ye) < 1e-6
+    assert relative_error(y[1:], ye[:-1]) > 1e-2 and relative_error(y[:-1], ye[1:]) > 1e-2
+    # the same as logging qpos at t = k*dt by hand with a Python mj_step loop
+    m = compile_model(paper, substeps=paper.substeps, dt=paper.dt)
+    d = mujoco.MjData(m)
+    manual = []
+    for k in range(50):
+        manual.append(d.qpos.copy())
+        d.ctrl[:] = u[k]
+        for _ in range(paper.substeps):
+            mujoco.mj_step(m, d)
+    np.testing.assert_allclose(y[:50], np.array(manual), rtol=0, atol=1e-15)
+
+
+def test_experiment_shapes_and_names(truss):
+    exp = simulate_experiment(truss, n_samples=200, method="exact")
+    assert exp.dt == truss.dt and exp.inputs == ("f_node7_y", "f_node14_x")
+    assert len(exp.outputs) == 18 and exp.collocated == truss.collocated_names
+    assert [t.input for t in exp.tests] == list(exp.inputs)
+    for j, test in enumerate(exp.tests):
+        assert test.u.shape == (200, 2) and test.y.shape == (200, 18)
+        assert test.excitation == "pulse" and test.u[0, j] == 1.0 and test.u.sum() == 1.0
+        np.testing.assert_array_equal(test.t, np.arange(200) * truss.dt)
+    np.testing.assert_array_equal(exp.truth.B, truss.B)
+    np.testing.assert_array_equal(exp.truth.H, truss.H)
+
+
+def test_several_amplitudes_per_input(paper):
+    exp = simulate_experiment(paper, amplitudes=(1.0, -3.0), n_samples=100)
+    assert [t.u[0, 0] for t in exp.tests] == [1.0, -3.0]
+    np.testing.assert_allclose(exp.tests[1].y, -3.0 * exp.tests[0].y, rtol=0,
+                               atol=1e-14 * np.abs(exp.tests[1].y).max())
+
+
+def test_measurement_noise_statistics():
+    """noise = 0.05 adds white Gaussian noise of std 5 % of each channel's RMS."""
+    s = scenes.load("spring_mass_3dof")
+    clean = simulate_experiment(s, n_samples=20000, method="exact")
+    noisy = simulate_experiment(s, n_samples=20000, method="exact", noise=0.05, seed=7)
+    e = noisy.tests[0].y - clean.tests[0].y
+    rms = np.sqrt(np.mean(clean.tests[0].y ** 2, axis=0))
+    ratio = e.std(axis=0) / rms
+    # std of a sample std with N = 20000 is 0.5 %: allow 3 %
+    np.testing.assert_allclose(ratio, 0.05, rtol=0.03)
+    assert np.all(np.abs(e.mean(axis=0)) < 4 * 0.05 * rms / np.sqrt(20000))
+    lag1 = np.sum(e[1:] * e[:-1], axis=0) / np.sum(e * e, axis=0)
+    assert np.all(np.abs(lag1) < 4 / np.sqrt(20000))  # white
+    again = simulate_experiment(s, n_samples=20000, method="exact", noise=0.05, seed=7)
+    np.testing.assert_array_equal(again.tests[0].y, noisy.tests[0].y)
+    other = simulate_experiment(s, n_samples=20000, method="exact", noise=0.05, seed=8)
+    assert not np.array_equal(other.tests[0].y, noisy.tests[0].y)
+
+
+def test_process_noise_is_the_seeded_random_force(paper):
+    """The process noise is rng.standard_normal((tests, N, n)) * std, drawn first; MuJoCo and
+    the exact recursion respond to the same forces."""
+    std, seed, n = 0.1, 3, 300
+    exp_m = simulate_experiment(paper, process_noise=std, seed=seed, n_samples=n)
+    exp_e = simulate_experiment(paper, process_noise=std, seed=seed, n_samples=n,
+                                method="exact")
+    force = std * np.random.default_rng(seed).standard_normal((1, n, 3))
+    expected = exact_response(paper, pulses(paper, n), process_force=force)[0]
+    np.testing.assert_allclose(exp_e.tests[0].y, expected, rtol=0, atol=1e-14)
+    assert relative_error(exp_m.tests[0].y, expected) < 1e-6
+
+
+def test_batch_of_seeds_and_damping_variants_in_one_rollout():
+    s = scenes.load("chain", n=4)
+    Ds = [s.D, 2.0 * s.D + 0.5 * np.eye(4)]
+    exps = simulate_batch(s, seeds=[0, 1, 2], noise=0.01, damping=Ds, n_samples=400)
+    assert len(exps) == 6
+    for v, D in enumerate(Ds):
+        variant = scenes.Scene(**{**s.__dict__, "D": D})
+        ref = exact_response(variant, pulses(variant, 400))[0]
+        for r in range(3):
+            exp = exps[3 * v + r]
+            np.testing.assert_array_equal(exp.truth.D, D)
+            assert exp.truth.noise["seed"] == r
+            single = simulate_experiment(variant, noise=0.01, seed=r, n_samples=400)
+            np.testing.assert_array_equal(exp.tests[0].y, single.tests[0].y)
+            # noise-free part matches the exact response of that damping
+            assert relative_error(exp.tests[0].y, ref) < 0.05
+
+
+def test_bad_arguments_are_reported(paper):
+    with pytest.raises(ValueError, match="integrator must be one of"):
+        simulate_experiment(paper, integrator="leapfrog")
+    with pytest.raises(ValueError, match="noise must be a non-negative"):
+        simulate_experiment(paper, noise=-1)
+    with pytest.raises(ValueError, match="input 3 is not one of"):
+        simulate_experiment(paper, inputs=[3])
+    with pytest.raises(ValueError, match="amplitude must be a non-zero"):
+        simulate_experiment(paper, amplitudes=(0.0,))
+    with pytest.raises(ValueError, match="displacement or velocity"):
+        simulate_experiment(paper, output_quantity="acceleration")
+
+
+def test_velocity_outputs_match_exact(paper):
+    u = pulses(paper)
+    y = mujoco_response(paper, u, output_quantity="velocity")
+    assert relative_error(y, exact_response(paper, u, output_quantity="velocity")) < 1e-6
+
+
+def test_experiment_rejects_bad_arrays():
+    t = np.arange(5) * 0.1
+    ok = dict(dt=0.1, inputs=("f",), outputs=("q",), output_quantity="displacement",
+              collocated={"f": "q"})
+    good = harness.Test("f", "pulse", t, np.zeros((5, 1)), np.zeros((5, 1)))
+    harness.Experiment(tests=(good,), **ok)
+    y = np.zeros((5, 1))
+    y[2] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        harness.Experiment(tests=(harness.Test("f", "pulse", t, np.zeros((5, 1)), y),), **ok)
+    with pytest.raises(ValueError, match=r"shape \(5, 2\), expected \(5, 1\)"):
+        harness.Experiment(tests=(harness.Test("f", "pulse", t, np.zeros((5, 1)),
+                                               np.zeros((5, 2))),), **ok)
+    t_bad = t.copy()
+    t_bad[3] += 0.01
+    with pytest.raises(ValueError, match="not uniform"):
+        harness.Experiment(tests=(harness.Test("f", "pulse", t_bad, np.zeros((5, 1)),
+                                               np.zeros((5, 1))),), **ok)
