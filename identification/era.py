@@ -92,25 +92,27 @@ class EraResult(DiscreteRealization):
     ----------
     rows, cols : block rows and columns of H(0).
     svd_method : "thin" or "randomized".
-    observability_last : (p, order) last block row of the observability matrix
-        (``C A^(rows-1)`` in the realization's basis), for EMAC.
-    controllability_last : (order, m) last block column of the controllability matrix
-        (``A^(cols-1) B``), for EMAC.
+    observability : (rows p, order) observability matrix ``[C; C A; ...]`` in the
+        realization's basis, for EMAC.
+    controllability : (order, cols m) controllability matrix ``[B, A B, ...]``, for EMAC.
     """
 
     rows: int = 0
     cols: int = 0
     svd_method: str = ""
-    observability_last: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    controllability_last: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    observability: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    controllability: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
-    """Model order from the Hankel singular values: the even order at the largest log-gap.
+    """Model order from the Hankel singular values (an even number: modes come in pairs).
 
-    Singular values below ``floor * s[0]`` are treated as round-off. Structural modes come
-    in conjugate pairs, so only even orders are proposed. This is a first guess: a
-    stabilization diagram (``identification.stabilization``) is the better tool on noisy data.
+    Exact or nearly exact data show a cliff: the order is the even order at the largest
+    drop of ``log10(s)``, among values above ``floor * s[0]`` (round-off). Noisy data show
+    a plateau instead (the noise floor): when no drop exceeds two decades, the order is the
+    number of singular values clearly above the plateau, taken as the median of the
+    trailing half of ``s``. This is a first guess: over-specify and filter the modes with a
+    consistent-mode indicator (EMAC) or a stabilization diagram on noisy data.
     """
     s = np.asarray(singular_values, dtype=float)
     if s.size < 2 or s[0] <= 0:
@@ -118,13 +120,15 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     s = np.maximum(s, floor * s[0] * 1e-3)
     gaps = np.log10(s[:-1]) - np.log10(s[1:])  # gaps[i] separates order i+1 from i+2
     orders = np.arange(1, s.size)
-    even = orders % 2 == 0
-    above = s[:-1] > floor * s[0]
-    candidates = even & above
+    candidates = (orders % 2 == 0) & (s[:-1] > floor * s[0])
     if not np.any(candidates):
         return 2
-    best = np.argmax(np.where(candidates, gaps, -np.inf))
-    return int(orders[best])
+    best = int(np.argmax(np.where(candidates, gaps, -np.inf)))
+    if gaps[best] >= 2.0 or s.size < 8:
+        return int(orders[best])
+    plateau = float(np.median(s[s.size // 2 :]))
+    count = int(np.sum(s > 1.25 * plateau))
+    return max(2, 2 * ((count + 1) // 2))
 
 
 #: Largest H(0) (entries) the default block sizes build: about 64 MB of float64.
@@ -282,10 +286,10 @@ def era(
         A = (uh @ V) / sq[:, None] / sq[None, :]
         B = sq[:, None] * svd.Vt[:order, :m]
         C = U[:p] * sq[None, :]
-        obs_last = U[(rows - 1) * p : rows * p] * sq[None, :]
-        ctrl_last = sq[:, None] * svd.Vt[:order, (cols - 1) * m : cols * m]
+        obs = U * sq[None, :]
+        ctrl = sq[:, None] * svd.Vt[:order]
     else:
-        A, B, C, obs_last, ctrl_last = _dc_realization(bases, U, V, s, p, m)
+        A, B, C, obs, ctrl = _dc_realization(bases, U, V, s, p, m)
     return EraResult(
         A=A,
         B=B,
@@ -297,8 +301,8 @@ def era(
         rows=rows,
         cols=cols,
         svd_method=svd.method,
-        observability_last=obs_last,
-        controllability_last=ctrl_last,
+        observability=obs,
+        controllability=ctrl,
     )
 
 
@@ -345,4 +349,4 @@ def _dc_realization(
     rp = h0.shape[0]
     P = U[:rp] * sq[None, :]
     Q = np.linalg.lstsq(P, h0, rcond=None)[0]
-    return A, Q[:, :m], P[:p], P[rp - p :], Q[:, -m:]
+    return A, Q[:, :m], P[:p], P, Q

@@ -90,39 +90,45 @@ def standard_real_mode(psi: np.ndarray, reference: int | None = None) -> np.ndar
     return out[:, 0] if vec else out
 
 
-def emac(r: EraResult, modes: ComplexModes) -> np.ndarray:
+def emac(r: EraResult, modes: ComplexModes, decay_floor: float = 1e-3) -> np.ndarray:
     """Extended modal amplitude coherence (Pappa, Elliott & Schenk 1993), per mode, in [0, 1].
 
     A physical mode identified by ERA propagates consistently through the Hankel matrix:
-    its shape in the last block row of the observability matrix equals its first-row
-    shape times ``z^(rows-1)``, and likewise for the controllability matrix with
-    ``z^(cols-1)``. For each component the amplitude ratio (<= 1) times a phase weight
+    its shape in block row k of the observability matrix equals its first-row shape times
+    ``z^k``, and likewise for the controllability matrix. The original compares the last
+    block row/column; with a long Hankel a well-damped mode has decayed to round-off
+    there, so the comparison is made at the last block where ``|z|^k >= decay_floor``.
+    For each component the amplitude ratio (<= 1) times a phase weight
     ``max(0, 1 - |phase error| / (pi/4))`` is averaged with weights ``|shape|^2``;
     EMAC = output EMAC x input EMAC. Exact data give 1; noise modes score low.
 
     Parameters
     ----------
-    r : the ERA result (it carries the last block row/column of the Hankel factors).
+    r : the ERA result (it carries the observability and controllability matrices).
     modes : the complex modes of ``r`` (from :func:`identification.complex_modes_discrete`).
+    decay_floor : smallest decay ``|z|^k`` at which a mode is compared.
 
     Returns
     -------
     (n_modes,) EMAC per mode, in the order of ``modes``.
     """
-    if r.observability_last.size == 0:
+    if r.observability.size == 0:
         raise IdentificationError("emac needs an EraResult from identification.era")
+    p, m = r.C.shape[0], r.B.shape[1]
     z, W = np.linalg.eig(r.A)
     Winv = np.linalg.inv(W)
     lam_all = np.log(z.astype(complex)) / r.dt
+    obs = r.observability @ W  # (rows p, order): block k is c z^k
+    ctrl = Winv @ r.controllability  # (order, cols m): block k is b z^k
+    n_rows, n_cols = obs.shape[0] // p, ctrl.shape[1] // m
     out = np.zeros(modes.n_modes)
     for i, lam in enumerate(modes.lam):
         k = int(np.argmin(np.abs(lam_all - lam)))
-        c0 = r.C @ W[:, k]
-        c_last = r.observability_last @ W[:, k]
-        b0 = Winv[k] @ r.B
-        b_last = Winv[k] @ r.controllability_last
-        out[i] = _coherence(c_last, c0 * z[k] ** (r.rows - 1)) * _coherence(
-            b_last, b0 * z[k] ** (r.cols - 1)
+        decay = abs(z[k])
+        reach = int(np.log(decay_floor) / np.log(decay)) if 0 < decay < 1 else 10**9
+        kr, kc = min(n_rows - 1, reach), min(n_cols - 1, reach)
+        out[i] = _coherence(obs[kr * p : (kr + 1) * p, k], obs[:p, k] * z[k] ** kr) * _coherence(
+            ctrl[k, kc * m : (kc + 1) * m], ctrl[k, :m] * z[k] ** kc
         )
     return out
 
