@@ -70,6 +70,8 @@ __all__ = [
 _NONPERIODIC_WARN = 1e-3
 # Relative tolerance for "uniform" frequency lines and for dt matching the line spacing.
 _GRID_TOL = 1e-6
+# Output power (relative to the output's largest line) below which coherence is undefined.
+_NO_POWER = 1e-20
 
 
 @dataclass(frozen=True)
@@ -85,7 +87,7 @@ class FrfEstimate:
     excited : (L,) bool, lines at which ``Suu`` was invertible (all inputs excited independently).
     coherence : (L, p) multiple coherence of each output with the inputs, 1 for noise-free
         periodic data (and trivially 1 when the number of averages equals ``m``); NaN where not
-        excited.
+        excited or where the output has no power (e.g. accelerance at 0 Hz).
     period : period ``P`` in samples.
     dt : sampling interval in seconds.
     n_averages : number of periods (all records) in the averages.
@@ -271,8 +273,10 @@ def h1_estimate(
     ).transpose(0, 2, 1)
     coh = np.full((n_lines, p), np.nan)
     explained = np.real(np.einsum("lab,lab->la", h[excited], syu[excited].conj()))
+    # Undefined where an output has no power (e.g. accelerance at 0 Hz): 0/0 in round-off.
+    alive = syy[excited] > _NO_POWER * syy.max(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        coh[excited] = np.where(syy[excited] > 0, explained / syy[excited], np.nan)
+        coh[excited] = np.where(alive, explained / syy[excited], np.nan)
 
     u_nonper = float(np.nanmax(u_np)) if not np.all(np.isnan(u_np)) else float("nan")
     y_nonper = float(np.nanmax(y_np)) if not np.all(np.isnan(y_np)) else float("nan")

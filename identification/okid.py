@@ -335,8 +335,8 @@ def _recover_markov(
 
 def okid(
     u: object,
-    y: object,
-    n_markov: int,
+    y: object = None,
+    n_markov: int | None = None,
     observer_order: int | None = None,
     *,
     max_observer_order: int | None = None,
@@ -350,11 +350,12 @@ def okid(
     Parameters
     ----------
     u, y : input (N, m) and output (N, p) samples at the same instants ``t = k dt`` (1-D arrays
-        mean one channel), ``u[k]`` held over ``[k dt, (k+1) dt)``; or several records (tests),
-        see :func:`as_records`. Each record's regression rows are built separately and stacked,
-        so records need not join up in time. Units are kept: ``markov`` is in output units per
-        input unit.
-    n_markov : number of system Markov parameters to return (``Y_0 .. Y_{n_markov-1}``); may
+        mean one channel), ``u[k]`` held over ``[k dt, (k+1) dt)``; or several records (tests):
+        lists of arrays ``u=[u_1, ...], y=[y_1, ...]``, or ``u=[(u_1, y_1), ...]`` with ``y``
+        omitted (``okid(records, n_markov=200)``), see :func:`as_records`. Each record's
+        regression rows are built separately and stacked, so records need not join up in time.
+        Units are kept: ``markov`` is in output units per input unit.
+    n_markov : (required) number of system Markov parameters to return, ``Y_0 .. Y_{n-1}``; may
         exceed ``observer_order + 1`` (the recursion continues, eq. 6.19 of Juang 1994).
     observer_order : number of past samples ``p_o`` in the observer (ARX) model. For exact data
         it must satisfy ``p_o * p >= n`` (more precisely: at least the observability index of the
@@ -414,7 +415,7 @@ def okid(
     records = as_records(u, y)
     m, q = records[0][0].shape[1], records[0][1].shape[1]
     lengths = [r[0].shape[0] for r in records]
-    if not isinstance(n_markov, int | np.integer) or n_markov < 1:
+    if not isinstance(n_markov, int | np.integer) or isinstance(n_markov, bool) or n_markov < 1:
         raise IdentificationError(f"n_markov must be a positive integer, got {n_markov!r}")
     if criterion not in ("aic", "bic"):
         raise IdentificationError(f"criterion must be 'aic' or 'bic', got {criterion!r}")
