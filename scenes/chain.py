@@ -19,8 +19,8 @@ def _per_element(value: float | Sequence[float], count: int, label: str) -> np.n
 
 def chain(n: int = 6, *, mass: float | Sequence[float] = 1.0,
           stiffness: float | Sequence[float] = 1.0e4, ends: str = "left",
-          dampers: Sequence[int] = (0,), damping: float = 4.0,
-          end_damper: float = 2.0, proportional: float = 0.0,
+          dampers: Sequence[int] | None = None, damping: float = 20.0,
+          end_damper: float = 5.0, proportional: float = 0.0,
           inputs: Sequence[int] | None = None, sensors: Sequence[int] | None = None,
           dt: float | None = None) -> Scene:
     """n masses in a line; springs to ground at one or both ends and between neighbours.
@@ -31,7 +31,8 @@ def chain(n: int = 6, *, mass: float | Sequence[float] = 1.0,
     mass : kg, one value or n values.
     stiffness : N/m of the springs, one value or one per spring (n springs for
         ``ends="left"``, n + 1 for ``ends="both"``); spring 0 ties mass 0 to ground.
-    dampers : indices of the springs that have a dashpot of ``damping`` N s/m in parallel.
+    dampers : indices of the springs that have a dashpot of ``damping`` N s/m in parallel
+        (default: spring 0 and spring n // 2).
     end_damper : N s/m, a dashpot from the last mass to ground.
     proportional : beta of an extra stiffness-proportional damping beta*K, s.
     inputs, sensors : DOF indices (default: force at the last mass, sensors at all).
@@ -43,6 +44,7 @@ def chain(n: int = 6, *, mass: float | Sequence[float] = 1.0,
     if ends not in ("left", "both"):
         raise ValueError(f"ends must be 'left' or 'both', got {ends!r}")
     n_springs = n + (ends == "both")
+    dampers = tuple(sorted({0, n // 2})) if dampers is None else tuple(dampers)
     m = _per_element(mass, n, "mass")
     if np.any(m <= 0):
         raise ValueError("masses must be positive")

@@ -237,6 +237,9 @@ def sampling_defaults(M: np.ndarray, D: np.ndarray, K: np.ndarray, *,
     wmax = float(np.sqrt(max(w2.max(), 1e-300)))
     if dt is None:
         dt = 2 * np.pi / (5.0 * wmax)
+        # round down to two significant digits: a sampling rate a tester would pick
+        digits = int(1 - np.floor(np.log10(dt)))
+        dt = round(float(np.floor(dt * 10.0**digits)) / 10.0**digits, digits)
     n = M.shape[0]
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(M, K), -np.linalg.solve(M, D)]])
     sigma = -np.linalg.eigvals(A).real

@@ -13,7 +13,7 @@ from mcap.writer import CompressionType, Writer
 
 import harness
 import scenes
-from harness.mcap_io import MCAPFormatError, SAMPLE_SCHEMA
+from harness.mcap_io import SAMPLE_SCHEMA, MCAPFormatError
 from harness.simulate import simulate_experiment
 
 
