@@ -62,6 +62,7 @@ __all__ = [
     "FrfMarkov",
     "correct_wraparound",
     "h1_estimate",
+    "impulse_invariant_to_zoh",
     "markov_from_frf",
     "markov_from_periodic",
 ]
@@ -162,8 +163,8 @@ def _nonperiodicity(seg: np.ndarray) -> float:
 
 def h1_estimate(
     u: object,
-    y: object,
-    period: int,
+    y: object = None,
+    period: int | None = None,
     *,
     n_periods: int | None = None,
     discard_periods: int = 0,
@@ -176,9 +177,10 @@ def h1_estimate(
     ----------
     u, y : input (N, m) and output (N, p) records sampled at the same instants (``u[k]`` held
         over a sample, ``y[k]`` at ``t = k dt``), or several records (experiments) as lists of
-        arrays or of ``(u, y)`` pairs (see :func:`identification.okid.as_records`). With ``m > 1``
-        inputs, give at least ``m`` records with independent excitation (module notes, MIMO).
-    period : period ``P`` of the excitation in samples.
+        arrays or of ``(u, y)`` pairs with ``y`` omitted (``h1_estimate(records, period=P)``; see
+        :func:`identification.okid.as_records`). With ``m > 1`` inputs, give at least ``m``
+        records with independent excitation (module notes, MIMO).
+    period : (required) period ``P`` of the excitation in samples.
     n_periods : periods to use per record after the discarded ones; default all complete periods
         (a trailing partial period is ignored).
     discard_periods : leading periods of each record dropped as start-up transient.
@@ -206,6 +208,8 @@ def h1_estimate(
     periods; input noise biases H1 low (as for any H1).
     """
     records = as_records(u, y)
+    if period is None:
+        raise IdentificationError("period (samples per period of the excitation) is required")
     period = _positive_int(period, "period", 2)
     discard = _positive_int(discard_periods, "discard_periods", 0)
     dt = _positive_float(dt, "dt")
@@ -351,10 +355,12 @@ def markov_from_frf(
       sequence has real spectra there).
     - For ``H`` from a DFT ratio of sampled signals (an analyser's H1, :func:`h1_estimate`) the
       result is in the ZOH Markov convention of the sampled system. For a continuous-time
-      ``H_c(i 2 pi f)`` (a modal model, or an analyser's anti-aliased FRF) it is, to the extent
-      ``H_c`` is negligible above ``1 / (2 dt)``, the impulse-invariant sequence
-      ``h[k] = dt h_c(k dt)`` (``k >= 1``): same poles ``exp(lambda dt)`` and mode shapes as the
-      ZOH sequence, but modal participation scaled by ``lambda dt / (exp(lambda dt) - 1)``.
+      ``H_c(i 2 pi f)`` (a modal model, or a hammer test's FRF) it is, to the extent ``H_c`` is
+      negligible above ``1 / (2 dt)`` (else its tails alias), the impulse-invariant sequence
+      ``h[k] = dt h_c(k dt)`` for ``k >= 1``, ``h[0] = D + dt h_c(0+) / 2``: the same poles
+      ``exp(lambda dt)`` and mode shapes as the ZOH sequence, but each mode's participation is
+      ``lambda dt / (1 - exp(-lambda dt))`` times the ZOH one (about ``1 + lambda dt / 2``).
+      :func:`impulse_invariant_to_zoh` converts a realization identified from it.
     """
     f = np.asarray(freqs_hz, dtype=float) if _is_real(freqs_hz) else None
     if f is None or f.ndim != 1 or f.size < 2 or not np.all(np.isfinite(f)):
@@ -457,8 +463,8 @@ def _is_real(x: object) -> bool:
 
 def markov_from_periodic(
     u: object,
-    y: object,
-    period: int,
+    y: object = None,
+    period: int | None = None,
     n_markov: int | None = None,
     *,
     n_periods: int | None = None,
@@ -511,3 +517,40 @@ def correct_wraparound(r: DiscreteRealization, period: int) -> DiscreteRealizati
     b = r.B - a_p @ r.B
     d = r.D - r.C @ a_p1 @ r.B
     return dataclasses.replace(r, B=b, D=d)
+
+
+def impulse_invariant_to_zoh(r: DiscreteRealization) -> DiscreteRealization:
+    """Convert a realization of impulse-invariant Markov parameters to the ZOH convention.
+
+    An inverse FFT of a *continuous-time* FRF gives ``h[k] = dt C_c exp(A_c k dt) B_c``
+    (``k >= 1``) and ``h[0] = D + dt C_c B_c / 2`` (see :func:`markov_from_frf`), so ERA returns
+    ``A = exp(A_c dt)``, ``B_ii = dt A B_c`` and ``D_ii = D + C A^-1 B_ii / 2``. The ZOH
+    convention the rest of the pipeline assumes has ``B = A_c^-1 (A - I) B_c``. With
+    ``A_c dt = log A`` per mode (``lambda dt = log z``):
+
+        B = V diag((1 - 1/z) / log z) V^-1 B_ii,     D = D_ii - C A^-1 B_ii / 2.
+
+    Parameters
+    ----------
+    r : realization from impulse-invariant Markov parameters (A diagonalizable, no eigenvalue
+        on the closed negative real axis or at 0: no pole at the Nyquist frequency).
+
+    Returns
+    -------
+    DiscreteRealization with ``B`` and ``D`` replaced (A, C and dt unchanged).
+    """
+    z, v = np.linalg.eig(r.A)
+    if np.any(np.abs(z) == 0) or np.any((np.abs(z.imag) <= 1e-12 * np.abs(z)) & (z.real < 0)):
+        raise IdentificationError(
+            "A has an eigenvalue at 0 or on the negative real axis (a pole at the Nyquist "
+            "frequency): its continuous-time log is undefined; identify with a finer dt"
+        )
+    factor = (1.0 - 1.0 / z) / np.log(z)
+    b = v @ (factor[:, None] * np.linalg.solve(v, r.B))
+    if np.max(np.abs(b.imag)) > 1e-8 * max(np.max(np.abs(b)), np.finfo(float).tiny):
+        raise IdentificationError(
+            "the conversion to ZOH gave a complex input matrix: A is defective or not real; "
+            "check the realization"
+        )
+    d = r.D - r.C @ np.linalg.solve(r.A, r.B) / 2.0
+    return dataclasses.replace(r, B=b.real, D=d)

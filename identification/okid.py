@@ -158,7 +158,8 @@ def as_records(u: object, y: object = None) -> tuple[Record, ...]:
     u, y : either one record, ``u`` of shape (N, m) (or (N,) for one input) and ``y`` of shape
         (N, p) (or (N,)) sampled at the same instants; or lists ``u = [u_1, u_2, ...]``,
         ``y = [y_1, y_2, ...]`` of numpy arrays, one per record (test); or ``u`` a list of
-        ``(u_i, y_i)`` pairs and ``y=None``. Records may differ in length, not in channel counts.
+        ``(u_i, y_i)`` pairs (or one such pair) and ``y=None``. Records may differ in length,
+        not in channel counts.
 
     Returns
     -------
@@ -169,12 +170,14 @@ def as_records(u: object, y: object = None) -> tuple[Record, ...]:
     IdentificationError
         For a sample-count or channel-count mismatch, non-finite or complex values, empty data.
     """
+    if y is None and isinstance(u, tuple) and len(u) == 2 and not _is_pair(u[0]):
+        u, y = u  # one (u, y) pair
     if y is None:
         if not isinstance(u, list | tuple) or len(u) == 0:
             raise IdentificationError(
                 "y is None: pass u and y arrays, or u as a non-empty list of (u, y) pairs"
             )
-        if not all(isinstance(r, list | tuple) and len(r) == 2 for r in u):
+        if not all(_is_pair(r) for r in u):
             raise IdentificationError("with y=None, u must be a list of (u, y) pairs")
         us = [r[0] for r in u]
         ys = [r[1] for r in u]
@@ -215,6 +218,10 @@ def as_records(u: object, y: object = None) -> tuple[Record, ...]:
 def _is_record_list(x: object) -> bool:
     # Several records are a list/tuple of numpy arrays; a list of numbers is one channel.
     return isinstance(x, list | tuple) and len(x) > 0 and all(isinstance(a, np.ndarray) for a in x)
+
+
+def _is_pair(x: object) -> bool:
+    return isinstance(x, list | tuple) and len(x) == 2
 
 
 def _describe(x: object) -> str:
@@ -278,6 +285,7 @@ def _select_order(
     covariance costs one small product.
     """
     m, q = records[0][0].shape[1], records[0][1].shape[1]
+    records = [(u, y) for u, y in records if u.shape[0] > max_order]
     phi = np.concatenate([_regressor(u, y, max_order, max_order) for u, y in records])
     yy = np.concatenate([y[max_order:] for _, y in records])
     n_rows = phi.shape[0]
@@ -444,7 +452,7 @@ def okid(
                 f"{len(lengths)} record(s) for {m} inputs and {q} outputs (order 1 needs "
                 f"{2 * _n_params(1, m, q) + q + 1}); record longer or pass observer_order"
             )
-        _check_rows(lengths, max_order, m, q, "max_observer_order")
+        _check_rows(lengths, max_order, m, q, "max_observer_order", selecting=True)
         selection = _select_order(scaled, int(max_order), criterion, exact_fit_tol)
         order = selection.chosen
     else:
@@ -502,19 +510,26 @@ def okid(
     )
 
 
-def _check_rows(lengths: Sequence[int], order: int, m: int, q: int, what: str) -> None:
-    if not isinstance(order, int | np.integer) or order < 1:
+def _check_rows(
+    lengths: Sequence[int], order: int, m: int, q: int, what: str, selecting: bool = False
+) -> None:
+    """Enough equations for ``order``: the unknowns per output, or for scoring candidate orders
+    (``selecting``) twice that plus ``q``, so that no candidate can fit the data trivially."""
+    if not isinstance(order, int | np.integer) or isinstance(order, bool) or order < 1:
         raise IdentificationError(f"{what} must be a positive integer, got {order!r}")
+
+    def need(o: int) -> int:
+        return 2 * _n_params(o, m, q) + q if selecting else _n_params(o, m, q)
+
     rows = _n_rows(lengths, order)
-    need = _n_params(order, m, q)
-    if rows < need:
+    if rows < need(order):
         feasible = 0
-        while _n_rows(lengths, feasible + 1) >= _n_params(feasible + 1, m, q):
+        while _n_rows(lengths, feasible + 1) >= need(feasible + 1):
             feasible += 1
         hint = f"the largest feasible order is {feasible}" if feasible else "no order is feasible"
         raise IdentificationError(
-            f"too few samples for {what}={order}: {m} inputs and {q} outputs need at least {need} "
-            f"equations (samples after the first {order} of each record), the {len(lengths)} "
-            f"record(s) of {list(lengths)} samples give {rows}; record longer or more tests, or "
-            f"lower the order ({hint})"
+            f"too few samples for {what}={order}: {m} inputs and {q} outputs need at least "
+            f"{need(order)} equations (samples after the first {order} of each record), the "
+            f"{len(lengths)} record(s) of {list(lengths)} samples give {rows}; record longer or "
+            f"more tests, or lower the order ({hint})"
         )

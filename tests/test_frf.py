@@ -19,6 +19,7 @@ from identification.errors import IdentificationError
 from identification.frf import (
     correct_wraparound,
     h1_estimate,
+    impulse_invariant_to_zoh,
     markov_from_frf,
     markov_from_periodic,
 )
@@ -84,7 +85,7 @@ def test_truss_periodic_noise_two_experiments_exact_markov():
     # P dt = 40.96 s; the slowest decay rate is 0.645 1/s, so the wrap-around is exp(-26).
     r = truss("acceleration")
     period = 4096
-    res = markov_from_periodic(noise_records(r, period, 2, 2, seed=20), None, period, dt=r.dt)
+    res = markov_from_periodic(noise_records(r, period, 2, 2, seed=20), period=period, dt=r.dt)
     assert res.markov.shape == (period, 18, 2)
     assert res.period == period and res.dt == r.dt and not res.band_limited
     assert res.estimate is not None and res.estimate.excited.all()
@@ -180,6 +181,33 @@ def test_correct_wraparound_recovers_exact_input_matrix():
     assert fixed.A is wrapped.A and fixed.dt == r.dt
 
 
+def test_continuous_frf_gives_impulse_invariant_markov_and_converts_to_zoh():
+    # A continuous-time receptance sampled at lines 0 .. f_max, modes below 15 Hz, Nyquist 25 Hz:
+    # the IFFT is dt h_c(k dt) up to the aliased FRF tails (~1/f^2 here, below 1 %).
+    s = mdof_structure(2, 1, np.array([0]), seed=3)
+    dt, period = 0.02, 4096
+    f = np.arange(period // 2 + 1) / (period * dt)
+    eye = np.eye(4)
+    h_c = np.stack([s.C @ np.linalg.solve(2j * np.pi * fl * eye - s.A, s.B) + s.D for fl in f])
+    res = markov_from_frf(f, h_c)
+    r = zoh(s, dt)
+    ii = dataclasses.replace(r, B=dt * r.A @ s.B, D=s.D + dt * s.C @ s.B / 2)
+    # Lags 1 .. 299; lag 0 collects the most aliasing (here 5 % of the peak).
+    k = slice(1, 300)
+    assert rel_err(res.markov[k], markov_parameters(ii, 300)[k]) < 1e-2
+    assert rel_err(res.markov[k], markov_parameters(r, 300)[k]) > 0.1  # not the ZOH convention
+    # The exact impulse-invariant realization converts to the exact ZOH one.
+    back = impulse_invariant_to_zoh(ii)
+    np.testing.assert_allclose(back.B, r.B, rtol=0, atol=1e-12 * np.abs(r.B).max())
+    np.testing.assert_allclose(back.D, r.D, rtol=0, atol=1e-12)
+    a_c = mdof_structure(3, 2, np.array([0, 2]), seed=4, quantity="acceleration")
+    acc = zoh(a_c, dt)
+    ii_acc = dataclasses.replace(acc, B=dt * acc.A @ a_c.B, D=a_c.D + dt * a_c.C @ a_c.B / 2)
+    back = impulse_invariant_to_zoh(ii_acc)
+    np.testing.assert_allclose(back.B, acc.B, rtol=0, atol=1e-12 * np.abs(acc.B).max())
+    np.testing.assert_allclose(back.D, acc.D, rtol=0, atol=1e-12 * np.abs(acc.D).max())
+
+
 def test_output_noise_averages_out_over_periods():
     r = three_dof()
     period = 512
@@ -218,6 +246,8 @@ def test_error_periodic_inputs_bad():
         h1_estimate(np.zeros_like(u), y, 128)
     with pytest.raises(IdentificationError, match="period must be an integer >= 2"):
         h1_estimate(u, y, 1)
+    with pytest.raises(IdentificationError, match="period .* is required"):
+        h1_estimate(u, y)
     with pytest.raises(IdentificationError, match="samples but y has"):
         h1_estimate(u, y[:-1], 128)
     bad = y.copy()

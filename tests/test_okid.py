@@ -201,12 +201,23 @@ def test_multiple_records_stacked_each_too_short_alone():
     with pytest.raises(IdentificationError, match="too few samples"):
         okid(u1, y1, 50, observer_order=8)
     exact = markov_parameters(r, 50)
+    assert rel_err(okid((u1, y1), n_markov=50).markov, exact) < 1e-6  # one pair, auto order
     for res in (
         okid([u1, u2], [y1, y2], 50, observer_order=8),
         okid([(u1, y1), (u2, y2)], n_markov=50, observer_order=8),
     ):
         assert res.n_equations == (30 - 8) + (33 - 8)
         assert rel_err(res.markov, exact) < 1e-6
+
+
+def test_short_record_among_long_ones_is_skipped_for_high_orders():
+    # A record shorter than the observer order contributes no equations (and no error).
+    r = zoh(mdof_structure(3, 1, np.array([0]), seed=5), 0.02)
+    rng = np.random.default_rng(30)
+    u1, u2 = rng.standard_normal((600, 1)), rng.standard_normal((5, 1))
+    res = okid([u1, u2], [simulate(r, u1), simulate(r, u2)], 60, max_observer_order=12)
+    assert res.observer_order == 6 and res.n_equations == 600 - 6
+    assert rel_err(res.markov, markov_parameters(r, 60)) < 1e-6
 
 
 def test_multiple_records_mimo_auto_order():
@@ -299,6 +310,9 @@ def test_error_too_few_samples_for_order(siso_data):
         okid(u[:50], y[:50], 10, observer_order=30)
     with pytest.raises(IdentificationError, match="too few samples to choose"):
         okid(u[:3], y[:3], 10)
+    # Scoring candidate orders needs twice the unknowns: no candidate may fit trivially.
+    with pytest.raises(IdentificationError, match="max_observer_order=100.*largest feasible"):
+        okid(u, y, 10, max_observer_order=100)
 
 
 def test_error_zero_input(siso_data):
