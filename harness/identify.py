@@ -6,8 +6,10 @@ Every choice here is made from the data, never from a truth record:
   over-specified by a margin so that weak modes near the noise floor are not cut off;
 * physical modes: EMAC (consistent-mode indicator) above a bound, positive damping below a
   bound; the rest are reported as noise modes;
-* modal subset for the correction: the lowest-MPC modes, as many as two thirds of the
-  sensors (the paper's Table 1: 12 of 18), so the solve is over-determined.
+* modal subset for the correction: the complex modes (MPC below ``MPC_COMPLEX``), at most
+  two thirds of the sensors (the paper's Table 1 used 12 of 18), so the solve is
+  over-determined. Coupling nearly real modes as well only lets the least squares absorb
+  the phase of modes outside the subset into spurious Vd entries (measured on the truss).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from .markov import markov_from_experiment
 EMAC_MIN = 0.5
 #: Modes more damped than this are not structural modes of a lightly damped structure.
 ZETA_MAX = 0.3
+#: Modes below this MPC are coupled by the "auto" correction subset.
+MPC_COMPLEX = 0.9
 #: Extra states ERA is asked for beyond the suggested order (noise modes absorb the noise).
 ORDER_MARGIN = 12
 
@@ -81,12 +85,14 @@ def collocated_indices(exp: Experiment) -> dict[int, int]:
 
 
 def subset_modes(mpc_values: np.ndarray, n_sensors: int, rule: str | int) -> np.ndarray:
-    """The CBSI modes to couple: "all", "auto" (2/3 of the sensors, lowest MPC), or a count."""
+    """The CBSI modes to couple: "all", "auto" (MPC below ``MPC_COMPLEX``, lowest first, at
+    most 2/3 of the sensors; at least the two most complex), or a count of lowest-MPC modes."""
     n = mpc_values.size
     if rule == "all":
         return np.arange(n)
     if rule == "auto":
-        count = max(1, min(n, (2 * n_sensors) // 3))
+        cap = max(2, (2 * n_sensors) // 3)
+        count = int(np.clip(np.sum(mpc_values < MPC_COMPLEX), 2, cap))
     else:
         count = int(rule)
     return idn.select_modes_by_mpc(mpc_values, count=min(count, n))

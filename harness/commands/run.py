@@ -1,0 +1,68 @@
+"""``modal-harness run``: the main job on one scene."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = ("simulate a scene, write and read back the MCAP file, identify (ERA, CBSI, correction), "
+        "score against the truth and write a report")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", nargs="?", default="planar_truss_36dof",
+                   help="scene name (default: planar_truss_36dof; list them with "
+                        "'modal-harness scenes')")
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="measurement noise std as a fraction of each channel's RMS (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--sensors", type=str, default=None,
+                   help="comma-separated output indices or names the correction uses "
+                        "(default all)")
+    p.add_argument("--order", type=int, default=None,
+                   help="ERA state dimension (default: from the singular values)")
+    p.add_argument("--subset", default="auto",
+                   help="modes the correction couples: auto (the modes with MPC < 0.9, at "
+                        "most two thirds of the sensor count), all, or a count (default auto)")
+    p.add_argument("--out", type=Path, default=Path("runs/latest"),
+                   help="output folder (default runs/latest)")
+
+
+def parse_sensors(text: str | None, outputs: tuple[str, ...]) -> list[int] | None:
+    if text is None:
+        return None
+    out = []
+    for tok in (t.strip() for t in text.split(",") if t.strip()):
+        if tok.isdigit():
+            out.append(int(tok))
+        elif tok in outputs:
+            out.append(outputs.index(tok))
+        else:
+            raise ValueError(f"--sensors: {tok!r} is neither an index nor an output name "
+                             f"({', '.join(outputs)})")
+    return out
+
+
+def parse_subset(text: str) -> str | int:
+    if text in ("auto", "all"):
+        return text
+    if text.isdigit() and int(text) > 0:
+        return int(text)
+    raise ValueError(f"--subset must be auto, all or a positive count, got {text!r}")
+
+
+def run(args: argparse.Namespace) -> int:
+    import scenes
+    from harness.run import modal_table
+    from harness.run import run as run_job
+
+    sc = scenes.load(args.scene)
+    result = run_job(sc, noise=args.noise, seed=args.seed,
+                     sensors=parse_sensors(args.sensors, sc.output_names), out=args.out,
+                     order=args.order, subset=parse_subset(args.subset), progress=True)
+    print(modal_table(result.scores))
+    print()
+    print(f"report: {result.files['report']}")
+    print(f"scores: {result.files['scores.json']} and {result.files['scores.csv']}")
+    print(f"data:   {result.files['mcap']}")
+    return 0

@@ -1,0 +1,223 @@
+"""The main job: simulate -> MCAP -> read back -> identify -> score -> report."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import scenes
+from scenes.scene import Scene
+
+from . import figures
+from .atomic import write_text
+from .experiment import Experiment
+from .identify import Identification, identify
+from .mcap_io import read_experiment, write_experiment
+from .scoring import exact_modes, pair_modes, score_experiment, scores_csv
+from .simulate import simulate_experiment
+
+DEFAULT_SCENE = "planar_truss_36dof"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything one run produced: the experiment as read back, the identification, the
+    scores (the ``scores.json`` dictionary) and the files written (empty without ``out``)."""
+
+    scene: Scene
+    experiment: Experiment
+    identification: Identification
+    scores: dict
+    files: dict[str, Path]
+
+
+def _log(progress: bool, msg: str) -> None:
+    if progress:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def run(
+    scene: str | Scene = DEFAULT_SCENE,
+    noise: float = 0.0,
+    seed: int = 0,
+    sensors: list[int] | None = None,
+    out: str | Path | None = None,
+    order: int | None = None,
+    subset: str | int | list[int] = "auto",
+    progress: bool = False,
+) -> RunResult:
+    """Run one end-to-end test of the identification on a scene.
+
+    Parameters
+    ----------
+    scene : scene name (see ``modal-harness scenes``) or a :class:`scenes.Scene`.
+    noise : measurement noise std as a fraction of each channel's RMS.
+    seed : noise seed.
+    sensors : output indices the correction uses (default all).
+    out : folder for ``data.mcap``, ``scores.json``, ``scores.csv``, ``report.md`` and
+        ``figures/*.png``; None keeps everything in memory (the MCAP round trip is skipped).
+    order, subset : see :func:`harness.identify.identify`.
+    progress : print the steps on stderr.
+    """
+    sc = scenes.load(scene) if isinstance(scene, str) else scene
+    t0 = time.perf_counter()
+    _log(progress, f"[1/4] simulating {sc.name} ({sc.n} DOF, {sc.n_samples} samples, "
+                   f"noise {noise:g}, seed {seed})")
+    exp = simulate_experiment(sc, noise=noise, seed=seed)
+    files: dict[str, Path] = {}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        files["mcap"] = write_experiment(out / "data.mcap", exp)
+        exp = read_experiment(out / "data.mcap")
+        _log(progress, f"[2/4] wrote and read back {out / 'data.mcap'}")
+    _log(progress, "[3/4] identifying: ERA -> complex modes -> CBSI -> correction")
+    ident = identify(exp, order=order, sensors=sensors, subset=subset)
+    scores = score_experiment(ident, exp, noise)
+    scores["seed"] = int(seed)
+    scores["wall_time_s"] = round(time.perf_counter() - t0, 3)
+    if out is not None:
+        _log(progress, "[4/4] writing scores, figures and report")
+        files.update(write_report(out, sc, exp, ident, scores))
+    return RunResult(sc, exp, ident, scores, files)
+
+
+def modal_table(scores: dict) -> str:
+    """The modal table the CLI prints: one line per paired exact mode."""
+    head = (f"{'mode':>4} {'f exact':>9} {'f ident':>9} {'zeta ex':>8} {'zeta id':>8} "
+            f"{'MPC':>6} {'MAC std':>8} {'MAC CBSI':>8} {'MAC corr':>8}")
+    lines = [head, "-" * len(head)]
+    for m in scores["modes"]:
+        corr = m["mac"]["corrected"]
+        lines.append(
+            f"{m['exact'] + 1:>4} {m['freq_hz']['exact']:>9.4f} {m['freq_hz']['identified']:>9.4f} "
+            f"{m['zeta']['exact']:>8.5f} {m['zeta']['identified']:>8.5f} {m['mpc']:>6.3f} "
+            f"{m['mac']['standard']:>8.4f} {m['mac']['cbsi']:>8.4f} "
+            f"{'-' if corr is None else f'{corr:.4f}':>8}"
+        )
+    xe = scores["xi_error"]
+    fmt = lambda v: "-" if v is None else f"{v:.3g}"  # noqa: E731
+    lines.append("")
+    lines.append(f"modal damping matrix error (relative Frobenius): CBSI {fmt(xe['cbsi'])}, "
+                 f"corrected {fmt(xe['corrected'])}; off-diagonal: CBSI "
+                 f"{fmt(scores['xi_error_offdiag']['cbsi'])}, corrected "
+                 f"{fmt(scores['xi_error_offdiag']['corrected'])}")
+    res = scores.get("residuals")
+    if res:
+        lines.append(f"correction: {res['case']}, Eq. 22 residuals theta_y {res['theta_y']:.2e} "
+                     f"theta_u {res['theta_u']:.2e}, Eq. 29 residual {res['consistency']:.2e}, "
+                     f"K>0 {res['k_positive_definite']}, M>0 {res['m_positive_definite']}, "
+                     f"D>=0 {res['d_positive_semidefinite']}")
+    if scores.get("correction_error"):
+        lines.append(f"correction failed: {scores['correction_error']}")
+    if scores["unpaired"]:
+        ex = [u for u in scores["unpaired"] if "exact" in u]
+        idd = [u for u in scores["unpaired"] if "identified" in u]
+        lines.append(f"unpaired: {len(ex)} exact mode(s) "
+                     f"{[u['exact'] + 1 for u in ex]}, {len(idd)} identified mode(s)")
+    return "\n".join(lines)
+
+
+def write_report(out: Path, sc: Scene, exp: Experiment, ident: Identification,
+                 scores: dict) -> dict[str, Path]:
+    """scores.json, scores.csv, figures/*.png and report.md in ``out``."""
+    files: dict[str, Path] = {}
+    files["scores.json"] = write_text(out / "scores.json", json.dumps(scores, indent=2) + "\n")
+    files["scores.csv"] = write_text(out / "scores.csv", scores_csv(scores))
+    fig = out / "figures"
+    ex = exact_modes(exp.truth)
+    cb, cm = ident.cbsi, ident.corrected
+    labels = list(exp.outputs)
+    vmax = float(np.abs(ex.Xi).max())
+    files["fig_xi_exact"] = figures.damping_matrix(
+        ex.Xi, f"{sc.name}: exact modal damping Phi^T D Phi", fig / "xi_exact.png", vmax)
+    if cm is not None:
+        files["fig_xi_corrected"] = figures.damping_matrix(
+            cm.Xi, "corrected modal damping Xi", fig / "xi_corrected.png", vmax)
+    k = int(np.argmin(ident.mpc[ident.physical]))
+    f_k = ident.frequencies_hz[k]
+    files["fig_polar"] = figures.polar_mode(
+        ident.modes.c[:, k], labels,
+        f"most complex mode: {f_k:.2f} Hz, MPC {ident.mpc[ident.physical][k]:.3f}",
+        fig / "polar_most_complex.png")
+    pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), ex)
+    inv = {v: e for e, v in pairs.items()}
+    if k in inv:
+        e = inv[k]
+        corrected = None
+        if cm is not None:
+            pc = pair_modes(cm.phi_y, np.sqrt(cm.omega2), ex)
+            corrected = cm.phi_y[:, pc[e]] if e in pc else None
+        files["fig_shape"] = figures.mode_shapes(
+            ex.phi_s[:, e], cb.phi_y[:, k], corrected, labels,
+            f"mode {e + 1} ({f_k:.2f} Hz): exact, CBSI and corrected shape",
+            fig / "shape_most_complex.png")
+    if cm is not None:
+        files["fig_mac"] = figures.mac_matrix(
+            ex.phi_s, cm.phi_y, "corrected mode", "exact mode", "MAC: exact vs corrected",
+            fig / "mac_corrected.png")
+    files.update(_stabilization_figure(ident, sc.name, fig))
+    files["report"] = write_text(out / "report.md", _report_text(sc, exp, scores, files, out))
+    return files
+
+
+def _stabilization_figure(ident: Identification, name: str, fig: Path) -> dict[str, Path]:
+    """Stabilization diagram from the same Markov parameters (orders up to the one used)."""
+    import identification as idn
+
+    top = ident.era.order
+    orders = list(range(max(2, top - 40), top + 1, 4))
+    freqs, stable, prev = [], [], None
+    for o in orders:
+        r = idn.era(ident.markov, dt=ident.era.dt, order=o, rows=ident.era.rows,
+                    cols=ident.era.cols)
+        md = idn.complex_modes_discrete(r)
+        f = md.natural_frequency / (2 * np.pi)
+        ok = np.zeros(f.size, dtype=bool)
+        if prev is not None and prev.size:
+            ok = np.min(np.abs(f[:, None] / prev[None, :] - 1), axis=1) < 0.01
+        freqs.append(f)
+        stable.append(ok)
+        prev = f
+    path = figures.stabilization(orders, freqs, stable, ident.era.singular_values,
+                                 f"{name}: Hankel singular values and stabilization",
+                                 fig / "stabilization.png")
+    return {"fig_stabilization": path}
+
+
+def _report_text(sc: Scene, exp: Experiment, scores: dict, files: dict[str, Path],
+                 out: Path) -> str:
+    rel = {k: v.relative_to(out).as_posix() for k, v in files.items() if k.startswith("fig_")}
+    lines = [
+        f"# Identification report: {sc.name}",
+        "",
+        f"{sc.description}. {sc.n} DOF, {len(exp.inputs)} input(s) {list(exp.inputs)}, "
+        f"{len(exp.outputs)} displacement sensors, dt = {exp.dt:g} s, "
+        f"{exp.tests[0].y.shape[0]} samples per test, measurement noise "
+        f"{scores['noise']:g} of RMS (seed {scores.get('seed')}).",
+        "",
+        f"ERA order {scores['era_order']}, {scores['n_identified']} physical modes kept "
+        f"(EMAC), correction subset {len(scores['subset'])} lowest-MPC modes.",
+        "",
+        "```",
+        modal_table(scores),
+        "```",
+        "",
+    ]
+    captions = {
+        "fig_xi_exact": "Exact modal damping matrix (the paper's Fig. 2)",
+        "fig_xi_corrected": "Corrected modal damping matrix (the paper's Fig. 4)",
+        "fig_polar": "Most complex identified mode, magnitude vs phase (the paper's Fig. 3)",
+        "fig_shape": "Exact, CBSI and corrected shape of that mode (the paper's Fig. 5)",
+        "fig_mac": "MAC of the corrected modes against the exact normal modes",
+        "fig_stabilization": "Hankel singular values and stabilization diagram",
+    }
+    for key, cap in captions.items():
+        if key in rel:
+            lines += [f"## {cap}", "", f"![{cap}]({rel[key]})", ""]
+    return "\n".join(lines)
