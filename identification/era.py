@@ -25,10 +25,13 @@ from .realization import DiscreteRealization
 
 #: Extra columns of the randomized range finder beyond ``order``.
 _OVERSAMPLE = 16
-#: Power iterations of the randomized range finder.
+#: Power iterations of the randomized range finder. All but the last run in float32 (see
+#: :func:`_range_basis`); the last one and the projection run in float64.
 _POWER_ITERATIONS = 3
 #: Below this many columns (of the smaller side) a thin LAPACK SVD is cheaper than the
-#: (2q + 2) passes over the matrix that the randomized finder makes.
+#: (2q + 2) passes over the matrix that the randomized finder makes. (At 2700 x 300 the thin
+#: SVD takes 55 ms on one thread, the float32 finder 30 ms, but the thin SVD also returns
+#: all the singular values that :func:`suggest_order` reads, so the choice is kept.)
 _THIN_SVD_MAX_SIDE = 700
 
 
@@ -40,6 +43,43 @@ class HankelSVD:
     s: np.ndarray
     Vt: np.ndarray
     method: str
+
+
+def _orth(x: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of the columns of ``x`` (Householder QR, stable even when ``x``
+    is rank deficient, as it is on exact low-rank data)."""
+    return sla.qr(x, mode="economic", overwrite_a=True, check_finite=False)[0]
+
+
+def _range_basis(a: np.ndarray, ell: int, rng: np.random.Generator) -> np.ndarray:
+    """Orthonormal (M, ell) basis Q of the leading range of ``a`` (M, N), M >= N, by the
+    randomized range finder with power iterations (Halko, Martinsson & Tropp 2011, Alg. 4.4).
+
+    The Gaussian start and all but the last power iteration run in float32: they only have
+    to steer Q towards the dominant subspace, and float32 halves the cost of the products
+    that dominate the run time. The last step ``Q = orth(a z)`` is a float64 product with
+    the float64 matrix, so range(Q) lies in range(a) to float64 round-off: on exact data of
+    rank <= ell the triplets are exact to float64 round-off (the float32 part only picks
+    which vectors of range(a) are used). On noisy data the float32 rounding (~1e-7 of s_1)
+    is damped by that last float64 iteration like any other start error, by
+    (s_{ell+1}/s_k)^2; it is far below the noise.
+    """
+    # float32 overflows above 3e38 and goes subnormal below 1e-38: scale to a unit maximum
+    # when the data are anywhere near either (scaling costs an extra pass, the plain cast
+    # does not).
+    amax = max(float(a.max()), -float(a.min()))
+    if amax == 0.0:
+        return _orth(np.eye(a.shape[0], ell))
+    if 1e-30 < amax < 1e30:
+        a32 = a.astype(np.float32)
+    else:
+        a32 = (a * (1.0 / amax)).astype(np.float32)
+    omega = rng.standard_normal((a.shape[1], ell), dtype=np.float32)
+    q = _orth(a32 @ omega)
+    for _ in range(_POWER_ITERATIONS - 1):
+        q = _orth(a32 @ _orth(a32.T @ q))
+    z = _orth(a32.T @ q).astype(np.float64)
+    return _orth(a @ z)
 
 
 def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
@@ -57,6 +97,16 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     HankelSVD with ``U`` (M, k'), ``s`` (k',), ``Vt`` (k', N), k' >= k: the randomized
     method returns its oversampled triplets too (they are cheap and show where the
     singular values fall off), the thin SVD returns ``min(M, N)`` values.
+
+    Notes
+    -----
+    Thin LAPACK SVD (``gesdd``) when the smaller side has at most ``_THIN_SVD_MAX_SIDE``
+    columns or ``ell = k + max(_OVERSAMPLE, k // 4)`` is at least half of it; else the
+    randomized range finder of :func:`_range_basis` on the long side and an SVD of the
+    small projection (Halko et al. 2011, Alg. 5.1). The thin SVD satisfies both
+    ``U^T h = diag(s) Vt`` and ``h V = U diag(s)``; the randomized one the first for a
+    tall ``h`` and the second for a wide one, exactly (to round-off) even on noisy data.
+    :func:`era` relies on this to form ``U^T H(1) V`` cheaply.
     """
     M, N = h.shape
     small = min(M, N)
@@ -70,15 +120,13 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
     wide = N > M
     a = h.T if wide else h
-    omega = rng.standard_normal((a.shape[1], ell))
-    y = a @ omega
-    q, _ = np.linalg.qr(y)
-    for _ in range(_POWER_ITERATIONS):
-        z, _ = np.linalg.qr(a.T @ q)
-        q, _ = np.linalg.qr(a @ z)
-    b = q.T @ a
-    ub, s, vt = np.linalg.svd(b, full_matrices=False)
+    q = _range_basis(a, ell, rng)
+    # SVD of the short, wide projection b = Q^T a (ell, N) through the QR of b^T = Qb Rb:
+    # b = Rb^T Qb^T, so b's triplets are those of the small Rb^T with Vt rotated by Qb^T.
+    qb, rb = sla.qr((q.T @ a).T, mode="economic", overwrite_a=True, check_finite=False)
+    ub, s, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
     u = q @ ub
+    vt = vr @ qb.T
     if wide:
         return HankelSVD(vt.T, s, u.T, "randomized")
     return HankelSVD(u, s, vt, "randomized")
@@ -158,7 +206,9 @@ def _default_blocks(n_markov: int, p: int, m: int, order: int) -> tuple[int, int
 def block_hankel(markov: np.ndarray, rows: int, cols: int, shift: int = 0) -> np.ndarray:
     """H(shift) of shape (rows*p, cols*m): block (i, j) is ``markov[1 + shift + i + j]``.
 
-    Built as a strided view and copied once (the copy is needed by LAPACK anyway).
+    Built as a strided view and copied once (the copy is needed by LAPACK anyway). The
+    view reads the Markov parameters output by output, so each row of H is one contiguous
+    run of ``cols * m`` numbers (a (p, N, m) layout) rather than ``cols`` runs of ``m``.
     """
     n, p, m = markov.shape
     need = 1 + shift + rows + cols - 1
@@ -167,10 +217,10 @@ def block_hankel(markov: np.ndarray, rows: int, cols: int, shift: int = 0) -> np
             f"a {rows} x {cols} block Hankel (shift {shift}) needs {need} Markov parameters, "
             f"got {n}: use fewer block rows/columns or a longer record"
         )
-    tail = markov[1 + shift :]
-    s0, s1, s2 = tail.strides
+    tail = np.ascontiguousarray(markov[1 + shift : need].transpose(1, 0, 2))  # (p, L, m)
+    s_out, s_time, s_in = tail.strides
     view = np.lib.stride_tricks.as_strided(
-        tail, shape=(rows, p, cols, m), strides=(s0, s1, s0, s2), writeable=False
+        tail, shape=(rows, p, cols * m), strides=(s_time, s_out, s_in), writeable=False
     )
     return np.ascontiguousarray(view).reshape(rows * p, cols * m)
 
@@ -224,8 +274,8 @@ def era(
     -----
     With H(0) = U S V^T truncated to ``order``: A = S^-1/2 U^T H(1) V S^-1/2,
     B = first m columns of S^1/2 V^T, C = first p rows of U S^1/2 (Juang & Pappa 1985,
-    Eqs. 20-26). H(1) is never formed: U^T H(1) is read from an H(0) with one more block
-    column.
+    Eqs. 20-26). H(1) is never formed: U^T H(1) V follows from the triplets and one extra
+    block column (or row) of Markov parameters (see :func:`_shifted_projection`).
     """
     y, dt = _check_markov(markov, dt)
     n_markov, p, m = y.shape
@@ -251,10 +301,7 @@ def era(
                 f"{rows} x {cols} block Hankel and its shift, got {n_markov}: "
                 "use fewer block rows/columns or a longer record"
             )
-        hext = block_hankel(y, rows, cols + 1)
-        h0 = hext[:, : cols * m]
-        h1_cols = slice(m, (cols + 1) * m)
-        bases = (h0, hext, h1_cols)
+        bases = (block_hankel(y, rows, cols),)
     else:
         bases = _dc_matrices(y, rows, cols, dc_lags, dc_tau)
     h0 = bases[0]
@@ -277,18 +324,12 @@ def era(
             f"(singular value {order} is {s[-1] / s[0]:.1e} of the first): "
             f"use order <= {suggested} (the suggested order)"
         )
-    U = svd.U[:, :order]
-    V = svd.Vt[:order].T
-    sq = np.sqrt(s)
     if method == "era":
-        _, hext, h1_cols = bases
-        uh = (U.T @ hext)[:, h1_cols]
-        A = (uh @ V) / sq[:, None] / sq[None, :]
-        B = sq[:, None] * svd.Vt[:order, :m]
-        C = U[:p] * sq[None, :]
-        obs = U * sq[None, :]
-        ctrl = sq[:, None] * svd.Vt[:order]
+        g = _shifted_projection(y, rows, cols, svd, order)
+        A, B, C, obs, ctrl = _realize(g, svd, order, p, m)
     else:
+        U = svd.U[:, :order]
+        V = svd.Vt[:order].T
         A, B, C, obs, ctrl = _dc_realization(bases, U, V, s, p, m)
     return EraResult(
         A=A,
@@ -304,6 +345,55 @@ def era(
         observability=obs,
         controllability=ctrl,
     )
+
+
+def _shifted_projection(
+    y: np.ndarray, rows: int, cols: int, svd: HankelSVD, k: int
+) -> np.ndarray:
+    """``G = U_k^T H(1) V_k`` (k, k) for the leading ``k`` triplets of H(0), without H(1).
+
+    H(1) is H(0) shifted by one block column, so ``U^T H(1) = [(U^T H(0))[:, m:],
+    U^T h_c]`` with ``h_c`` the block column ``markov[1 + cols + i]``, i < rows; and
+    ``U^T H(0) = diag(s) Vt`` for the triplets of :func:`leading_svd` when U is the side
+    its range finder ran on (thin SVD, or a tall H(0)). Otherwise (randomized on a wide
+    H(0)) ``H(0) V = U diag(s)`` holds instead and the shift by one block row is used:
+    ``H(1) V = [(U diag(s))[p:]; h_r V]``, ``h_r`` the block row ``markov[1 + rows + j]``.
+    Either way only one block column or row of H(1) is read (Juang & Pappa 1985, Eq. 25
+    at the cost of a (rows p, m) product instead of a (rows p, cols m) one).
+
+    The leading (r, r) block of G is G for order r: the stabilization diagram realizes
+    every order from one G.
+    """
+    n, p, m = y.shape
+    s = svd.s[:k]
+    U = svd.U[:, :k]
+    Vt = svd.Vt[:k]
+    if svd.method == "thin" or U.shape[0] >= Vt.shape[1]:
+        h_c = y[1 + cols : 1 + cols + rows].reshape(rows * p, m)
+        left = (s[:, None] * Vt[:, m:]) @ Vt[:, : (cols - 1) * m].T
+        right = (U.T @ h_c) @ Vt[:, (cols - 1) * m :].T
+        return left + right
+    h_r = y[1 + rows : 1 + rows + cols].transpose(1, 0, 2).reshape(p, cols * m)
+    us = U * s[None, :]
+    return U[: (rows - 1) * p].T @ us[p:] + U[(rows - 1) * p :].T @ (h_r @ Vt.T)
+
+
+def _realize(
+    g: np.ndarray, svd: HankelSVD, order: int, p: int, m: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A, B, C and the observability/controllability matrices of the balanced ERA
+    realization of order ``order`` from G = U^T H(1) V (at least (order, order)) and the
+    triplets (Juang & Pappa 1985, Eqs. 20-26):
+
+    A = S^-1/2 G S^-1/2,  B = (S^1/2 V^T)[:, :m],  C = (U S^1/2)[:p],
+    observability = U S^1/2 (rows p, order),  controllability = S^1/2 V^T (order, cols m).
+    """
+    sq = np.sqrt(svd.s[:order])
+    U = svd.U[:, :order]
+    A = g[:order, :order] / sq[:, None] / sq[None, :]
+    obs = U * sq[None, :]
+    ctrl = sq[:, None] * svd.Vt[:order]
+    return A, ctrl[:, :m].copy(), obs[:p].copy(), obs, ctrl
 
 
 def _dc_matrices(
