@@ -6,7 +6,7 @@ Every choice here is made from the data, never from a truth record:
   over-specified by a margin so that weak modes near the noise floor are not cut off;
 * physical modes: EMAC (consistent-mode indicator) above a bound, positive damping below a
   bound; the rest are reported as noise modes;
-* modal subset for the correction: the complex modes (MPC below ``MPC_COMPLEX``), at most
+* modal subset for the correction: the complex modes (MPC below ``MPC_COMPLEX`` = 0.85), at most
   two thirds of the sensors (the paper's Table 1 used 12 of 18), so the solve is
   over-determined. Coupling nearly real modes as well only lets the least squares absorb
   the phase of modes outside the subset into spurious Vd entries (measured on the truss).
@@ -25,10 +25,10 @@ from .markov import markov_from_experiment
 
 #: Modes below this EMAC are treated as noise (Pappa et al. 1993 use 0.5 .. 0.8).
 EMAC_MIN = 0.5
-#: Modes more damped than this are not structural modes of a lightly damped structure.
-ZETA_MAX = 0.3
+#: Modes more damped than this are not structural (the paper's 3-DOF example reaches 0.39).
+ZETA_MAX = 0.6
 #: Modes below this MPC are coupled by the "auto" correction subset.
-MPC_COMPLEX = 0.9
+MPC_COMPLEX = 0.85
 #: Extra states ERA is asked for beyond the suggested order (noise modes absorb the noise).
 ORDER_MARGIN = 12
 
@@ -138,7 +138,10 @@ def identify(
     if order is None:
         probe = idn.era(markov, dt=exp.dt, order=None, rows=rows, cols=cols)
         max_order = min(probe.rows * markov.shape[1], probe.cols * markov.shape[2])
-        order = min(probe.suggested_order + ORDER_MARGIN, max_order)
+        sv = probe.singular_values
+        numerical_rank = int(np.sum(sv > 1e-10 * sv[0]))
+        order = min(probe.suggested_order + ORDER_MARGIN, max_order,
+                    max(probe.suggested_order, 2 * (numerical_rank // 2)))
         notes.append(f"ERA order {order}: suggested {probe.suggested_order} + margin")
         r = idn.era(markov, dt=exp.dt, order=order, rows=probe.rows, cols=probe.cols)
     else:

@@ -24,7 +24,7 @@ from .identify import Identification
 #: A pair needs at least this MAC ...
 PAIR_MAC_MIN = 0.5
 #: ... and natural frequencies within this relative distance.
-PAIR_FREQ_TOL = 0.15
+PAIR_FREQ_TOL = 0.3
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--order", type=int, default=None,
                    help="ERA state dimension (default: from the singular values)")
     p.add_argument("--subset", default="auto",
-                   help="modes the correction couples: auto (the modes with MPC < 0.9, at "
+                   help="modes the correction couples: auto (the modes with MPC < 0.85, at "
                         "most two thirds of the sensor count), all, or a count (default auto)")
     p.add_argument("--out", type=Path, default=Path("runs/latest"),
                    help="output folder (default runs/latest)")

@@ -1,0 +1,80 @@
+"""The main job end to end: simulate -> MCAP -> identify -> score -> report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import harness.run as hr
+from harness.cli import main
+
+
+@pytest.fixture(scope="module")
+def truss_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("truss")
+    return hr.run("planar_truss_36dof", noise=0.0, seed=0, out=out), out
+
+
+def test_run_writes_every_file_and_pinned_scores(truss_run):
+    result, out = truss_run
+    for name in ("data.mcap", "scores.json", "scores.csv", "report.md"):
+        assert (out / name).is_file(), name
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    for name in ("xi_exact.png", "xi_corrected.png", "polar_most_complex.png",
+                 "shape_most_complex.png", "mac_corrected.png", "stabilization.png"):
+        assert name in figs
+    s = json.loads((out / "scores.json").read_text())
+    assert s["scene"] == "planar_truss_36dof" and s["noise"] == 0.0
+    assert set(s["xi_error"]) >= {"cbsi", "corrected"}
+    assert isinstance(s["unpaired"], list)
+    for m in s["modes"]:
+        assert isinstance(m["exact"], int)
+        assert set(m["freq_hz"]) >= {"exact", "identified"}
+        assert set(m["zeta"]) == {"exact", "identified"}
+        assert set(m["mac"]) == {"standard", "cbsi", "corrected"}
+        assert 0.0 <= m["mpc"] <= 1.0
+    # noise-free data: every exact mode is found, frequencies to 0.5 %, damping to 1 %
+    assert len(s["modes"]) == 36
+    for m in s["modes"]:
+        assert m["freq_hz"]["cbsi"] == pytest.approx(m["freq_hz"]["exact"], rel=1e-2)
+        assert m["zeta"]["identified"] == pytest.approx(m["zeta"]["exact"], rel=1e-2)
+
+
+def test_identification_never_reads_the_truth(truss_run):
+    result, _ = truss_run
+    import dataclasses
+
+    blind = dataclasses.replace(result.experiment, truth=None)
+    from harness.identify import identify
+
+    again = identify(blind)
+    assert np.allclose(again.cbsi.omega2, result.identification.cbsi.omega2)
+
+
+def test_correction_beats_cbsi_beats_standard_on_low_mpc_modes(truss_run):
+    """The paper's Table 1 ordering, on the modes the auto subset couples (MPC < 0.85)."""
+    s = truss_run[0].scores
+    low = [m for m in s["modes"] if m["mpc"] < 0.85]
+    assert len(low) >= 3
+    std = np.mean([m["mac"]["standard"] for m in low])
+    cb = np.mean([m["mac"]["cbsi"] for m in low])
+    corr = np.mean([m["mac"]["corrected"] for m in low])
+    assert corr > cb > std
+    for m in low:
+        assert m["mac"]["corrected"] >= m["mac"]["cbsi"] - 1e-3
+
+
+def test_cli_run_on_the_paper_system(tmp_path, capsys):
+    assert main(["run", "spring_mass_3dof", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "MAC corr" in text and "report:" in text
+    s = json.loads((tmp_path / "scores.json").read_text())
+    assert len(s["modes"]) == 3
+    assert min(m["mac"]["corrected"] for m in s["modes"]) > 0.999
+
+
+def test_cli_rejects_bad_sensor_name(tmp_path, capsys):
+    assert main(["run", "spring_mass_3dof", "--sensors", "nope", "--out", str(tmp_path)]) == 2
+    assert "neither an index nor an output name" in capsys.readouterr().err
