@@ -12,6 +12,7 @@ import sys
 
 #: Verbs in the order ``modal-harness --help`` lists them.
 VERBS: tuple[str, ...] = (
+    "run",
     "paper",
     "scenes",
     "simulate",
