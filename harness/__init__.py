@@ -2,7 +2,9 @@
 
 from .experiment import Experiment, ExperimentError, Test, TruthRecord
 from .mcap_io import MCAPFormatError, read_experiment, write_experiment
+from .pipeline import RunResult, run
 from .simulate import simulate_batch, simulate_experiment
 
-__all__ = ["Experiment", "ExperimentError", "MCAPFormatError", "Test", "TruthRecord",
-           "read_experiment", "simulate_batch", "simulate_experiment", "write_experiment"]
+__all__ = ["Experiment", "ExperimentError", "MCAPFormatError", "RunResult", "Test",
+           "TruthRecord", "read_experiment", "run", "simulate_batch", "simulate_experiment",
+           "write_experiment"]

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-import harness.run as hr
+import harness.pipeline as hr
 from harness.cli import main
 
 
