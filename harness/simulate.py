@@ -120,7 +120,12 @@ def _rollout(models: list, u: np.ndarray, substeps: int, process_force: np.ndarr
     m0 = models[0]
     n_b, n, m_in = u.shape
     nstep = n * substeps
-    spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+    spec = mujoco.mjtState.mjSTATE_CTRL
+    n_ctrl = m_in
+    if process_force is not None:
+        # qfrc_applied in the control vector costs ~30 % of throughput: only when needed
+        spec |= mujoco.mjtState.mjSTATE_QFRC_APPLIED
+        n_ctrl += m0.nv
     d0 = mujoco.MjData(m0)
     nstate = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     x0 = np.zeros(nstate)
@@ -133,7 +138,7 @@ def _rollout(models: list, u: np.ndarray, substeps: int, process_force: np.ndarr
     for start in range(0, n_b, chunk):
         sl = slice(start, min(start + chunk, n_b))
         nb = sl.stop - sl.start
-        ctrl = np.zeros((nb, nstep, m_in + m0.nv))
+        ctrl = np.zeros((nb, nstep, n_ctrl))
         # ZOH: the sample's force is held over all its sub-steps
         ctrl[:, :, :m_in] = np.repeat(u[sl], substeps, axis=1)
         if process_force is not None:

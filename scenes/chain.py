@@ -73,7 +73,8 @@ def chain(n: int = 6, *, mass: float | Sequence[float] = 1.0,
     inputs = (n - 1,) if inputs is None else tuple(inputs)
     sensors = tuple(range(n)) if sensors is None else tuple(sensors)
     collocated = {j: sensors.index(i) for j, i in enumerate(inputs) if i in sensors}
-    d_t, n_samples, substeps = sampling_defaults(np.diag(m), D, K, dt=dt)
+    # omega_max * h = 0.04 measured: RK4 within 2e-7 of the exact response (n = 3 .. 30)
+    d_t, n_samples, substeps = sampling_defaults(np.diag(m), D, K, dt=dt, omega_h=0.04)
     return Scene(
         name="chain",
         description=f"chain of {n} masses, dashpots at springs {tuple(dampers)} and the end",

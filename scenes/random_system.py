@@ -46,7 +46,7 @@ def random_system(n: int = 6, *, seed: int = 0, full_mass: bool = False,
     inputs = tuple(int(i) for i in perm[:n_inputs])
     sensors = tuple(sorted(int(i) for i in perm[:n_sensors]))
     collocated = {j: sensors.index(i) for j, i in enumerate(inputs)}
-    dt, n_samples, substeps = sampling_defaults(M, D, K, bounds=(128, 4096))
+    dt, n_samples, substeps = sampling_defaults(M, D, K, bounds=(128, 2048))
     return Scene(
         name="random",
         description=f"random {n}-DOF system, seed {seed}, rank-{R.shape[1]} damping",

@@ -224,12 +224,17 @@ def default_substeps(omega_max: float, dt: float, omega_h: float = 0.04) -> int:
 
 def sampling_defaults(M: np.ndarray, D: np.ndarray, K: np.ndarray, *,
                       dt: float | None = None, decays: float = 3.0,
-                      bounds: tuple[int, int] = (256, 8192)) -> tuple[float, int, int]:
+                      bounds: tuple[int, int] = (256, 8192),
+                      omega_h: float | None = None) -> tuple[float, int, int]:
     """Default (dt, n_samples, substeps) of a test on (M, D, K).
 
     dt puts the highest natural frequency at Nyquist / 2.5 (margin for ERA); n_samples
     covers ``decays`` time constants of the slowest-decaying mode (within ``bounds``);
-    substeps keep omega_max * h <= 0.05 for RK4.
+    substeps make RK4 meet 1e-6 relative to the exact response: its phase error in the
+    top mode grows like omega_max * T * (omega_max * h)^4, so
+    omega_max * h = min(0.04, (5e-7 / (2.8e-3 * omega_max * T))^(1/4)), the constant
+    2.8e-3 being the worst case measured on random scenes. A scene whose top modes carry
+    little of the response may pass a measured ``omega_h`` instead.
     """
     import scipy.linalg as sla
 
@@ -245,4 +250,6 @@ def sampling_defaults(M: np.ndarray, D: np.ndarray, K: np.ndarray, *,
     sigma = -np.linalg.eigvals(A).real
     slow = float(np.min(sigma[sigma > 0])) if np.any(sigma > 0) else 1.0 / dt
     n_samples = int(np.clip(np.ceil(decays / (slow * dt)), *bounds))
-    return float(dt), n_samples, default_substeps(wmax, dt)
+    if omega_h is None:
+        omega_h = min(0.04, (5e-7 / (2.8e-3 * wmax * n_samples * dt)) ** 0.25)
+    return float(dt), n_samples, default_substeps(wmax, dt, omega_h)
