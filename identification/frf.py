@@ -67,8 +67,10 @@ __all__ = [
     "markov_from_periodic",
 ]
 
-# Input period-to-period variation (relative) above which the excitation is not periodic.
-_NONPERIODIC_WARN = 1e-3
+# Input period-to-period variation (relative) above which the excitation is taken as not
+# periodic at this period: well above the noise of a measured force (F-16 GVT: 0.4 %), well
+# below the O(1) of a wrong period length.
+_NONPERIODIC_WARN = 0.05
 # Relative tolerance for "uniform" frequency lines and for dt matching the line spacing.
 _GRID_TOL = 1e-6
 # Output power (relative to the output's largest line) below which coherence is undefined.
@@ -407,10 +409,11 @@ def markov_from_frf(
         n_fft_f = 1.0 / (df * dt)
         n_fft = int(round(n_fft_f))
         if n_fft < 2 or abs(n_fft_f - n_fft) > _GRID_TOL * n_fft_f:
+            near = 1.0 / (df * max(2, n_fft))
             raise IdentificationError(
                 f"dt={dt:g} s does not fit the line spacing df={df:g} Hz: the IFFT length "
                 f"1/(df dt) = {n_fft_f:.6g} must be an integer >= 2 (the record length 1/df must "
-                "be a whole number of samples)"
+                f"be a whole number of samples), e.g. dt={near:.6g} s"
             )
     n_out = n_fft // 2 + 1
     if n_markov is None:
@@ -471,6 +474,8 @@ def markov_from_periodic(
     discard_periods: int = 0,
     dt: float = 1.0,
     excitation_tol: float = 1e-10,
+    band_hz: tuple[float, float] | None = None,
+    markov_dt: float | None = None,
 ) -> FrfMarkov:
     """Markov parameters from periodic-excitation records: H1 over periods, then inverse FFT.
 
@@ -478,8 +483,15 @@ def markov_from_periodic(
     unexcited lines zeroed. The result is the periodic pulse response ``h_P`` (exact for
     noise-free steady-state data excited at every line, e.g. periodic white noise), equal to the
     Markov parameters ``markov[0] = D``, ``markov[k] = C A^(k-1) B`` to within the wrap-around
-    ``h[k + P] + ...`` (module notes). Parameters as for :func:`h1_estimate`; ``n_markov`` at most
-    ``period`` (default ``period``).
+    ``h[k + P] + ...`` (module notes). Parameters as for :func:`h1_estimate`, plus:
+
+    n_markov : at most the IFFT length (default: all of it, ``period`` samples at ``dt``).
+    band_hz : ``(f_lo, f_hi)``, lines outside are zeroed. Needed for measured data: input noise
+        gives every line some power, so lines outside a multisine's band pass the
+        ``excitation_tol`` test but carry only noise (F-16 GVT: coherence 0.3 outside 2-15 Hz).
+    markov_dt : sampling interval of the result, a multiple of ``dt`` dividing the period (see
+        ``dt`` of :func:`markov_from_frf`): lines above ``1 / (2 markov_dt)`` are dropped, which
+        for a low band (2-15 Hz sampled at 400 Hz) gives far fewer, coarser Markov parameters.
     """
     est = h1_estimate(
         u,
@@ -490,7 +502,14 @@ def markov_from_periodic(
         dt=dt,
         excitation_tol=excitation_tol,
     )
-    out = markov_from_frf(est.freqs_hz, est.frf, est.dt, n_markov, excited=est.excited)
+    out = markov_from_frf(
+        est.freqs_hz,
+        est.frf,
+        est.dt if markov_dt is None else markov_dt,
+        n_markov,
+        excited=est.excited,
+        band_hz=band_hz,
+    )
     return dataclasses.replace(out, estimate=est)
 
 

@@ -95,7 +95,10 @@ class OkidResult:
         every output scaled to unit RMS (about the noise-to-signal ratio for noisy data,
         round-off for exact data).
     residual_rms : (p,) RMS of the one-step prediction error of each output, in output units.
-    n_equations : number of equations (rows) of the least-squares problem, all records.
+    n_equations : number of equations (rows) of the least-squares problem, all records: the
+        samples after the first ``observer_order`` of each record, or, when the order was
+        chosen from the data, after the first ``max_observer_order`` (the fit reuses the
+        factorization that scored the candidates).
     n_parameters : unknowns per output, ``m + observer_order (m + p)``.
     regressor_rank : numerical rank of the regressor. Below ``n_parameters`` is normal for
         noise-free data when ``observer_order * p`` exceeds the state dimension (the lagged
@@ -228,20 +231,6 @@ def _describe(x: object) -> str:
     return f"a list of {len(x)} arrays" if _is_record_list(x) else "one array"
 
 
-def _regressor(u: np.ndarray, y: np.ndarray, order: int, first: int) -> np.ndarray:
-    """Rows ``[u[k], v[k-1], ..., v[k-order]]`` for ``k = first .. N-1``, ``v = [u, y]``.
-
-    Built from a strided view of ``v`` (no loop over samples): the window starting at ``k-order``
-    holds ``v[k-order .. k-1]``, reversed to put lag 1 first.
-    """
-    v = np.concatenate([u, y], axis=1)
-    rows = u.shape[0] - first
-    win = np.lib.stride_tricks.sliding_window_view(v, order, axis=0)  # (N-order+1, m+q, order)
-    lagged = win[first - order : first - order + rows, :, ::-1]  # (rows, m+q, order), lag 1 first
-    lagged = lagged.transpose(0, 2, 1).reshape(rows, -1)
-    return np.concatenate([u[first:], lagged], axis=1)
-
-
 def _n_params(order: int, m: int, q: int) -> int:
     return m + order * (m + q)
 
@@ -262,37 +251,88 @@ def _default_max_order(lengths: Sequence[int], m: int, q: int) -> int:
     return best
 
 
-def _input_condition(phi: np.ndarray, order: int, m: int, q: int) -> float:
+def _augmented(records: Sequence[Record], order: int, first: int) -> np.ndarray:
+    """``[Phi Y]``: rows ``[u[k], v[k-1], ..., v[k-order], y[k]]``, ``v = [u, y]``, for
+    ``k = first .. N-1`` of every record long enough, stacked.
+
+    Fortran-ordered so that LAPACK factors it in place; filled one lag at a time (a shifted
+    slice of the record per lag, no loop over samples).
+    """
+    usable = [(u, y) for u, y in records if u.shape[0] > first]
+    m, q = usable[0][0].shape[1], usable[0][1].shape[1]
+    c = _n_params(order, m, q)
+    aug = np.empty((sum(u.shape[0] - first for u, _ in usable), c + q), order="F")
+    row = 0
+    for u, y in usable:
+        n = u.shape[0] - first
+        rows = slice(row, row + n)
+        aug[rows, :m] = u[first:]
+        for j in range(1, order + 1):
+            col = m + (j - 1) * (m + q)
+            aug[rows, col : col + m] = u[first - j : first - j + n]
+            aug[rows, col + m : col + m + q] = y[first - j : first - j + n]
+        aug[rows, c:] = y[first:]
+        row += n
+    return aug
+
+
+def _input_block(aug: np.ndarray, order: int, m: int, q: int) -> np.ndarray:
+    """Copy of the lagged-input columns ``[u[k], u[k-1], ..., u[k-order]]`` of ``[Phi Y]``."""
     cols = np.concatenate(
         [np.arange(m)] + [m + (j - 1) * (m + q) + np.arange(m) for j in range(1, order + 1)]
     )
-    r = scipy.linalg.qr(phi[:, cols], mode="r", check_finite=False)[0]
+    return aug[:, cols]
+
+
+def _condition(block: np.ndarray) -> float:
+    r = scipy.linalg.qr(block, mode="r", check_finite=False)[0]
     s = scipy.linalg.svdvals(r, check_finite=False)
     return float(np.inf) if s[-1] == 0.0 else float(s[0] / s[-1])
 
 
+def _r_factor(aug: np.ndarray) -> np.ndarray:
+    """R of ``[Phi Y] = Q R`` (blocked Householder QR, in place; Q is never formed)."""
+    return scipy.linalg.qr(aug, mode="r", overwrite_a=True, check_finite=False)[0]
+
+
+def _solve_from_r(
+    r: np.ndarray, n_cols: int, y_col: int, rcond: float
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """Least squares ``Phi[:, :n_cols] X = Y`` from the R factor of ``[Phi Y]``.
+
+    With ``[Phi Y] = Q R`` the problem is ``R11 X = R12`` in the least-squares sense plus the
+    residual ``R[n_cols:, Y]`` no X can reach; ``R11`` has the singular values of ``Phi``, so the
+    minimum-norm, ``rcond``-truncated solution (``gelsy``) is that of the full problem, at the
+    cost of an ``n_cols``-square solve. Returns X, the numerical rank, residual sum of squares
+    per output.
+    """
+    r11 = r[:n_cols, :n_cols]
+    r12 = r[:n_cols, y_col:]
+    coef, _, rank, _ = scipy.linalg.lstsq(
+        r11, r12, cond=rcond, lapack_driver="gelsy", check_finite=False
+    )
+    rss = np.sum((r12 - r11 @ coef) ** 2, axis=0) + np.sum(r[n_cols:, y_col:] ** 2, axis=0)
+    return coef, int(rank), rss
+
+
 def _select_order(
-    records: Sequence[Record],
-    max_order: int,
+    r: np.ndarray,
+    c_max: int,
+    n_rows: int,
+    total: float,
+    m: int,
+    q: int,
     criterion: str,
     exact_fit_tol: float,
 ) -> OrderSelection:
-    """Score observer orders ``1 .. max_order`` with one QR factorization.
+    """Score observer orders ``1 .. max`` from the R factor of ``[Phi_max Y]``.
 
-    All candidates are fitted on the same equations (rows from ``max_order`` on in each record),
-    so their regressors are the leading columns of one matrix. With ``[Phi Y] = Q R``, the
-    residual of ``Y`` on the first ``c`` columns is ``R[c:, Y]``, so every candidate's residual
-    covariance costs one small product.
+    All candidates are fitted on the same equations (rows from the largest order on in each
+    record), so their regressors are the leading columns of one matrix, and the residual of
+    ``Y`` on the first ``c`` columns is ``R[c:, Y]``: every candidate costs one small product.
     """
-    m, q = records[0][0].shape[1], records[0][1].shape[1]
-    records = [(u, y) for u, y in records if u.shape[0] > max_order]
-    phi = np.concatenate([_regressor(u, y, max_order, max_order) for u, y in records])
-    yy = np.concatenate([y[max_order:] for _, y in records])
-    n_rows = phi.shape[0]
-    c_max = phi.shape[1]
-    r = scipy.linalg.qr(np.concatenate([phi, yy], axis=1), mode="r", check_finite=False)[0]
+    max_order = (c_max - m) // (m + q)
     r_y = r[:, c_max:]
-    total = float(np.sum(yy**2))
     orders = np.arange(1, max_order + 1)
     rel = np.empty(orders.size)
     crit = np.empty(orders.size)
@@ -412,8 +452,11 @@ def okid(
     not determined by the data and an error says so. Rank deficiency in the lagged *outputs* is
     expected for exact data and harmless (minimum-norm solution).
 
-    Cost: one ``gelsy`` solve of an ``N_eq x (m + p_o (m + p))`` matrix; about 0.3 s for 18
-    outputs, 2 inputs, 4000 samples, ``p_o = 40`` on two cores.
+    Solve and cost: one Householder QR of ``[Phi Y]`` (``N_eq x (m + p_o (m + p) + p)``, the
+    regressor built from strided views, no loop over samples), then the rank-revealing
+    ``gelsy`` solve of its small square ``R`` block; the QR also scores every candidate order.
+    About 0.3 s for 18 outputs, 2 inputs, 4000 samples, ``p_o = 40`` (or the order chosen from
+    1-49) on two cores; cost grows as ``N_eq (m + p_o (m + p))^2``.
 
     References
     ----------
@@ -453,21 +496,30 @@ def okid(
                 f"{2 * _n_params(1, m, q) + q + 1}); record longer or pass observer_order"
             )
         _check_rows(lengths, max_order, m, q, "max_observer_order", selecting=True)
-        selection = _select_order(scaled, int(max_order), criterion, exact_fit_tol)
-        order = selection.chosen
+        widest = int(max_order)
     else:
         if not isinstance(observer_order, int | np.integer) or observer_order < 1:
             raise IdentificationError(
                 f"observer_order must be a positive integer, got {observer_order!r}"
             )
-        order = int(observer_order)
-        _check_rows(lengths, order, m, q, "observer_order")
+        widest = int(observer_order)
+        _check_rows(lengths, widest, m, q, "observer_order")
+    # With the order chosen from the data, the fit reuses the scoring's factorization: the same
+    # equations (from the largest candidate order on), the leading columns of its regressor.
+    aug = _augmented(scaled, widest, widest)
+    n_rows, c_all = aug.shape[0], aug.shape[1] - q
+    total = float(np.sum(aug[:, c_all:] ** 2))
+    u_block = _input_block(aug, widest, m, q)
+    r = _r_factor(aug)
+    del aug  # overwritten by the factorization
+    if observer_order is None:
+        selection = _select_order(r, c_all, n_rows, total, m, q, criterion, exact_fit_tol)
+        order = selection.chosen
+    else:
+        order = widest
+    n_par = _n_params(order, m, q)
 
-    usable = [(ur, yr) for ur, yr in scaled if ur.shape[0] > order]
-    phi = np.concatenate([_regressor(ur, yr, order, order) for ur, yr in usable])
-    target = np.concatenate([yr[order:] for _, yr in usable])
-
-    cond_u = _input_condition(phi, order, m, q)
+    cond_u = _condition(u_block[:, : m * (order + 1)])
     if not cond_u < input_condition_limit:
         raise IdentificationError(
             f"the input is not persistently exciting of order {order + 1}: the lagged-input block "
@@ -479,11 +531,8 @@ def okid(
             "dependent channels, or lower observer_order"
         )
 
-    coef, _, rank, _ = scipy.linalg.lstsq(
-        phi, target, cond=rcond, lapack_driver="gelsy", check_finite=False
-    )
-    resid = target - phi @ coef
-    rel = float(np.linalg.norm(resid) / np.linalg.norm(target))
+    coef, rank, rss = _solve_from_r(r, n_par, c_all, rcond)
+    rel = float(np.sqrt(np.sum(rss) / total))
     coef = coef.T  # (q, n_params)
     blocks = coef[:, m:].reshape(q, order, m + q).transpose(1, 0, 2)  # (order, q, m+q)
     d_s, hu_s, hy_s = coef[:, :m], blocks[:, :, :m], blocks[:, :, m:]
@@ -501,10 +550,10 @@ def okid(
         observer_gain_markov=gain_s * to_y,
         observer_order=order,
         relative_residual=rel,
-        residual_rms=np.sqrt(np.mean(resid**2, axis=0)) * sy,
-        n_equations=phi.shape[0],
-        n_parameters=phi.shape[1],
-        regressor_rank=int(rank),
+        residual_rms=np.sqrt(rss / n_rows) * sy,
+        n_equations=n_rows,
+        n_parameters=n_par,
+        regressor_rank=rank,
         input_condition=cond_u,
         selection=selection,
     )

@@ -211,12 +211,13 @@ def test_multiple_records_stacked_each_too_short_alone():
 
 
 def test_short_record_among_long_ones_is_skipped_for_high_orders():
-    # A record shorter than the observer order contributes no equations (and no error).
+    # A record shorter than the observer order contributes no equations (and no error). With
+    # the order chosen from the data, the equations start after the largest candidate (12).
     r = zoh(mdof_structure(3, 1, np.array([0]), seed=5), 0.02)
     rng = np.random.default_rng(30)
     u1, u2 = rng.standard_normal((600, 1)), rng.standard_normal((5, 1))
     res = okid([u1, u2], [simulate(r, u1), simulate(r, u2)], 60, max_observer_order=12)
-    assert res.observer_order == 6 and res.n_equations == 600 - 6
+    assert res.observer_order == 6 and res.n_equations == 600 - 12
     assert rel_err(res.markov, markov_parameters(r, 60)) < 1e-6
 
 
