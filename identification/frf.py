@@ -188,8 +188,10 @@ def h1_estimate(
     discard_periods : leading periods of each record dropped as start-up transient.
     dt : sampling interval in seconds (only labels the lines: ``freqs_hz = l / (P dt)``).
     excitation_tol : a line counts as excited when the smallest eigenvalue of ``Suu`` there
-        exceeds ``excitation_tol`` times the largest eigenvalue of ``Suu`` over all lines (input
-        power, so ``1e-10`` is an amplitude ratio of ``1e-5``).
+        exceeds ``excitation_tol`` times the largest eigenvalue of ``Suu`` over all lines, with
+        every input scaled to unit total power (power ratio, so ``1e-10`` is an amplitude ratio
+        of ``1e-5``). Input noise gives measured data power at every line: restrict measured
+        multisine data to the excited band with ``band_hz`` of :func:`markov_from_frf` instead.
 
     Returns
     -------
@@ -247,13 +249,17 @@ def h1_estimate(
         syy += np.sum(np.abs(yf) ** 2, axis=0)
         n_avg += n
 
-    lam = np.linalg.eigvalsh(suu)  # (L, m) ascending
-    top = float(lam[:, -1].max())
-    if top <= 0.0:
+    power = np.real(np.einsum("laa->a", suu))  # total power per input channel
+    dead = np.flatnonzero(power == 0.0)
+    if dead.size:
         raise IdentificationError(
-            "the input is identically zero in the analysed periods: nothing to estimate; "
-            "check the input channels and discard_periods"
+            f"input channel(s) {dead.tolist()} are identically zero in the analysed periods: "
+            "nothing to estimate for them; check the input channels and discard_periods"
         )
+    # Excitation is judged on unit-power inputs, so that input units do not matter.
+    scale = 1.0 / np.sqrt(power)
+    lam = np.linalg.eigvalsh(suu * scale[None, :, None] * scale[None, None, :])  # ascending
+    top = float(lam[:, -1].max())
     excited = lam[:, 0] > excitation_tol * top
     if not excited.any():
         partial = lam[:, -1] > excitation_tol * top
@@ -326,7 +332,8 @@ def markov_from_frf(
     dt : sampling interval of the result in seconds. Default ``1 / (2 f_max)``: the last line is
         taken as the Nyquist frequency. A smaller ``dt`` zero-pads above ``f_max`` (band-limited,
         finer time grid); a larger one ignores lines above ``1 / (2 dt)`` (they are dropped, not
-        folded). ``1 / (df dt)`` must be an integer: the IFFT length ``P``.
+        folded). ``1 / (df dt)`` must be an integer: the IFFT length ``P``. The Markov
+        parameters scale with ``dt`` (a unit pulse held over ``dt`` carries the impulse ``dt``).
     n_markov : number of Markov parameters returned, at most ``P`` (default ``P``).
     excited : optional (L,) bool mask of lines that carry data; the others are zeroed.
     band_hz : optional ``(f_lo, f_hi)``: lines outside are zeroed (e.g. the excited band).

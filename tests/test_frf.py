@@ -98,11 +98,17 @@ def test_truss_periodic_noise_two_experiments_exact_markov():
 
 
 def test_h1_equals_exact_discrete_frf():
+    # Also with inputs in very different units: excitation is judged on unit-power inputs.
     r = truss("displacement")
     period = 1024
-    est = h1_estimate(noise_records(r, period, 3, 1, seed=21), None, period, dt=r.dt)
+    records = noise_records(r, period, 3, 1, seed=21)
+    est = h1_estimate(records, None, period, dt=r.dt)
     exact = discrete_frf(r, period)
     assert np.max(np.abs(est.frf - exact)) < 1e-9 * np.max(np.abs(exact))
+    kilo = np.diag([1e3, 1e-3])
+    scaled = h1_estimate([(u @ kilo, y) for u, y in records], period=period, dt=r.dt)
+    assert scaled.excited.all()
+    assert np.max(np.abs(scaled.frf @ kilo - exact)) < 1e-9 * np.max(np.abs(exact))
     np.testing.assert_allclose(est.freqs_hz, np.arange(513) / (period * r.dt))
 
 
@@ -141,6 +147,16 @@ def test_band_limited_multisine_is_zero_filled_exact_frf():
     band[lines] = discrete_frf(r, period)[lines]
     expected = np.fft.irfft(band, n=period, axis=0)
     assert rel_err(res.markov, expected) < 1e-9
+    # A coarser result grid for a low band: lines above 1/(2 markov_dt) are dropped, the IFFT
+    # is 1/4 as long and samples the same band-limited sequence, 4 times larger (a pulse held
+    # 4 times longer).
+    coarse = markov_from_periodic(u, y, period, dt=r.dt, markov_dt=4 * r.dt)
+    assert coarse.period == period // 4 and coarse.dt == 4 * r.dt
+    assert rel_err(coarse.markov, 4 * expected[::4]) < 1e-9
+    # band_hz zeroes lines outside the band even where the input has power.
+    band_hz = (20 / (period * r.dt), 50 / (period * r.dt))
+    narrow = markov_from_periodic(u, y, period, dt=r.dt, band_hz=band_hz)
+    assert np.array_equal(np.flatnonzero(narrow.used), np.arange(20, 51))
 
 
 def test_markov_from_frf_uniform_lines_to_nyquist():
@@ -242,7 +258,7 @@ def test_error_periodic_inputs_bad():
         h1_estimate(u, y, 128, discard_periods=2)
     with pytest.raises(IdentificationError, match="2 complete period"):
         h1_estimate(u, y, 128, n_periods=3)
-    with pytest.raises(IdentificationError, match="identically zero"):
+    with pytest.raises(IdentificationError, match="channel\\(s\\) \\[0\\] are identically zero"):
         h1_estimate(np.zeros_like(u), y, 128)
     with pytest.raises(IdentificationError, match="period must be an integer >= 2"):
         h1_estimate(u, y, 1)
