@@ -9,23 +9,25 @@ The sampled system is
     x[k+1] = A x[k] + B u[k],    y[k] = C x[k] + D u[k],
 
 with ``y[k]`` the response at ``t = k dt`` and ``u[k]`` held constant over ``[k dt, (k+1) dt)``
-(zero-order hold). Its Markov parameters are ``Y_0 = D`` and ``Y_k = C A^(k-1) B``: the response
-to a unit pulse held over one sample, the convention ERA consumes.
+(zero-order hold), ``m`` inputs, ``p`` outputs, ``n`` states. Its Markov parameters are
+``Y_0 = D`` and ``Y_k = C A^(k-1) B``: the response to a unit pulse held over one sample, the
+convention ERA consumes.
 
 Adding ``G (C x[k] + D u[k] - y[k]) = 0`` to the state equation gives the observer form
 
     x[k+1] = Abar x[k] + Bbar v[k],   Abar = A + G C,  Bbar = [B + G D, -G],  v = [u; y],
 
 whose Markov parameters ``Ybar_j = C Abar^(j-1) Bbar`` are the coefficients of the ARX model
+of observer order ``p_o``
 
-    y[k] = D u[k] + sum_{j=1..p} Ybar_j v[k-j] + C Abar^p x[k-p].
+    y[k] = D u[k] + sum_{j=1..p_o} Ybar_j v[k-j] + C Abar^p_o x[k-p_o].
 
-With ``G`` chosen so that ``Abar^p`` is negligible (a deadbeat observer for noise-free data, the
-steady Kalman filter for noisy data) the last term drops and the ``p (m + q) + m`` coefficients
-per output follow from one linear least-squares problem, for any input that is rich enough
-(persistently exciting) and from any initial state: the first ``p`` samples of each record only
-serve as regressors. The system Markov parameters then follow exactly from the observer ones by
-the recursion of Juang (1994), eqs. (6.17)-(6.21).
+With ``G`` chosen so that ``Abar^p_o`` is negligible (a deadbeat observer for noise-free data,
+the steady Kalman filter for noisy data) the last term drops and the ``m + p_o (m + p)``
+coefficients per output follow from one linear least-squares problem, for any input that is
+rich enough (persistently exciting) and from any initial state: the first ``p_o`` samples of
+each record only serve as regressors. The system Markov parameters then follow exactly from
+the observer ones by the recursion of Juang (1994), Ch. 6 (derived in :func:`_recover_markov`).
 
 Everything here is dimensionless in time: ``dt`` is not needed and not taken.
 """
@@ -86,9 +88,9 @@ class OkidResult:
         unit.
     observer_markov : (observer_order + 1, p, m + p) observer Markov parameters: ``[0] = [D, 0]``
         and ``[j] = C Abar^(j-1) [B + G D, -G]`` for ``j = 1 .. observer_order`` (Juang 1994,
-        eq. 6.9): the identified ARX coefficients of ``v[k-j] = [u[k-j]; y[k-j]]``.
+        Ch. 6): the identified ARX coefficients of ``v[k-j] = [u[k-j]; y[k-j]]``.
     observer_gain_markov : (n_markov, p, p) observer gain Markov parameters ``[0] = 0`` and
-        ``[k] = C A^(k-1) G`` (Juang 1994, eq. 6.21); with the observability matrix of an ERA
+        ``[k] = C A^(k-1) G`` (Juang 1994, Ch. 6); with the observability matrix of an ERA
         realization they give the observer (Kalman) gain ``G`` by least squares.
     observer_order : number of past samples ``p`` in the observer model.
     relative_residual : one-step prediction residual of the final fit, ``||E||_F / ||Y||_F`` with
@@ -360,12 +362,17 @@ def _recover_markov(
     """System and observer-gain Markov parameters from the ARX (observer) coefficients.
 
     With ``hu[j-1] = C Abar^(j-1) (B + G D)`` and ``hy[j-1] = -C Abar^(j-1) G`` (coefficients of
-    ``u[k-j]`` and ``y[k-j]``), Juang (1994) eqs. (6.17)-(6.21) read, for ``Z_k = [Y_k, Y^o_k]``,
+    ``u[k-j]`` and ``y[k-j]``), the recursion of Juang (1994, Ch. 6) reads, for
+    ``Z_k = [Y_k, Y^o_k]`` and observer order ``p``,
 
         Z_0 = [D, 0],   Z_k = [hu_k, -hy_k] + sum_{i=1..min(k, p)} hy_i Z_{k-i},
 
     with ``hu_k = hy_k = 0`` for ``k > p``: this is the pulse response of the ARX model, and
-    ``Y^o_k = C A^(k-1) G``.
+    ``Y^o_k = C A^(k-1) G``. Derivation: with ``Fbar(z) = C (zI - Abar)^-1 G`` and
+    ``A = Abar - G C``, the Woodbury identity gives ``C (zI - A)^-1 = (I + Fbar)^-1 C (zI -
+    Abar)^-1``, hence ``(I + Fbar) H = D + C (zI - Abar)^-1 (B + G D)`` for ``H(z) = D + C (zI -
+    A)^-1 B`` and ``(I + Fbar) F = Fbar`` for ``F(z) = C (zI - A)^-1 G``; equal powers of
+    ``z^-1`` give the recursion.
     """
     q, m = d.shape
     order = hu.shape[0]
@@ -404,7 +411,7 @@ def okid(
         regression rows are built separately and stacked, so records need not join up in time.
         Units are kept: ``markov`` is in output units per input unit.
     n_markov : (required) number of system Markov parameters to return, ``Y_0 .. Y_{n-1}``; may
-        exceed ``observer_order + 1`` (the recursion continues, eq. 6.19 of Juang 1994).
+        exceed ``observer_order + 1`` (the recursion continues past it).
     observer_order : number of past samples ``p_o`` in the observer (ARX) model. For exact data
         it must satisfy ``p_o * p >= n`` (more precisely: at least the observability index of the
         ``n``-state system), for noisy data larger, so that ``Abar^p_o`` of the Kalman observer is
@@ -435,7 +442,9 @@ def okid(
     Notes
     -----
     Inputs and outputs are scaled to unit RMS per channel before the solve, so the rank and
-    conditioning decisions do not depend on units; results are scaled back.
+    conditioning decisions do not depend on units; results are scaled back. Nothing is
+    detrended: an output offset or drift the input does not explain (sensor offset, static
+    preload) is not in the model; subtract it first.
 
     Choosing the observer order (``observer_order=None``): orders ``1 .. max_observer_order`` are
     fitted on the same equations by one QR factorization of ``[Phi Y]``. If some order
@@ -453,7 +462,7 @@ def okid(
     expected for exact data and harmless (minimum-norm solution).
 
     Solve and cost: one Householder QR of ``[Phi Y]`` (``N_eq x (m + p_o (m + p) + p)``, the
-    regressor built from strided views, no loop over samples), then the rank-revealing
+    regressor filled lag by lag, no loop over samples), then the rank-revealing
     ``gelsy`` solve of its small square ``R`` block; the QR also scores every candidate order.
     About 0.3 s for 18 outputs, 2 inputs, 4000 samples, ``p_o = 40`` (or the order chosen from
     1-49) on two cores; cost grows as ``N_eq (m + p_o (m + p))^2``.
