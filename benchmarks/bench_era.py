@@ -140,7 +140,7 @@ def _timed(fn: Callable[[], object]) -> tuple[float, object]:
 
 @dataclass(frozen=True)
 class EraCase:
-    """Timings (s, medians of ``repeats``) and accuracy of one Hankel shape."""
+    """Timings (s: medians and minima of ``repeats``) and accuracy of one Hankel shape."""
 
     rows: int
     cols: int
@@ -148,6 +148,8 @@ class EraCase:
     svd_method: str
     t_idn: float
     t_pc: float
+    t_idn_min: float
+    t_pc_min: float
     err_idn: float
     err_pc: float
     target: float
@@ -178,6 +180,8 @@ def bench_era_case(s: Structure, rows: int, cols: int, order: int, repeats: int)
         svd_method=r_idn.svd_method,
         t_idn=float(np.median(t_idn)),
         t_pc=float(np.median(t_pc)),
+        t_idn_min=float(np.min(t_idn)),
+        t_pc_min=float(np.min(t_pc)),
         err_idn=markov_error(r_idn, y),
         err_pc=markov_error(r_pc, y),
         target=TARGETS.get((rows, cols), float("nan")),
@@ -235,7 +239,9 @@ def _blas_summary() -> str:
     return ", ".join(libs) or "unknown BLAS"
 
 
-def report(cases: list[EraCase], pipes: list[PipelineCase], s: Structure, blas: str) -> str:
+def report(
+    cases: list[EraCase], pipes: list[PipelineCase], s: Structure, blas: str, repeats: int
+) -> str:
     """The printed tables."""
     import control
     import scipy
@@ -249,16 +255,20 @@ def report(cases: list[EraCase], pipes: list[PipelineCase], s: Structure, blas: 
         f"load average {os.getloadavg()[0]:.2f}",
         "",
         f"{'Hankel blocks':>14} {'H(0)':>11} {'svd':>10} {'idn.era s':>10} "
-        f"{'control s':>10} {'speedup':>8} {'target':>7} {'idn err':>9} {'control err':>11}",
+        f"{'control s':>10} {'speedup':>8} {'target':>7} {'idn err':>9} {'control err':>11}"
+        f"  {'min: idn s':>10} {'control s':>9} {'speedup':>7}",
     ]
     for c in cases:
         ok = "ok" if c.speedup >= c.target else "MISS"
         lines.append(
             f"{c.rows:>6} x {c.cols:<6} {c.shape[0]:>5}x{c.shape[1]:<5} {c.svd_method:>10} "
             f"{c.t_idn:>10.4f} {c.t_pc:>10.4f} {c.speedup:>7.1f}x {c.target:>5.0f}x {ok:<4}"
-            f"{c.err_idn:>8.1e} {c.err_pc:>11.1e}"
+            f"{c.err_idn:>8.1e} {c.err_pc:>11.1e}  {c.t_idn_min:>10.4f} {c.t_pc_min:>9.4f} "
+            f"{c.t_pc_min / c.t_idn_min:>6.1f}x"
         )
     lines += [
+        f"(times: median of {repeats} interleaved repeats, speedup = control / idn; "
+        "min: fastest repeat of each)",
         f"(err: max |Y_hat - Y| / max |Y| over all {n} samples, target {ACCURACY:.0e})",
         "",
         f"{'pipeline blocks':>15} {'era s':>8} {'cbsi s':>8} {'correct s':>9} {'total s':>8} "
@@ -270,7 +280,8 @@ def report(cases: list[EraCase], pipes: list[PipelineCase], s: Structure, blas: 
             f"{q.t_total:>8.4f} {q.n_modes:>5} {q.lam_error:>8.1e} {q.case:>16} "
             f"{q.residual_theta_y:>8.1e}"
         )
-    lines.append("(lam err: max |lam_hat - lam| / max |lam| of the complex eigenvalues)")
+    lines.append("(pipeline: median stage times; lam err: max |lam_hat - lam| / max |lam| of the "
+                 "complex eigenvalues; theta_y: Eq. 22 residual of the correction)")
     return "\n".join(lines)
 
 
@@ -290,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
         cases = [bench_era_case(s, r, c, order, args.repeats) for r, c in TARGETS]
         pipes = [bench_pipeline(s, r, c, order, args.repeats) for r, c in TARGETS]
         blas = _blas_summary()
-    print(report(cases, pipes, s, blas))
+    print(report(cases, pipes, s, blas, args.repeats))
     ok = all(c.speedup >= c.target and max(c.err_idn, c.err_pc) <= ACCURACY for c in cases)
     return 0 if ok else 1
 

@@ -7,9 +7,10 @@ columns, ``H(k)[i, j] = markov[1 + k + i + j]``, so ERA needs ``N >= rows + cols
 
 Only the leading ``order`` singular triplets of H(0) are used, so only those are computed:
 a LAPACK thin SVD when the smaller side of H(0) is short, a randomized range finder with
-power iterations (Halko, Martinsson & Tropp 2011) when it is long. On exact data of rank
-``order`` both are exact to round-off; on noisy data the power iterations make the leading
-subspace converge at the rate (s_{k+l}/s_k)^(2q+1).
+power iterations (Halko, Martinsson & Tropp 2011) when it is long, its early iterations in
+float32 and its last one in float64. On exact data of rank ``order`` both are exact to
+round-off; on noisy data the power iterations make the leading subspace converge at the
+rate (s_{k+l}/s_k)^(2q+1).
 """
 
 from __future__ import annotations
@@ -364,7 +365,7 @@ def _shifted_projection(
     The leading (r, r) block of G is G for order r: the stabilization diagram realizes
     every order from one G.
     """
-    n, p, m = y.shape
+    _, p, m = y.shape
     s = svd.s[:k]
     U = svd.U[:, :k]
     Vt = svd.Vt[:k]
