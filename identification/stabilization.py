@@ -321,7 +321,11 @@ def physical_modes(
     diagram : a stabilization diagram with consecutive orders close enough for a mode to
         persist (e.g. steps of 2).
     min_count : consecutive stable orders required, >= 1.
-    emac_min : smallest EMAC of a physical pole, in [0, 1] (0 disables the check).
+    emac_min : smallest EMAC of a physical pole, in [0, 1] (0 disables the check). EMAC
+        also marks down weak true modes whose far-end Hankel blocks are noise: on the
+        36-mode benchmark structure (benchmarks/bench_era.py, orders 2..120) with 1 %
+        noise, 0.5 keeps 20 true modes and no noise pole, 0 keeps 33 true modes and 5
+        noise poles (min_count 5); with 0.1 % noise 29 / 0 and 36 / 4.
 
     Returns
     -------
