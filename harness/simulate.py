@@ -248,6 +248,10 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
     """
     if method not in ("mujoco", "exact"):
         raise ValueError(f"method must be 'mujoco' or 'exact', got {method!r}")
+    if noise < 0 or not np.isfinite(noise):
+        raise ValueError(f"noise must be a non-negative fraction of the RMS, got {noise!r}")
+    if not len(seeds):
+        raise ValueError("seeds must list at least one seed (None for an unseeded run)")
     if process_noise < 0 or not np.isfinite(process_noise):
         raise ValueError(f"process_noise must be a non-negative force std, got {process_noise!r}")
     s = setup(scene, dt, n_samples, substeps)
