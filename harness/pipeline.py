@@ -107,6 +107,10 @@ def modal_table(scores: dict) -> str:
                  f"corrected {fmt(xe['corrected'])}; off-diagonal: CBSI "
                  f"{fmt(scores['xi_error_offdiag']['cbsi'])}, corrected "
                  f"{fmt(scores['xi_error_offdiag']['corrected'])}")
+    xs = scores.get("xi_error_subset") or {}
+    if xs.get("corrected") is not None:
+        lines.append(f"  on the {len(scores['subset'])} coupled modes alone: CBSI "
+                     f"{fmt(xs['cbsi'])}, corrected {fmt(xs['corrected'])}")
     res = scores.get("residuals")
     if res:
         lines.append(f"correction: {res['case']}, Eq. 22 residuals theta_y {res['theta_y']:.2e} "

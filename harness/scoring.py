@@ -94,8 +94,9 @@ def score(ident: Identification, truth: TruthRecord, scene: str, noise: float) -
     sensors) and ``mpc_exact``, ``mac`` {standard, cbsi, corrected} against the exact
     normal mode at the sensors. Whole model: ``xi_error`` {cbsi, corrected} (relative
     Frobenius error of the modal damping matrix over the modes paired by both),
-    ``xi_error_offdiag`` (the same for the off-diagonal part), ``residuals`` of Eqs. 22 and
-    29, ``unpaired`` exact and identified modes.
+    ``xi_error_offdiag`` (the same for the off-diagonal part), ``xi_error_subset`` (the
+    block of the modes the correction coupled), ``residuals`` of Eqs. 22 and 29,
+    ``unpaired`` exact and identified modes.
     """
     ex = exact_modes(truth)
     cb, cm = ident.cbsi, ident.corrected
@@ -133,6 +134,14 @@ def score(ident: Identification, truth: TruthRecord, scene: str, noise: float) -
         xi_cm = cm.Xi[np.ix_(idx, idx)] * np.outer(s, s)
         xi_err["corrected"] = _rel_fro(xi_cm, xi_ref)
         xi_off["corrected"] = _rel_fro(_offdiag(xi_cm), _offdiag(xi_ref))
+    # The block of the coupled modes alone: what the correction can change.
+    sub_exact = [e for e in both if pairs_cb[e] in set(ident.subset)]
+    xi_sub = {"cbsi": None, "corrected": None}
+    if cm is not None and sub_exact:
+        pos = [both.index(e) for e in sub_exact]
+        ref_s = xi_ref[np.ix_(pos, pos)]
+        xi_sub["cbsi"] = _rel_fro(xi_cb[np.ix_(pos, pos)], ref_s)
+        xi_sub["corrected"] = _rel_fro(xi_cm[np.ix_(pos, pos)], ref_s)
     f_exact_hz = np.sqrt(ex.omega2) / (2 * np.pi)
     unpaired = [{"exact": int(e), "freq_hz": float(f_exact_hz[e])}
                 for e in range(ex.omega2.size) if e not in pairs_cb]
@@ -151,6 +160,7 @@ def score(ident: Identification, truth: TruthRecord, scene: str, noise: float) -
         "modes": modes,
         "xi_error": {k: _clean(v) for k, v in xi_err.items()},
         "xi_error_offdiag": {k: _clean(v) for k, v in xi_off.items()},
+        "xi_error_subset": {k: _clean(v) for k, v in xi_sub.items()},
         "residuals": residuals,
         "unpaired": unpaired,
         "n_identified": int(cb.n_modes),

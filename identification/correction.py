@@ -75,6 +75,8 @@ class CorrectedModel:
     residual_consistency : ||Vd + Vd^T - Vd Xi Vd^T|| / ||Vd|| (Eq. 29).
     definiteness : the definiteness of Kh, Mh, Dh.
     sqp : the SQP report for the under-determined case, else None.
+    residual_xi_symmetry : ||Xi - Xi^T|| / ||Xi|| before symmetrizing (form "state"): how
+        far the transformed model is from a symmetric second-order one.
     """
 
     omega2: np.ndarray
@@ -94,6 +96,7 @@ class CorrectedModel:
     residual_consistency: float
     definiteness: Definiteness
     sqp: SqpReport | None = None
+    residual_xi_symmetry: float = 0.0
 
     @property
     def n_modes(self) -> int:
@@ -235,11 +238,46 @@ def _definiteness(Kh: np.ndarray, Mh: np.ndarray, Dh: np.ndarray) -> Definitenes
     return Definiteness(ek, em, ed, ek > 0, em > 0, ed >= -tol_d)
 
 
+def _normal_modes_from_state_matrix(
+    cb: CbsiModel, Vd: np.ndarray, Mh: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Om2, T and Xi from the transformed state matrix (the paper's Eqs. 18-20, 23, 25).
+
+    ``Psi A Psi^-1`` has the block form ``[[0, I], [-Mh^-1 Kh, -Mh^-1 Dh]]`` for any Vd
+    (Eq. 20), so its lower partitions give ``Mh^-1 Kh`` and ``Mh^-1 Dh`` without Eq. 28.
+    Eq. 28 equals them only where Eq. 29 holds; off it, its terms of order
+    ``Vd (Xi^2 - Om2)`` amplify the violation by ``omega^2`` (measured on the truss: a 2 %
+    consistency residual scrambled the diagonal of Xi by 40 %), while the similarity keeps
+    the identified eigenvalues exactly. T is scaled so that ``T^T Mh T`` has a unit
+    diagonal; the returned Xi is the symmetric part, with its relative asymmetry.
+    """
+    n = cb.n_modes
+    I = np.eye(n)
+    Om2, X = np.diag(cb.omega2), np.diag(cb.xi)
+    psi = np.block([[I, Vd], [-Vd @ Om2, I - Vd @ X]])  # Eq. 18
+    a = np.block([[np.zeros((n, n)), I], [-Om2, -X]])
+    at = psi @ a @ np.linalg.inv(psi)
+    mk, md = -at[n:, :n], -at[n:, n:]
+    w, T = np.linalg.eig(mk)  # Eq. 23
+    if np.max(np.abs(w.imag)) > 1e-8 * np.max(np.abs(w)):
+        raise IdentificationError(
+            "the corrected stiffness-to-mass matrix has complex eigenvalues: Vd couples the "
+            "modes inconsistently. Couple fewer modes (modes=...) or use more sensors"
+        )
+    order = np.argsort(w.real)
+    omega2, T = w.real[order], T.real[:, order]
+    T = T / np.sqrt(np.abs(np.einsum("ij,jk,ki->i", T.T, Mh, T)))[None, :]
+    xi = np.linalg.solve(T, md @ T)  # Eq. 25
+    asym = float(np.linalg.norm(xi - xi.T) / max(np.linalg.norm(xi), 1e-300))
+    return omega2, T, symmetrize(xi), asym
+
+
 def correct(
     cb: CbsiModel,
     sensors: list[int] | None = None,
     modes: list[int] | None = None,
     tol: float = 1e-12,
+    form: str = "state",
 ) -> CorrectedModel:
     """Correct the CBSI pseudo-normal modes for non-proportional damping.
 
@@ -250,6 +288,10 @@ def correct(
     modes : CBSI mode indices to couple; default all. The other modes are kept as CBSI
         gives them (``Vd`` is zero in their rows and columns), as in the paper's Eq. 41.
     tol : convergence bound of the under-determined iteration, relative.
+    form : "state" (default): Om2, T and Xi from the lower partitions of the transformed
+        state matrix, as Eqs. 23 and 25 state; "eq28": from the generalized matrices of
+        Eq. 28 (``Kh T = Mh T Om2``, ``Xi = T^T Dh T``, NOTES.md section 3). The two agree
+        where Eq. 29 holds; off it (over-determined, noisy data) "state" is the robust one.
 
     Returns
     -------
@@ -263,6 +305,8 @@ def correct(
     """
     if not isinstance(cb, CbsiModel):
         raise IdentificationError(f"correct needs a CbsiModel (from cbsi), got {type(cb).__name__}")
+    if form not in ("state", "eq28"):
+        raise IdentificationError(f"form must be 'state' or 'eq28', got {form!r}")
     if cb.gauge != "symmetric":
         # Eqs. 26-29 rest on a realization that is symmetric at the collocated pair; in the
         # input-phase gauge the exact Vd violates Eq. 29 and Mh is indefinite (measured on
@@ -297,15 +341,19 @@ def correct(
             "physical model. Couple fewer modes (modes=..., e.g. the low-MPC ones) or use "
             "more sensors"
         )
-    omega2, T = sla.eigh(Kh, Mh)  # Eq. 23 with T^T Mh T = I
+    if form == "state":
+        omega2, T, Xi, asym = _normal_modes_from_state_matrix(cb, Vd, Mh)
+    else:
+        omega2, T = sla.eigh(Kh, Mh)  # Eq. 23 with T^T Mh T = I
+        Xi, asym = T.T @ Dh @ T, 0.0
     phi_y = cb.phi_y @ T  # Eq. 25
     k0 = next(iter(cb.collocated.values()))
     signs = np.where(phi_y[k0] < 0, -1.0, 1.0)
     T = T * signs
     phi_y = phi_y * signs
-    Xi = T.T @ Dh @ T
+    Xi = Xi * np.outer(signs, signs)
     S = np.eye(n) - Vd @ np.diag(cb.xi) + Vd @ np.diag(cb.omega2) @ Vd  # Eq. 21
-    phi_u = (T.T @ Mh @ S @ cb.phi_u.T).T  # Eq. 25, T^-1 = T^T Mh
+    phi_u = np.linalg.solve(T, S @ cb.phi_u.T).T  # Eq. 25
     theta_y = h2 - py @ vd_s
     theta_u = cb.b1[:, sub] + cb.phi_u[:, sub] @ vd_s.T
     h2n = np.linalg.norm(h2)
@@ -314,6 +362,7 @@ def correct(
     return CorrectedModel(
         omega2=omega2,
         Xi=symmetrize(Xi),
+        residual_xi_symmetry=asym,
         phi_y=phi_y,
         phi_u=phi_u,
         Vd=Vd,

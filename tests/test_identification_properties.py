@@ -155,3 +155,28 @@ def test_inverse_problem_rebuilds_m_d_k_and_eq6_holds():
     pc = physical_from_complex_modes(idn.complex_modes_discrete(r), {0: 0})
     assert pc.eq6_residual < 1e-9
     assert _rel(pc.K, sysm.K) < 1e-8 and _rel(pc.D, sysm.D) < 1e-8
+
+
+@SETTINGS
+@given(systems)
+def test_state_and_eq28_forms_agree_where_eq29_holds(args):
+    _, _, r = _identify(*args)
+    cb = idn.cbsi(r, collocated={0: 0})
+    a, b = idn.correct(cb, form="state"), idn.correct(cb, form="eq28")
+    assert _rel(a.omega2, b.omega2) < 1e-9
+    assert _rel(a.Xi, b.Xi) < 1e-8
+    assert _rel(np.abs(a.phi_y), np.abs(b.phi_y)) < 1e-8
+
+
+@SETTINGS
+@given(st.integers(0, 10_000), st.integers(3, 5))
+def test_state_form_keeps_the_identified_eigenvalues_for_a_subset(seed, n):
+    """Coupling a subset violates Eq. 29 on the other modes' account; the state form is a
+    similarity transform all the same, so Eq. 24 keeps ERA's complex eigenvalues."""
+    _, _, r = _identify(seed, n, 1)
+    cb = idn.cbsi(r, collocated={0: 0})
+    cm = idn.correct(cb, modes=[0, 1])
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(cm.omega2), -cm.Xi]])
+    lam = np.linalg.eigvals(a)
+    lam = np.sort_complex(lam[lam.imag > 0])
+    assert np.allclose(np.sort_complex(cb.lam), lam, rtol=1e-6 + 10 * cm.residual_xi_symmetry)
