@@ -14,7 +14,7 @@ _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 
 def truss_layout(n_bays: int = 10, *, bay: float = 2.0, height: float = 3.0,
                  node_mass: float = 50.0, ea: float = EA_DEFAULT,
-                 floor_damping: float = 0.008, dashpot: float = 600.0,
+                 floor_damping: float = 0.01, dashpot: float = 600.0,
                  node_dashpot: float = 300.0) -> TrussLayout:
     """Geometry, masses and damping of the bridge truss.
 
