@@ -33,6 +33,8 @@ class Test:
     sample at t[0]) or "arbitrary". ``topic`` is the MCAP channel (default "/test/<k>").
     """
 
+    __test__ = False  # not a pytest test class, whatever module imports it
+
     input: str
     excitation: str
     t: np.ndarray

@@ -101,10 +101,10 @@ def test_truss_meets_the_issue_targets():
     phi = t.phi / np.abs(t.phi).max(axis=0)
     assert np.abs(phi[list(s.inputs)]).max(axis=0).min() > 0.01
     assert np.linalg.norm(phi[list(s.sensors)], axis=0).min() > 0.2
-    # modal-test design: a few Hz to ~100 Hz, about 0.4-5 % damping, top mode < Nyquist/2
+    # modal-test design: a few Hz to ~100 Hz, 0.5-5 % damping, top mode below Nyquist/2
     f, z = t.frequencies_hz, t.damping_ratios
     assert 2 < f[0] < 10 and f[-1] < 0.25 / s.dt
-    assert 0.004 <= z.min() and z.max() <= 0.05
+    assert 0.005 <= z.min() and z.max() <= 0.05
     assert np.min(np.diff(f) / f[1:]) > 0.003  # no two modes within 0.3 %
     # RK4 sub-steps keep omega_max * h small
     assert np.sqrt(t.omega2[-1]) * s.dt / s.substeps <= 0.065
