@@ -221,3 +221,14 @@ def test_experiment_rejects_bad_arrays():
     with pytest.raises(ValueError, match="not uniform"):
         harness.Experiment(tests=(harness.Test("f", "pulse", t_bad, np.zeros((5, 1)),
                                                np.zeros((5, 1))),), **ok)
+
+
+def test_rollout_chunks_give_the_same_result(paper, monkeypatch):
+    """Long batches are split to bound memory; the split does not change the numbers."""
+    import harness.simulate as hs
+
+    u = np.stack([pulse(1, 0, 200, a) for a in (1.0, 2.0, -1.0)])
+    force = np.random.default_rng(0).standard_normal((3, 200, 3))
+    whole = mujoco_response(paper, u, process_force=force)
+    monkeypatch.setattr(hs, "_ROLLOUT_BYTES", 1)
+    np.testing.assert_array_equal(mujoco_response(paper, u, process_force=force), whole)
