@@ -21,7 +21,7 @@ import numpy as np
 import identification as idn
 
 from .experiment import Experiment, ExperimentError
-from .markov import markov_from_experiment
+from .markov import Periodic, markov_estimate
 
 #: Modes below this EMAC are treated as noise (Pappa et al. 1993 use 0.5 .. 0.8).
 EMAC_MIN = 0.5
@@ -114,12 +114,16 @@ def identify(
     cols: int | None = None,
     n_markov: int | None = None,
     emac_min: float = EMAC_MIN,
+    periodic: Periodic | None = None,
 ) -> Identification:
     """Identify normal modes and the full modal damping matrix from an experiment.
 
     Parameters
     ----------
-    exp : the experiment (displacement outputs; its truth record, if any, is not read).
+    exp : the experiment (displacement, velocity or acceleration outputs; its truth record, if
+        any, is not read). Velocity/acceleration are identified as measured (ERA keeps the
+        acceleration feed-through) and the kept modes converted to displacement output
+        shapes before CBSI (``identification.to_displacement``: ``c / lam``, ``c / lam^2``).
     order : ERA state dimension; default: suggested from the singular values plus a margin.
     sensors : output indices used by the correction (default all).
     subset : modes coupled by the correction: "auto", "all", a count of lowest-MPC modes, or
@@ -127,25 +131,29 @@ def identify(
     rows, cols : ERA block rows/columns (default: ERA's).
     n_markov : Markov parameters used (default all).
     emac_min : EMAC bound for physical modes.
+    periodic : for tests marked "arbitrary" with periodic excitation, the period and band:
+        Markov parameters through the FRF route (at ``periodic.markov_dt``) instead of OKID.
+
+    The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
+    quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
     """
-    if exp.output_quantity != "displacement":
-        raise ExperimentError(
-            f"outputs are {exp.output_quantity}: this pipeline needs displacement outputs"
-        )
     colloc = collocated_indices(exp)
-    markov = markov_from_experiment(exp, n_markov)
+    est = markov_estimate(exp, n_markov, periodic)
+    markov, dt = est.markov, est.dt
     notes: list[str] = []
+    if est.route == "frf":
+        notes.append(f"Markov parameters from the FRF route at dt {dt:g} s")
     if order is None:
-        probe = idn.era(markov, dt=exp.dt, order=None, rows=rows, cols=cols)
+        probe = idn.era(markov, dt=dt, order=None, rows=rows, cols=cols)
         max_order = min(probe.rows * markov.shape[1], probe.cols * markov.shape[2])
         sv = probe.singular_values
         numerical_rank = int(np.sum(sv > 1e-10 * sv[0]))
         order = min(probe.suggested_order + ORDER_MARGIN, max_order,
                     max(probe.suggested_order, 2 * (numerical_rank // 2)))
         notes.append(f"ERA order {order}: suggested {probe.suggested_order} + margin")
-        r = idn.era(markov, dt=exp.dt, order=order, rows=probe.rows, cols=probe.cols)
+        r = idn.era(markov, dt=dt, order=order, rows=probe.rows, cols=probe.cols)
     else:
-        r = idn.era(markov, dt=exp.dt, order=order, rows=rows, cols=cols)
+        r = idn.era(markov, dt=dt, order=order, rows=rows, cols=cols)
     all_modes = idn.complex_modes_discrete(r)
     if all_modes.n_modes == 0:
         raise ExperimentError("ERA found no underdamped modes in the data")
@@ -160,6 +168,13 @@ def identify(
         lam=all_modes.lam[keep], b=all_modes.b[keep], c=all_modes.c[:, keep], d=all_modes.d,
         excluded=all_modes.excluded,
     )
+    if exp.output_quantity != "displacement":
+        # CBSI reads displacement shapes; per mode c_d = c / lam^k (k = 1 velocity, 2 accel.)
+        try:
+            modes = idn.to_displacement(modes, exp.output_quantity)
+        except idn.IdentificationError as exc:
+            raise ExperimentError(str(exc)) from exc
+        notes.append(f"{exp.output_quantity} outputs converted to displacement before CBSI")
     cb = idn.cbsi(modes, collocated=colloc)
     p = markov.shape[1]
     sens = list(range(p)) if sensors is None else list(sensors)

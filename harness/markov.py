@@ -3,10 +3,15 @@
 Pulse tests give them directly: a force pulse of amplitude ``a`` held over the first
 sample makes ``y[k] = a * markov[k][:, j]``. Repeated pulse tests of the same input
 (e.g. several amplitudes) are combined by least squares, ``sum(a_i y_i) / sum(a_i^2)``,
-which averages their noise. Tests with arbitrary excitation go through OKID.
+which averages their noise. Tests with arbitrary excitation go through OKID, or, when the
+caller says the excitation is periodic (:class:`Periodic`: period and band, given on the API or
+the command line because MCAP format v1 has no field for them), through the FRF route (H1 over
+periods, inverse FFT: :func:`identification.frf.markov_from_periodic`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,12 +68,84 @@ def markov_from_pulses(exp: Experiment, n_markov: int | None = None) -> np.ndarr
     return num / den[None, None, :]
 
 
-def markov_from_experiment(exp: Experiment, n_markov: int | None = None) -> np.ndarray:
-    """Markov parameters from any experiment: pulses directly, arbitrary input via OKID."""
-    if all(t.excitation == "pulse" for t in exp.tests):
-        return markov_from_pulses(exp, n_markov)
-    from identification.okid import okid
+@dataclass(frozen=True)
+class Periodic:
+    """How the arbitrary-excitation tests are periodic: selects the FRF route.
 
+    Attributes
+    ----------
+    period : samples per period of the excitation (e.g. 8192 for the F-16 multisine).
+    discard_periods : leading periods dropped as start-up transient.
+    band_hz : ``(f_lo, f_hi)`` excited band in Hz; lines outside are zeroed (measured data:
+        input noise gives every line some power, see ``markov_from_periodic``).
+    markov_dt : sampling interval of the Markov parameters in s, a multiple of ``dt`` that
+        divides the period (coarser for a low band); default ``dt``.
+    n_periods : periods used after the discarded ones (default all).
+    """
+
+    period: int
+    discard_periods: int = 1
+    band_hz: tuple[float, float] | None = None
+    markov_dt: float | None = None
+    n_periods: int | None = None
+
+
+@dataclass(frozen=True)
+class MarkovEstimate:
+    """Markov parameters with the sampling interval and route they came from.
+
+    Attributes
+    ----------
+    markov : (N, p, m), ``markov[0]`` the direct term; output units per input unit.
+    dt : their sampling interval in s (the experiment's, or ``Periodic.markov_dt``).
+    route : "pulse", "okid" or "frf".
+    frf : the :class:`identification.frf.FrfMarkov` of the FRF route (H1 estimate, lines
+        used), else None.
+    """
+
+    markov: np.ndarray
+    dt: float
+    route: str
+    frf: object = None
+
+
+def markov_estimate(exp: Experiment, n_markov: int | None = None,
+                    periodic: Periodic | None = None) -> MarkovEstimate:
+    """Markov parameters of any experiment: pulses directly, arbitrary excitation through the
+    FRF route when ``periodic`` is given, else through OKID.
+
+    Parameters
+    ----------
+    exp : the experiment.
+    n_markov : Markov parameters wanted (default: pulse tests all samples; OKID
+        min(400, N/4); FRF the whole period at ``markov_dt``).
+    periodic : the excitation's period and band (FRF route), or None.
+    """
+    if all(t.excitation == "pulse" for t in exp.tests):
+        if periodic is not None:
+            raise ExperimentError(
+                "periodic= was given but every test is a pulse test: the FRF route is for "
+                "tests marked 'arbitrary'"
+            )
+        return MarkovEstimate(markov_from_pulses(exp, n_markov), exp.dt, "pulse")
     records = [(t.u, t.y) for t in exp.tests]
-    n = n_markov or min(400, min(t.y.shape[0] for t in exp.tests) // 4)
-    return okid(records, n_markov=n).markov
+    if periodic is None:
+        from identification.okid import okid
+
+        n = n_markov or min(400, min(t.y.shape[0] for t in exp.tests) // 4)
+        return MarkovEstimate(okid(records, n_markov=n).markov, exp.dt, "okid")
+    from identification.frf import markov_from_periodic
+
+    fm = markov_from_periodic(
+        records, period=periodic.period, n_markov=n_markov,
+        n_periods=periodic.n_periods, discard_periods=periodic.discard_periods, dt=exp.dt,
+        band_hz=periodic.band_hz, markov_dt=periodic.markov_dt)
+    return MarkovEstimate(fm.markov, fm.dt, "frf", fm)
+
+
+def markov_from_experiment(exp: Experiment, n_markov: int | None = None,
+                           periodic: Periodic | None = None) -> np.ndarray:
+    """Markov parameters from any experiment: pulses directly, arbitrary input via OKID, or
+    via the FRF route when ``periodic`` is given (then at ``periodic.markov_dt``; use
+    :func:`markov_estimate` to get that interval back)."""
+    return markov_estimate(exp, n_markov, periodic).markov

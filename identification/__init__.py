@@ -17,6 +17,7 @@ from .modal import (
     to_continuous,
     to_discrete,
 )
+from .output_quantity import to_displacement
 from .realization import ContinuousRealization, DiscreteRealization, markov_parameters
 
 __all__ = [
@@ -45,4 +46,5 @@ __all__ = [
     "suggest_order",
     "to_continuous",
     "to_discrete",
+    "to_displacement",
 ]
