@@ -2,10 +2,13 @@
 
 Every choice here is made from the data, never from a truth record:
 
-* ERA order: :func:`identification.suggest_order` on the Hankel singular values, then
-  over-specified by a margin so that weak modes near the noise floor are not cut off;
-* physical modes: EMAC (consistent-mode indicator) above a bound, positive damping below a
-  bound; the rest are reported as noise modes;
+* ERA order and physical modes: a stabilization diagram (one SVD, orders up to the
+  suggested order plus a margin); physical modes are the poles stable in frequency,
+  damping and shape over ``STABLE_ORDERS`` consecutive orders, with positive damping below
+  ``ZETA_MAX``; the order is the one where most such poles stand. EMAC is reported but not
+  used to reject: on the truss with 1 % noise it rejects 16 of 36 true modes whose far
+  Hankel blocks are noise, while stability over 8 orders keeps all 36 and no noise pole.
+  With an explicit ``order``, EMAC >= ``EMAC_MIN`` selects the modes instead;
 * modal subset for the correction: the complex modes (MPC below ``MPC_COMPLEX`` = 0.85), at most
   two thirds of the sensors (the paper's Table 1 used 12 of 18), so the solve is
   over-determined. Coupling nearly real modes as well only lets the least squares absorb
@@ -19,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import identification as idn
+from identification.stabilization import StabilizationDiagram, physical_modes, stabilization
 
 from .experiment import Experiment, ExperimentError
 from .markov import Periodic, markov_estimate
@@ -30,7 +34,12 @@ ZETA_MAX = 0.6
 #: Modes below this MPC are coupled by the "auto" correction subset.
 MPC_COMPLEX = 0.85
 #: Extra states ERA is asked for beyond the suggested order (noise modes absorb the noise).
-ORDER_MARGIN = 12
+ORDER_MARGIN = 48
+#: Complex modes closer than this relative frequency gap are corrected together.
+CLUSTER_GAP = 0.1
+#: Consecutive stable orders of the stabilization diagram that make a pole physical
+#: (noise poles on the truss at 1 % noise chained for at most 5).
+STABLE_ORDERS = 8
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,7 @@ class Identification:
     sensors: tuple[int, ...]
     correction_error: str | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    stabilization: StabilizationDiagram | None = None
 
     @property
     def frequencies_hz(self) -> np.ndarray:
@@ -84,18 +94,28 @@ def collocated_indices(exp: Experiment) -> dict[int, int]:
     return {exp.inputs.index(i): exp.outputs.index(o) for i, o in exp.collocated.items()}
 
 
-def subset_modes(mpc_values: np.ndarray, n_sensors: int, rule: str | int) -> np.ndarray:
-    """The CBSI modes to couple: "all", "auto" (MPC below ``MPC_COMPLEX``, lowest first, at
-    most 2/3 of the sensors; at least the two most complex), or a count of lowest-MPC modes."""
+def subset_modes(mpc_values: np.ndarray, emac_values: np.ndarray, n_sensors: int,
+                 rule: str | int) -> np.ndarray:
+    """The CBSI modes to couple: "all", a count of lowest-MPC modes, or "auto".
+
+    "auto": the modes with MPC below ``MPC_COMPLEX`` whose EMAC is at least ``EMAC_MIN``
+    (a mode's phase drives Vd, so only consistently identified phase is used: on the
+    truss at 1 % noise, stable noise poles above the band had MPC 0.1-0.5 and EMAC < 1e-3,
+    and coupling them made the generalized mass indefinite), lowest MPC first, at most two
+    thirds of the sensors, at least the two most complex trustworthy modes.
+    """
     n = mpc_values.size
     if rule == "all":
         return np.arange(n)
-    if rule == "auto":
-        cap = max(2, (2 * n_sensors) // 3)
-        count = int(np.clip(np.sum(mpc_values < MPC_COMPLEX), 2, cap))
-    else:
-        count = int(rule)
-    return idn.select_modes_by_mpc(mpc_values, count=min(count, n))
+    if rule != "auto":
+        return idn.select_modes_by_mpc(mpc_values, count=min(int(rule), n))
+    trusted = np.flatnonzero(emac_values >= EMAC_MIN)
+    if trusted.size == 0:
+        trusted = np.arange(n)
+    cap = max(2, (2 * n_sensors) // 3)
+    count = int(np.clip(np.sum(mpc_values[trusted] < MPC_COMPLEX), min(2, trusted.size), cap))
+    pick = idn.select_modes_by_mpc(mpc_values[trusted], count=min(count, trusted.size))
+    return np.sort(trusted[pick])
 
 
 def select_physical(modes: idn.ComplexModes, emac: np.ndarray,
@@ -103,6 +123,52 @@ def select_physical(modes: idn.ComplexModes, emac: np.ndarray,
     """Indices of the modes that pass the consistent-mode and damping checks."""
     zeta = modes.damping_ratio
     return np.flatnonzero((emac >= emac_min) & (zeta > 0) & (zeta < zeta_max))
+
+
+def frequency_clusters(omega: np.ndarray, modes: np.ndarray,
+                       gap: float = CLUSTER_GAP) -> list[np.ndarray]:
+    """Split ``modes`` into clusters of close natural frequencies (relative gap < ``gap``).
+
+    Damping couples modes in proportion to 1 / (omega_i^2 - omega_j^2), so a complex mode's
+    phase comes from its near neighbours; correcting each cluster on its own keeps the
+    least squares of one cluster from absorbing another's phase (on the noise-free truss:
+    Xi error of the 24 Hz cluster 0.005 alone, 0.46 when solved jointly with the 63 Hz pair).
+    """
+    order = np.asarray(modes)[np.argsort(omega[modes])]
+    groups: list[list[int]] = []
+    for k in order:
+        if groups and omega[k] / omega[groups[-1][-1]] - 1.0 < gap:
+            groups[-1].append(int(k))
+        else:
+            groups.append([int(k)])
+    return [np.array(sorted(g)) for g in groups]
+
+
+def _stabilized_order(markov: np.ndarray, dt: float, rows: int | None, cols: int | None,
+                      notes: list[str]) -> tuple[StabilizationDiagram, idn.EraResult]:
+    """The stabilization diagram up to the suggested order plus a margin, and ERA at the
+    order where most poles are stable."""
+    probe = idn.era(markov, dt=dt, order=None, rows=rows, cols=cols)
+    p, m = markov.shape[1:]
+    max_order = min(probe.rows * p, probe.cols * m)
+    top = min(probe.suggested_order + ORDER_MARGIN, max_order)
+    step = 2 if top <= 60 else 4
+    orders = list(range(step, top + 1, step))
+    diagram = stabilization(markov, dt, orders, rows=probe.rows, cols=probe.cols)
+    pm = physical_modes(diagram, min_count=STABLE_ORDERS, emac_min=0.0)
+    notes.append(f"stabilization orders {orders[0]}..{orders[-1]} step {step}: "
+                 f"{pm.indices.size} stable poles at order {pm.order} "
+                 f"(suggested from singular values: {probe.suggested_order})")
+    r = idn.era(markov, dt=dt, order=pm.order, rows=probe.rows, cols=probe.cols)
+    return diagram, r
+
+
+def _matching(lam: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """Indices into ``lam`` of the eigenvalues nearest to each of ``wanted``."""
+    if wanted.size == 0:
+        return np.zeros(0, dtype=int)
+    idx = np.argmin(np.abs(lam[:, None] - wanted[None, :]), axis=0)
+    return np.unique(idx)
 
 
 def identify(
@@ -124,13 +190,13 @@ def identify(
         any, is not read). Velocity/acceleration are identified as measured (ERA keeps the
         acceleration feed-through) and the kept modes converted to displacement output
         shapes before CBSI (``identification.to_displacement``: ``c / lam``, ``c / lam^2``).
-    order : ERA state dimension; default: suggested from the singular values plus a margin.
+    order : ERA state dimension; default: chosen from a stabilization diagram.
     sensors : output indices used by the correction (default all).
     subset : modes coupled by the correction: "auto", "all", a count of lowest-MPC modes, or
         explicit indices into the physical modes.
     rows, cols : ERA block rows/columns (default: ERA's).
     n_markov : Markov parameters used (default all).
-    emac_min : EMAC bound for physical modes.
+    emac_min : EMAC bound for physical modes when ``order`` is given.
     periodic : for tests marked "arbitrary" with periodic excitation, the period and band:
         Markov parameters through the FRF route (at ``periodic.markov_dt``) instead of OKID.
 
@@ -143,15 +209,9 @@ def identify(
     notes: list[str] = []
     if est.route == "frf":
         notes.append(f"Markov parameters from the FRF route at dt {dt:g} s")
+    diagram = None
     if order is None:
-        probe = idn.era(markov, dt=dt, order=None, rows=rows, cols=cols)
-        max_order = min(probe.rows * markov.shape[1], probe.cols * markov.shape[2])
-        sv = probe.singular_values
-        numerical_rank = int(np.sum(sv > 1e-10 * sv[0]))
-        order = min(probe.suggested_order + ORDER_MARGIN, max_order,
-                    max(probe.suggested_order, 2 * (numerical_rank // 2)))
-        notes.append(f"ERA order {order}: suggested {probe.suggested_order} + margin")
-        r = idn.era(markov, dt=dt, order=order, rows=probe.rows, cols=probe.cols)
+        diagram, r = _stabilized_order(markov, dt, rows, cols, notes)
     else:
         r = idn.era(markov, dt=dt, order=order, rows=rows, cols=cols)
     all_modes = idn.complex_modes_discrete(r)
@@ -159,10 +219,18 @@ def identify(
         raise ExperimentError("ERA found no underdamped modes in the data")
     emac = idn.emac(r, all_modes)
     mpc_all = idn.mpc(all_modes.c)
-    keep = select_physical(all_modes, emac, emac_min)
+    if diagram is not None:
+        pm = physical_modes(diagram, min_count=STABLE_ORDERS, emac_min=0.0)
+        keep = _matching(all_modes.lam, pm.modes.lam)
+        zeta = all_modes.damping_ratio[keep]
+        keep = keep[(zeta > 0) & (zeta < ZETA_MAX)]
+        what = f"stable over {STABLE_ORDERS} orders"
+    else:
+        keep = select_physical(all_modes, emac, emac_min)
+        what = f"EMAC >= {emac_min}"
     if keep.size == 0:
         raise ExperimentError(
-            f"no mode passed EMAC >= {emac_min}: the data are too noisy or the order is wrong"
+            f"no mode is {what}: the data are too noisy or the order range is wrong"
         )
     modes = idn.ComplexModes(
         lam=all_modes.lam[keep], b=all_modes.b[keep], c=all_modes.c[:, keep], d=all_modes.d,
@@ -180,12 +248,16 @@ def identify(
     sens = list(range(p)) if sensors is None else list(sensors)
     mpc_kept = mpc_all[keep]
     if isinstance(subset, (list, tuple, np.ndarray)):
-        sub = np.asarray(subset, dtype=int)
+        groups = [np.asarray(subset, dtype=int)]
     else:
-        sub = subset_modes(mpc_kept, len(sens), subset)
+        sub = subset_modes(mpc_kept, emac[keep], len(sens), subset)
+        groups = (frequency_clusters(np.sqrt(cb.omega2), sub) if subset == "auto"
+                  else [sub])
+    sub = np.sort(np.concatenate(groups))
+    notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
     corrected, err = None, None
     try:
-        corrected = idn.correct(cb, sensors=sens, modes=list(sub))
+        corrected = idn.correct(cb, sensors=sens, modes=[g.tolist() for g in groups])
     except idn.IdentificationError as exc:
         err = str(exc)
     return Identification(
@@ -203,4 +275,5 @@ def identify(
         sensors=tuple(sens),
         correction_error=err,
         notes=tuple(notes),
+        stabilization=diagram,
     )

@@ -272,10 +272,24 @@ def _normal_modes_from_state_matrix(
     return omega2, T, symmetrize(xi), asym
 
 
+def _mode_groups(modes: object, n: int) -> list[np.ndarray]:
+    """``modes`` as disjoint groups of mode indices (one group for a flat list or None)."""
+    if modes is None:
+        return [np.arange(n)]
+    items = list(modes)  # type: ignore[call-overload]
+    if items and all(isinstance(g, (list, tuple, np.ndarray)) for g in items):
+        groups = [np.sort(index_list(g, "modes group", n, "mode")) for g in items]
+        flat = np.concatenate(groups)
+        if len(set(flat.tolist())) != flat.size:
+            raise IdentificationError(f"mode groups overlap: {[g.tolist() for g in groups]}")
+        return groups
+    return [np.sort(index_list(items, "modes", n, "mode"))]
+
+
 def correct(
     cb: CbsiModel,
     sensors: list[int] | None = None,
-    modes: list[int] | None = None,
+    modes: list[int] | list[list[int]] | None = None,
     tol: float = 1e-12,
     form: str = "state",
 ) -> CorrectedModel:
@@ -287,6 +301,9 @@ def correct(
     sensors : output indices whose phase information is used (Eq. 22); default all.
     modes : CBSI mode indices to couple; default all. The other modes are kept as CBSI
         gives them (``Vd`` is zero in their rows and columns), as in the paper's Eq. 41.
+        A list of index lists couples each group within itself only (``Vd`` block
+        diagonal): separate clusters of close complex modes, each solved on its own, so
+        the least squares of one cluster cannot absorb the phase of another.
     tol : convergence bound of the under-determined iteration, relative.
     form : "state" (default): Om2, T and Xi from the lower partitions of the transformed
         state matrix, as Eqs. 23 and 25 state; "eq28": from the generalized matrices of
@@ -317,21 +334,31 @@ def correct(
         )
     p, n = cb.phi_y.shape
     sens = np.arange(p) if sensors is None else index_list(sensors, "sensors", p, "output")
-    sub = np.arange(n) if modes is None else np.sort(index_list(modes, "modes", n, "mode"))
+    groups = _mode_groups(modes, n)
+    sub = np.sort(np.concatenate(groups))
+    Vd = np.zeros((n, n))
+    cases, reports = [], []
+    for g in groups:
+        py_g = cb.phi_y[np.ix_(sens, g)]
+        h2_g = cb.h2[np.ix_(sens, g)]
+        if np.linalg.matrix_rank(py_g) >= g.size:
+            Vd[np.ix_(g, g)] = np.linalg.lstsq(py_g, h2_g, rcond=None)[0]
+            cases.append("well-determined" if len(sens) == g.size else "over-determined")
+        else:
+            Vd[np.ix_(g, g)], rep = underdetermined_vd(py_g, h2_g, cb.xi[g], tol=tol)
+            reports.append(rep)
+            cases.append("under-determined")
+    case = "under-determined" if "under-determined" in cases else (
+        "over-determined" if "over-determined" in cases else "well-determined")
+    sqp = None
+    if reports:
+        sqp = SqpReport(sum(r.outer_iterations for r in reports),
+                        sum(r.inner_iterations for r in reports),
+                        max(r.residual_r for r in reports),
+                        sum(r.null_space_dim for r in reports))
     py = cb.phi_y[np.ix_(sens, sub)]
     h2 = cb.h2[np.ix_(sens, sub)]
-    xi_s = cb.xi[sub]
-    l, ns = py.shape
-    rank = np.linalg.matrix_rank(py)
-    sqp = None
-    if rank >= ns:
-        vd_s = np.linalg.lstsq(py, h2, rcond=None)[0]
-        case = "well-determined" if l == ns else "over-determined"
-    else:
-        vd_s, sqp = underdetermined_vd(py, h2, xi_s, tol=tol)
-        case = "under-determined"
-    Vd = np.zeros((n, n))
-    Vd[np.ix_(sub, sub)] = vd_s
+    vd_s = Vd[np.ix_(sub, sub)]
     Kh, Mh, Dh = generalized_matrices(cb.omega2, cb.xi, Vd)
     definiteness = _definiteness(Kh, Mh, Dh)
     if not definiteness.m_positive_definite:

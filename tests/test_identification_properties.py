@@ -180,3 +180,18 @@ def test_state_form_keeps_the_identified_eigenvalues_for_a_subset(seed, n):
     lam = np.linalg.eigvals(a)
     lam = np.sort_complex(lam[lam.imag > 0])
     assert np.allclose(np.sort_complex(cb.lam), lam, rtol=1e-6 + 10 * cm.residual_xi_symmetry)
+
+
+def test_mode_groups_give_a_block_diagonal_vd_and_refuse_overlap():
+    sysm = random_system(5, 5, 1)
+    r = idn.era(sysm.markov(DT, N_SAMPLES), dt=DT, order=10)
+    cb = idn.cbsi(r, collocated={0: 0})
+    cm = idn.correct(cb, modes=[[0, 1], [3, 4]])
+    assert np.all(cm.Vd[np.ix_([0, 1], [2, 3, 4])] == 0)
+    assert np.all(cm.Vd[np.ix_([3, 4], [0, 1, 2])] == 0)
+    assert np.all(cm.Vd[2] == 0) and np.all(cm.Vd[:, 2] == 0)
+    # each group alone gives the same block as the grouped solve
+    alone = idn.correct(cb, modes=[3, 4])
+    assert np.allclose(alone.Vd[np.ix_([3, 4], [3, 4])], cm.Vd[np.ix_([3, 4], [3, 4])])
+    with pytest.raises(idn.IdentificationError, match="overlap"):
+        idn.correct(cb, modes=[[0, 1], [1, 2]])
