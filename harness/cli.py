@@ -17,6 +17,7 @@ VERBS: tuple[str, ...] = (
     "scenes",
     "simulate",
     "regress",
+    "dataset",
 )
 
 
