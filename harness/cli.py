@@ -16,6 +16,7 @@ VERBS: tuple[str, ...] = (
     "paper",
     "scenes",
     "simulate",
+    "sweep",
     "regress",
     "dataset",
 )

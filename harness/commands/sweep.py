@@ -1,0 +1,94 @@
+"""``modal-harness sweep``: noise-robustness Monte Carlo on a Dask cluster (resumable)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+HELP = ("Monte Carlo over noise seeds: error statistics of the standard technique, CBSI and "
+        "the correction per noise level, on a local Dask cluster or a given scheduler")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", help="scene name (list them with 'modal-harness scenes')")
+    p.add_argument("--noise", default="0,0.005,0.01,0.02,0.05",
+                   help="comma-separated measurement noise levels, fractions of each "
+                        "channel's RMS (default 0,0.005,0.01,0.02,0.05)")
+    p.add_argument("--trials", default="50",
+                   help="seeds per noise level (default 50)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="address of an existing Dask scheduler, e.g. tcp://host:8786 "
+                        "(default: start a local cluster)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder; an interrupted sweep resumes from it "
+                        "(default runs/sweep-SCENE)")
+    p.add_argument("--seed0", default="0", help="first seed (default 0)")
+    p.add_argument("--workers", default=None,
+                   help="local worker processes (default one per core; ignored with "
+                        "--scheduler)")
+    p.add_argument("--chunk", default=None,
+                   help="seeds per Dask task, each simulated once (default 10)")
+    p.add_argument("--rows", default=None,
+                   help="ERA block rows passed to identify (default: ERA's)")
+    p.add_argument("--cols", default=None,
+                   help="ERA block columns passed to identify (default: ERA's)")
+
+
+def _int(name: str, text: str | None, minimum: int) -> int | None:
+    """A CLI integer >= minimum, or a ValueError naming the option."""
+    if text is None:
+        return None
+    try:
+        v = int(text)
+    except ValueError:
+        raise ValueError(f"{name} must be an integer, got {text!r}") from None
+    if v < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {v}")
+    return v
+
+
+def run(args: argparse.Namespace) -> int:
+    import scenes
+    from harness.sweep import DEFAULT_CHUNK, parse_noise_levels, run_sweep, summary_table
+
+    # validate everything before a cluster starts: bad input fails at once
+    levels = parse_noise_levels(args.noise)
+    trials = _int("--trials", args.trials, 1)
+    seed0 = _int("--seed0", args.seed0, 0)
+    workers = _int("--workers", args.workers, 1)
+    chunk = _int("--chunk", args.chunk, 1) or DEFAULT_CHUNK
+    if args.scene not in scenes.names():
+        raise ValueError(f"unknown scene {args.scene!r}; scenes: {', '.join(scenes.names())}")
+    if args.scheduler is not None and "://" not in args.scheduler:
+        raise ValueError(f"--scheduler must be an address like tcp://host:8786, "
+                         f"got {args.scheduler!r}")
+    identify_kw = {k: v for k, v in (("rows", _int("--rows", args.rows, 1)),
+                                     ("cols", _int("--cols", args.cols, 1))) if v is not None}
+    out = args.out if args.out is not None else Path("runs") / f"sweep-{args.scene}"
+    command = "modal-harness " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+        if sys.argv and sys.argv[0].endswith("modal-harness") else None
+    t0 = time.perf_counter()
+    res = run_sweep(args.scene, levels, trials, out, scheduler=args.scheduler, seed0=seed0,
+                    n_workers=workers, progress=True, chunk=chunk, identify_kw=identify_kw,
+                    command=command)
+    wall = time.perf_counter() - t0
+    print(summary_table(res.summary))
+    print()
+    print("medians over the trials; 1-MAC low = on the modes the correction coupled; "
+          "Xi blk = Xi error on their block")
+    for v in res.verdicts:
+        print(v.text)
+    print()
+    print(f"computed {res.computed} trial(s), resumed {res.resumed}, missing {res.missing}; "
+          f"wall time {wall:.1f} s")
+    print(f"report: {res.files['sweep.md']}")
+    print(f"table:  {res.files['sweep.csv']} and {res.files['sweep.json']}")
+    print(f"plot:   {res.files['sweep.png']}")
+    n_failed = sum(lv.failed for lv in res.summary)
+    if n_failed:
+        print(f"{n_failed} trial(s) failed: see the report", file=sys.stderr)
+    # a lost task leaves the sweep incomplete: say so in the exit status (rerun resumes)
+    return 1 if res.missing else 0

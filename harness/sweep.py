@@ -1,0 +1,787 @@
+"""Noise-robustness sweeps: Monte Carlo over noise seeds on a Dask cluster, resumable.
+
+A sweep runs trials (noise, seed) with seeds ``seed0 .. seed0 + trials - 1`` at every noise
+level. Trials are batched into tasks of ``chunk`` seeds at one noise level: one
+:func:`harness.simulate.simulate_batch` per task (without process noise the structure is
+simulated once and only the measurement noise differs per seed), then identification and
+scoring of each seed. Dask's per-task overhead (~5 ms) is then negligible next to a task
+(seconds).
+
+Every finished task is written atomically to ``out/trials/<chunk>.json`` by the client as
+soon as it completes, so an interrupted sweep resumes by skipping the (noise, seed) pairs
+already on disk. The client writes, not the workers: with a remote scheduler the workers
+may not share the client's file system.
+
+The default executor is a local Dask ``LocalCluster`` (worker processes with one thread
+each) created and closed by the sweep; ``scheduler="tcp://host:port"`` connects a
+``Client`` to an existing scheduler instead and runs the same code. The workers need this
+package importable (it is installed editable in the project's venv).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import io
+import json
+import logging
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+import scenes
+from scenes import Scene
+
+from .atomic import write_text
+
+#: Identifies the chunk files of this layout; files of another format are ignored.
+CHUNK_FORMAT = "modal-harness sweep chunk v1"
+#: Seeds per task: one simulation and ~10 identifications (seconds), so the Dask overhead
+#: is negligible and an interruption loses at most one chunk per worker.
+DEFAULT_CHUNK = 10
+#: The three ways to get normal modes the sweep compares.
+METHODS = ("standard", "cbsi", "corrected")
+
+#: Per-trial metrics, in the order of ``trials.csv`` and the summary.
+METRICS: tuple[str, ...] = (
+    # mean MAC against the exact normal modes over the modes the correction coupled
+    # (the low-MPC modes), matched to exact modes by the scorer's pairing
+    "mac_low_standard", "mac_low_cbsi", "mac_low_corrected",
+    # mean MAC over every paired mode
+    "mac_all_standard", "mac_all_cbsi", "mac_all_corrected",
+    # relative Frobenius error of Xi: whole model and the block of the coupled modes
+    "xi_error_cbsi", "xi_error_corrected",
+    "xi_error_subset_cbsi", "xi_error_subset_corrected",
+    # median over paired modes of |f_id / f_exact - 1| and |zeta_id / zeta_exact - 1|
+    "freq_error_cbsi", "freq_error_corrected", "zeta_error",
+    "n_paired", "n_unpaired_exact", "n_unpaired_identified", "n_coupled", "n_low",
+    "era_order", "correction_failed",
+)
+
+#: (metric, higher is better) pairs the report uses to decide whether the correction
+#: beats CBSI at a noise level.
+VERDICT_METRICS: tuple[tuple[str, str, bool], ...] = (
+    ("mac_low", "MAC on the low-MPC (coupled) modes", True),
+    ("xi_error_subset", "Xi error on the coupled block", False),
+)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One task: the seeds of one noise level that share a simulation."""
+
+    noise: float
+    seeds: tuple[int, ...]
+
+    @property
+    def name(self) -> str:
+        """File stem, unique per (noise, seed set) even for non-contiguous seeds."""
+        digest = hashlib.sha1(json.dumps([self.noise, list(self.seeds)]).encode()).hexdigest()
+        return f"noise{self.noise:g}_seeds{self.seeds[0]}-{self.seeds[-1]}_{digest[:8]}"
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """The metrics of one (noise, seed) trial, or the message of its failure.
+
+    ``metrics`` has every key of :data:`METRICS` (None where undefined: a failed trial,
+    or corrected metrics when the correction failed); ``coupled_exact`` are the exact
+    modes the correction coupled; ``seconds`` is the identification + scoring time.
+    """
+
+    noise: float
+    seed: int
+    metrics: Mapping[str, float | None]
+    error: str | None = None
+    coupled_exact: tuple[int, ...] = ()
+    seconds: float = 0.0
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["metrics"] = dict(self.metrics)
+        d["coupled_exact"] = list(self.coupled_exact)
+        return d
+
+    @classmethod
+    def from_json(cls, d: Mapping) -> TrialResult:
+        return cls(noise=float(d["noise"]), seed=int(d["seed"]), metrics=dict(d["metrics"]),
+                   error=d.get("error"), coupled_exact=tuple(d.get("coupled_exact", ())),
+                   seconds=float(d.get("seconds", 0.0)))
+
+
+@dataclass(frozen=True)
+class Stat:
+    """Median and the 10th / 90th percentiles over the trials where a metric is defined."""
+
+    median: float | None
+    p10: float | None
+    p90: float | None
+    n: int
+
+
+@dataclass(frozen=True)
+class LevelSummary:
+    """One noise level: trials asked for, trials failed, correction failures, statistics."""
+
+    noise: float
+    trials: int
+    failed: int
+    correction_failed: int
+    stats: Mapping[str, Stat]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Where the correction stops beating CBSI on one metric (None: it beats it everywhere)."""
+
+    metric: str
+    label: str
+    stops_at: float | None
+    beats_at: tuple[float, ...]
+    text: str
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What :func:`run_sweep` did and found.
+
+    ``trials`` holds the requested trials found on disk (finished now or earlier);
+    ``computed`` counts those run by this call, ``resumed`` those found finished,
+    ``missing`` those still missing (a task lost to a worker failure: rerun to resume).
+    """
+
+    scene: str
+    noise_levels: tuple[float, ...]
+    seeds: tuple[int, ...]
+    trials: tuple[TrialResult, ...]
+    summary: tuple[LevelSummary, ...]
+    verdicts: tuple[Verdict, ...]
+    computed: int
+    resumed: int
+    missing: int
+    wall_time_s: float
+    files: Mapping[str, Path] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- trial metrics
+
+def _mean(values: Sequence[float | None]) -> float | None:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    return float(np.mean(v)) if v else None
+
+
+def _median(values: Sequence[float | None]) -> float | None:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    return float(np.median(v)) if v else None
+
+
+def trial_metrics(ident, exp, scores: Mapping) -> tuple[dict[str, float | None], tuple[int, ...]]:
+    """The :data:`METRICS` of one scored identification, and the coupled exact modes.
+
+    The coupled modes (``ident.subset``, indices into the CBSI modes) are mapped to exact
+    modes with the scorer's own pairing, so "low-MPC modes" means the same modes in the
+    MAC and the Xi-block metrics.
+    """
+    from .scoring import exact_modes, pair_modes
+
+    cb = ident.cbsi
+    pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact_modes(exp.truth))
+    exact_of = {k: e for e, k in pairs.items()}
+    coupled = tuple(sorted(exact_of[k] for k in ident.subset if k in exact_of))
+    by_exact = {m["exact"]: m for m in scores["modes"]}
+    low = [by_exact[e] for e in coupled if e in by_exact]
+    modes = scores["modes"]
+    m: dict[str, float | None] = {}
+    for method in METHODS:
+        m[f"mac_low_{method}"] = _mean([x["mac"][method] for x in low])
+        m[f"mac_all_{method}"] = _mean([x["mac"][method] for x in modes])
+    for method in ("cbsi", "corrected"):
+        m[f"xi_error_{method}"] = scores["xi_error"][method]
+        m[f"xi_error_subset_{method}"] = scores["xi_error_subset"][method]
+
+    def rel(a: float, b: float) -> float:
+        return abs(a / b - 1.0) if b else float("nan")
+
+    m["freq_error_cbsi"] = _median([rel(x["freq_hz"]["cbsi"], x["freq_hz"]["exact"])
+                                    for x in modes])
+    # "identified" is the corrected frequency when the corrected mode paired, else CBSI's
+    m["freq_error_corrected"] = (
+        None if ident.corrected is None else
+        _median([rel(x["freq_hz"]["identified"], x["freq_hz"]["exact"]) for x in modes]))
+    m["zeta_error"] = _median([rel(x["zeta"]["identified"], x["zeta"]["exact"])
+                               for x in modes])
+    m["n_paired"] = len(modes)
+    m["n_unpaired_exact"] = sum(1 for u in scores["unpaired"] if "exact" in u)
+    m["n_unpaired_identified"] = sum(1 for u in scores["unpaired"] if "identified" in u)
+    m["n_coupled"] = len(ident.subset)
+    m["n_low"] = len(low)
+    m["era_order"] = int(scores["era_order"])
+    m["correction_failed"] = int(ident.corrected is None)
+    return m, coupled
+
+
+def _empty_metrics() -> dict[str, float | None]:
+    return dict.fromkeys(METRICS)
+
+
+def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
+              identify_fn: Callable | None = None) -> TrialResult:
+    """Identify and score one experiment; any exception becomes a failed trial.
+
+    Every exception is caught, not only the documented ``ValueError`` subclasses: a
+    numerical corner case in one of thousands of trials must not end a long sweep. The
+    message keeps the exception type, so a systematic bug shows as a wall of identical
+    failures in the report rather than disappearing.
+    """
+    from .identify import identify
+    from .scoring import score_experiment
+
+    fn = identify if identify_fn is None else identify_fn
+    t0 = time.perf_counter()
+    try:
+        ident = fn(exp, **dict(identify_kw or {}))
+        scores = score_experiment(ident, exp, noise)
+        metrics, coupled = trial_metrics(ident, exp, scores)
+    except Exception as exc:  # noqa: BLE001 - recorded, see the docstring
+        return TrialResult(noise, seed, _empty_metrics(), f"{type(exc).__name__}: {exc}",
+                           seconds=time.perf_counter() - t0)
+    return TrialResult(noise, seed, metrics, None, coupled, time.perf_counter() - t0)
+
+
+def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
+              identify_kw: Mapping | None = None,
+              simulate_kw: Mapping | None = None) -> dict:
+    """One task (runs on a worker): simulate the chunk's seeds once, identify and score each.
+
+    Returns the JSON-ready chunk record (``trials``: one :meth:`TrialResult.to_json` per
+    seed; ``simulate_s``, ``seconds``, ``host``, ``pid`` for the timing summary). BLAS is
+    pinned to one thread: the workers already use every core (with 2 BLAS threads per
+    worker on 2 cores the same SVD varied from 5 ms to 1.6 s, engineering facts).
+    """
+    from threadpoolctl import threadpool_limits
+
+    from .simulate import simulate_batch
+
+    t0 = time.perf_counter()
+    with threadpool_limits(limits=1, user_api="blas"):
+        try:
+            exps = simulate_batch(scene, list(seeds), noise=noise, **dict(simulate_kw or {}))
+        except Exception as exc:  # noqa: BLE001 - every seed of the chunk fails with it
+            exps, sim_error = None, f"simulation: {type(exc).__name__}: {exc}"
+        t_sim = time.perf_counter() - t0
+        if exps is None:
+            trials = [TrialResult(noise, s, _empty_metrics(), sim_error) for s in seeds]
+        else:
+            trials = [run_trial(e, noise, s, identify_kw) for e, s in zip(exps, seeds,
+                                                                          strict=True)]
+    return {"format": CHUNK_FORMAT, "noise": float(noise), "seeds": [int(s) for s in seeds],
+            "trials": [t.to_json() for t in trials], "simulate_s": t_sim,
+            "seconds": time.perf_counter() - t0, "host": os.uname().nodename,
+            "pid": os.getpid()}
+
+
+# --------------------------------------------------------------------------- storage
+
+def scene_fingerprint(scene: Scene) -> str:
+    """Hash of what makes a scene's data: matrices, sensors, inputs and sampling."""
+    h = hashlib.sha256()
+    for a in (scene.M, scene.D, scene.K):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    h.update(repr((scene.name, scene.inputs, scene.sensors, scene.collocated, scene.dt,
+                   scene.n_samples, scene.substeps)).encode())
+    return h.hexdigest()[:16]
+
+
+def sweep_config(scene: Scene, identify_kw: Mapping, simulate_kw: Mapping) -> dict:
+    """What a stored trial depends on besides (noise, seed): resume only reuses equal ones."""
+    cfg = {"scene": scene.name, "scene_fingerprint": scene_fingerprint(scene),
+           "identify": {k: identify_kw[k] for k in sorted(identify_kw)},
+           "simulate": {k: simulate_kw[k] for k in sorted(simulate_kw)}}
+    # as it reads back from JSON (tuples become lists), so a resume compares equal
+    return json.loads(json.dumps(cfg))
+
+
+def load_finished(out: Path, config: Mapping) -> dict[tuple[float, int], TrialResult]:
+    """Trials stored in ``out/trials``, keyed by (noise, seed).
+
+    Raises ValueError when the folder holds trials of another sweep configuration (mixing
+    them would silently average different experiments). Unreadable files are skipped
+    with a warning: their trials are simply run again.
+    """
+    found: dict[tuple[float, int], TrialResult] = {}
+    folder = out / "trials"
+    if not folder.is_dir():
+        return found
+    for path in sorted(folder.glob("*.json")):
+        try:
+            rec = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            print(f"sweep: ignoring unreadable {path}: {exc}", file=sys.stderr)
+            continue
+        if not isinstance(rec, dict) or rec.get("format") != CHUNK_FORMAT:
+            continue
+        if rec.get("config") != dict(config):
+            raise ValueError(
+                f"{out} holds trials of another sweep ({path.name}: {rec.get('config')}; "
+                f"this one: {dict(config)}): choose another --out or remove that folder")
+        for t in rec["trials"]:
+            tr = TrialResult.from_json(t)
+            found[(tr.noise, tr.seed)] = tr
+    return found
+
+
+def plan_chunks(noise_levels: Sequence[float], seeds: Sequence[int],
+                done: Mapping[tuple[float, int], object] | set, chunk: int) -> list[Chunk]:
+    """Tasks for the (noise, seed) pairs not in ``done``: consecutive runs of ``chunk``."""
+    out = []
+    for nz in noise_levels:
+        todo = [s for s in seeds if (nz, s) not in done]
+        out += [Chunk(nz, tuple(todo[i:i + chunk])) for i in range(0, len(todo), chunk)]
+    return out
+
+
+# --------------------------------------------------------------------------- execution
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> Iterator:
+    """A ``distributed.Client``: on a new ``LocalCluster`` (closed on exit) or ``scheduler``.
+
+    The local cluster uses worker processes with one thread each: identification holds
+    the GIL for much of its time (Python-level EMAC and pairing loops), so threads would
+    serialize, and one process per core leaves no BLAS or MuJoCo thread contention beyond
+    MuJoCo's own rollout threads.
+    """
+    from distributed import Client, LocalCluster
+
+    if scheduler is None:
+        n = n_workers or default_workers()
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                          # a random port: 8787 may be taken by another cluster, and the
+                          # scheduler's HTTP server binds it even with the dashboard off
+                          dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+                Client(cluster) as client:
+            yield client
+        return
+    try:
+        client = Client(scheduler, timeout="15s")
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
+    with client:
+        if not client.scheduler_info().get("workers"):
+            client.wait_for_workers(1, timeout=60)
+        yield client
+
+
+def default_workers() -> int:
+    """One worker per core this process may use (2 on the project's machine)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _fmt_s(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m}m{s:02d}s" if m else f"{s}s"
+
+
+def _execute(client, scene: Scene, chunks: Sequence[Chunk], identify_kw: Mapping,
+             simulate_kw: Mapping, on_done: Callable[[Chunk, dict], None],
+             progress: bool) -> int:
+    """Submit every chunk, hand each finished record to ``on_done``; returns the number of
+    tasks lost (a worker died): they stay missing and a rerun resumes them."""
+    from distributed import as_completed
+
+    # one copy of the scene on the cluster instead of one per task
+    scene_f = client.scatter(scene, broadcast=True, hash=False)
+    futures = {}
+    for i, c in enumerate(chunks):
+        # earlier noise levels first, so partial results fill whole levels
+        fut = client.submit(run_chunk, scene_f, c.noise, c.seeds, dict(identify_kw),
+                            dict(simulate_kw), pure=False, priority=-i,
+                            key=f"sweep-{c.name}-{os.getpid()}-{time.monotonic_ns()}")
+        futures[fut] = c
+    t0, done, lost, n_trials = time.perf_counter(), 0, 0, 0
+    total = sum(len(c.seeds) for c in chunks)
+    for fut in as_completed(futures):
+        c = futures[fut]
+        try:
+            rec = fut.result()
+        except Exception as exc:  # noqa: BLE001 - a lost worker; the chunk stays missing
+            lost += 1
+            print(f"sweep: task noise {c.noise:g} seeds {c.seeds[0]}-{c.seeds[-1]} was "
+                  f"lost ({type(exc).__name__}: {exc}); rerun the sweep to resume it",
+                  file=sys.stderr, flush=True)
+            continue
+        on_done(c, rec)
+        done += 1
+        n_trials += len(c.seeds)
+        if progress:
+            el = time.perf_counter() - t0
+            eta = el / n_trials * (total - n_trials)
+            nf = sum(1 for t in rec["trials"] if t["error"])
+            print(f"[{done:>3}/{len(chunks)}] noise {c.noise:g} seeds {c.seeds[0]}-"
+                  f"{c.seeds[-1]}: {len(c.seeds) - nf} ok, {nf} failed, "
+                  f"simulate {rec['simulate_s']:.1f} s + identify "
+                  f"{rec['seconds'] - rec['simulate_s']:.1f} s; "
+                  f"elapsed {_fmt_s(el)}, ETA {_fmt_s(eta)}", file=sys.stderr, flush=True)
+    del scene_f
+    return lost
+
+
+# --------------------------------------------------------------------------- aggregation
+
+def _stat(values: Sequence[float | None]) -> Stat:
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return Stat(None, None, None, 0)
+    p10, med, p90 = np.percentile(v, [10, 50, 90])
+    return Stat(float(med), float(p10), float(p90), int(v.size))
+
+
+def summarize(trials: Sequence[TrialResult], noise_levels: Sequence[float],
+              n_trials: int) -> tuple[LevelSummary, ...]:
+    """Per noise level and metric: median, 10th and 90th percentiles, failure counts."""
+    out = []
+    for nz in noise_levels:
+        ts = [t for t in trials if t.noise == nz]
+        ok = [t for t in ts if not t.failed]
+        stats = {k: _stat([t.metrics.get(k) for t in ok]) for k in METRICS}
+        out.append(LevelSummary(nz, n_trials, sum(t.failed for t in ts),
+                                sum(1 for t in ok if t.metrics.get("correction_failed")),
+                                stats))
+    return tuple(out)
+
+
+def verdicts(summary: Sequence[LevelSummary]) -> tuple[Verdict, ...]:
+    """At which noise level the median corrected metric stops being better than CBSI's.
+
+    "Stops" is the first level where it is not strictly better (no corrected value at
+    all counts as not better); levels after it where it is better again are listed.
+    """
+    out = []
+    for key, label, higher in VERDICT_METRICS:
+        beats = []
+        for lv in summary:
+            c, b = lv.stats[f"{key}_corrected"].median, lv.stats[f"{key}_cbsi"].median
+            ok = c is not None and b is not None and (c > b if higher else c < b)
+            beats.append(ok)
+        levels = [lv.noise for lv in summary]
+        won = tuple(nz for nz, ok in zip(levels, beats, strict=True) if ok)
+        if all(beats):
+            stop, text = None, (f"{label}: the correction beats CBSI at every level tested "
+                                f"(noise {', '.join(f'{x:g}' for x in levels)}).")
+        else:
+            stop = levels[beats.index(False)]
+            later = [nz for nz in won if nz > stop]
+            text = (f"{label}: the correction stops beating CBSI at noise {stop:g} (first "
+                    f"level where its median is not better)")
+            text += (f"; it is better again at {', '.join(f'{x:g}' for x in later)}."
+                     if later else ".")
+        out.append(Verdict(key, label, stop, won, text))
+    return tuple(out)
+
+
+#: Columns of the printed and reported summary table: (header, metric, transform).
+TABLE = (
+    ("1-MAC low std", "mac_low_standard", True),
+    ("1-MAC low CBSI", "mac_low_cbsi", True),
+    ("1-MAC low corr", "mac_low_corrected", True),
+    ("Xi blk CBSI", "xi_error_subset_cbsi", False),
+    ("Xi blk corr", "xi_error_subset_corrected", False),
+    ("Xi CBSI", "xi_error_cbsi", False),
+    ("Xi corr", "xi_error_corrected", False),
+)
+
+
+def _err_stat(st: Stat, one_minus: bool) -> tuple[float | None, float | None, float | None]:
+    """(median, low, high) of the metric or of 1 - metric (then p90 gives the low end)."""
+    if not one_minus:
+        return st.median, st.p10, st.p90
+    f = lambda x: None if x is None else 1.0 - x  # noqa: E731
+    return f(st.median), f(st.p90), f(st.p10)
+
+
+def _g(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}g}"
+
+
+def summary_table(summary: Sequence[LevelSummary], spread: bool = False) -> str:
+    """Plain-text table: one row per noise level, medians (optionally [p10, p90])."""
+    heads = ["noise", "trials", "failed"] + [h for h, _, _ in TABLE]
+    rows = []
+    for lv in summary:
+        row = [f"{lv.noise:g}", str(lv.trials), str(lv.failed)]
+        for _, key, om in TABLE:
+            med, lo, hi = _err_stat(lv.stats[key], om)
+            row.append(_g(med) + (f" [{_g(lo, 2)}, {_g(hi, 2)}]" if spread else ""))
+        rows.append(row)
+    w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(heads)]
+    line = lambda cells: "  ".join(c.rjust(w[i]) for i, c in enumerate(cells))  # noqa: E731
+    return "\n".join([line(heads), "-" * (sum(w) + 2 * (len(w) - 1))] + [line(r) for r in rows])
+
+
+def summary_csv(summary: Sequence[LevelSummary]) -> str:
+    """Long format: one row per (noise level, metric)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["noise", "metric", "median", "p10", "p90", "n", "trials", "failed",
+                "correction_failed"])
+    for lv in summary:
+        for k in METRICS:
+            st = lv.stats[k]
+            w.writerow([lv.noise, k, *("" if v is None else v for v in (st.median, st.p10,
+                                                                         st.p90)),
+                        st.n, lv.trials, lv.failed, lv.correction_failed])
+    return buf.getvalue()
+
+
+def trials_csv(trials: Sequence[TrialResult]) -> str:
+    """One row per trial: noise, seed, every metric, error."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["noise", "seed", *METRICS, "seconds", "error"])
+    for t in trials:
+        w.writerow([t.noise, t.seed, *("" if t.metrics.get(k) is None else t.metrics[k]
+                                       for k in METRICS), f"{t.seconds:.3f}", t.error or ""])
+    return buf.getvalue()
+
+
+def _plot(summary: Sequence[LevelSummary], scene: str, n_trials: int, path: Path) -> Path:
+    from . import figures
+
+    x = np.array([lv.noise for lv in summary])
+    series = {}
+    for label, key, om in (("1 - MAC, low-MPC modes: standard", "mac_low_standard", True),
+                           ("1 - MAC, low-MPC modes: CBSI", "mac_low_cbsi", True),
+                           ("1 - MAC, low-MPC modes: corrected", "mac_low_corrected", True),
+                           ("Xi error, coupled block: CBSI", "xi_error_subset_cbsi", False),
+                           ("Xi error, coupled block: corrected", "xi_error_subset_corrected",
+                            False)):
+        cols = [_err_stat(lv.stats[key], om) for lv in summary]
+        # a log axis cannot show 0 or a missing value: NaN leaves a gap
+        arr = np.array([[np.nan if v is None or v <= 0 else v for v in c] for c in cols])
+        if np.isfinite(arr[:, 0]).any():
+            series[label] = (arr[:, 0], arr[:, 1], arr[:, 2])
+    if not series:  # every trial failed: a labelled empty plot (log of nothing fails)
+        nan = np.full(x.size, np.nan)
+        series["no successful trial"] = (nan, nan, nan)
+    return figures.curves(x, series, "measurement noise (fraction of channel RMS)",
+                          "error (median, 10-90 % band)",
+                          f"{scene}: error vs noise ({n_trials} seeds per level)", path,
+                          logy="no successful trial" not in series)
+
+
+def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | None) -> str:
+    lines = [f"# Noise-robustness sweep: {res.scene}", ""]
+    if command:
+        lines += [f"Command: `{command}`", ""]
+    lines += [
+        f"{len(res.noise_levels)} noise levels x {len(res.seeds)} seeds (seeds "
+        f"{res.seeds[0]}..{res.seeds[-1]}); measurement noise std as a fraction of each "
+        "channel's RMS. Medians over the trials, [10th, 90th percentile] in brackets. "
+        "'low' = the modes the correction coupled (MPC < 0.85), matched to exact modes by "
+        "the scorer's pairing; 'Xi blk' = relative Frobenius error of the modal damping "
+        "matrix on the block of those modes; 'Xi' = on every mode paired by both methods.",
+        "",
+        "## Where the correction stops beating CBSI", "",
+    ]
+    lines += [f"* {v.text}" for v in res.verdicts]
+    lines += ["", "## Summary", "", "```", summary_table(res.summary, spread=True), "```", "",
+              "![error vs noise](sweep.png)", ""]
+    lines += ["## Other metrics (medians)", "", "| noise | mac_all std / CBSI / corr | "
+              "freq err CBSI / corr | zeta err | paired | unpaired exact / ident | coupled "
+              "| ERA order | correction failed |", "|---|---|---|---|---|---|---|---|---|"]
+    for lv in res.summary:
+        s = lv.stats
+        lines.append(
+            f"| {lv.noise:g} | {_g(s['mac_all_standard'].median, 4)} / "
+            f"{_g(s['mac_all_cbsi'].median, 4)} / {_g(s['mac_all_corrected'].median, 4)} | "
+            f"{_g(s['freq_error_cbsi'].median)} / {_g(s['freq_error_corrected'].median)} | "
+            f"{_g(s['zeta_error'].median)} | {_g(s['n_paired'].median)} | "
+            f"{_g(s['n_unpaired_exact'].median)} / {_g(s['n_unpaired_identified'].median)} | "
+            f"{_g(s['n_coupled'].median)} | {_g(s['era_order'].median)} | "
+            f"{lv.correction_failed} |")
+    failures = [t for t in res.trials if t.failed]
+    lines += ["", "## Failures", ""]
+    if not failures:
+        lines.append("No trial failed.")
+    else:
+        counts: dict[str, int] = {}
+        for t in failures:
+            counts[t.error] = counts.get(t.error, 0) + 1
+        lines.append(f"{len(failures)} trial(s) failed (recorded, not retried):")
+        lines += [f"* {n} x `{msg}`" for msg, n in sorted(counts.items(), key=lambda x: -x[1])]
+    lines += ["", "## Run", "",
+              f"* this run computed {res.computed} trial(s), found {res.resumed} finished on "
+              f"disk (resume), {res.missing} missing; wall time {res.wall_time_s:.1f} s",
+              f"* CPU time in tasks (this run): simulation {timing['simulate_s']:.1f} s, "
+              f"identification + scoring {timing['identify_s']:.1f} s "
+              f"({timing['per_trial_s']:.2f} s per trial)",
+              f"* configuration: `{json.dumps(dict(config))}`",
+              "* per-trial metrics: `trials.csv`; per-level statistics: `sweep.csv`, "
+              "`sweep.json`; raw task records: `trials/*.json`", ""]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- entry point
+
+def parse_noise_levels(text: str) -> tuple[float, ...]:
+    """'0,0.005,0.01' -> (0.0, 0.005, 0.01); ValueError with a clear message otherwise."""
+    out = []
+    for tok in (t.strip() for t in str(text).split(",")):
+        if not tok:
+            continue
+        try:
+            v = float(tok)
+        except ValueError:
+            raise ValueError(f"--noise: {tok!r} is not a number (expected a comma-separated "
+                             "list such as 0,0.005,0.01)") from None
+        out.append(v)
+    return validate_noise_levels(out)
+
+
+def validate_noise_levels(levels: Sequence[float]) -> tuple[float, ...]:
+    """Finite, non-negative, distinct levels, sorted ascending."""
+    levels = [float(x) for x in levels]
+    if not levels:
+        raise ValueError("--noise: give at least one noise level")
+    bad = [x for x in levels if not (math.isfinite(x) and x >= 0)]
+    if bad:
+        raise ValueError(f"--noise: levels must be finite fractions >= 0, got {bad}")
+    if len(set(levels)) != len(levels):
+        raise ValueError(f"--noise: levels repeat: {levels}")
+    return tuple(sorted(levels))
+
+
+def run_sweep(
+    scene: str | Scene,
+    noise_levels: Sequence[float],
+    trials: int,
+    out: str | os.PathLike,
+    scheduler: str | None = None,
+    seed0: int = 0,
+    n_workers: int | None = None,
+    progress: bool = True,
+    chunk: int = DEFAULT_CHUNK,
+    identify_kw: Mapping | None = None,
+    simulate_kw: Mapping | None = None,
+    scene_kw: Mapping | None = None,
+    command: str | None = None,
+) -> SweepResult:
+    """Monte Carlo over noise seeds: error statistics of each method per noise level.
+
+    Parameters
+    ----------
+    scene : scene name (``scenes.load(scene, **scene_kw)``) or a :class:`scenes.Scene`.
+    noise_levels : measurement noise std levels, fractions of each channel's RMS.
+    trials : seeds per level: ``seed0 .. seed0 + trials - 1``.
+    out : folder for ``trials/*.json`` (the resumable store), ``trials.csv``,
+        ``sweep.csv``, ``sweep.json``, ``sweep.png`` and ``sweep.md``.
+    scheduler : address of an existing Dask scheduler (``tcp://host:8786``); None starts
+        a ``LocalCluster`` of ``n_workers`` single-threaded worker processes.
+    n_workers : local workers (default one per core); ignored with ``scheduler``.
+    chunk : seeds per task (one simulation each).
+    identify_kw : keyword arguments of :func:`harness.identify.identify` (e.g. rows, cols).
+    simulate_kw : keyword arguments of :func:`harness.simulate.simulate_batch`.
+    command : the command line, quoted in the report.
+
+    Returns
+    -------
+    SweepResult; the trials already in ``out`` are not recomputed (resume).
+    """
+    t0 = time.perf_counter()
+    levels = validate_noise_levels(noise_levels)
+    if isinstance(trials, bool) or int(trials) != trials or trials < 1:
+        raise ValueError(f"trials must be a positive integer, got {trials!r}")
+    if int(chunk) < 1:
+        raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
+    if n_workers is not None and int(n_workers) < 1:
+        raise ValueError(f"workers must be a positive integer, got {n_workers!r}")
+    if int(seed0) < 0:
+        raise ValueError(f"seed0 must be >= 0 (numpy seeds are non-negative), got {seed0!r}")
+    sc = scenes.load(scene, **dict(scene_kw or {})) if isinstance(scene, str) else scene
+    identify_kw, simulate_kw = dict(identify_kw or {}), dict(simulate_kw or {})
+    if "noise" in simulate_kw or "seeds" in simulate_kw:
+        raise ValueError("simulate_kw must not set noise or seeds: the sweep sets them")
+    out = Path(out)
+    seeds = tuple(range(int(seed0), int(seed0) + int(trials)))
+    config = sweep_config(sc, identify_kw, simulate_kw)
+    found = load_finished(out, config)
+    chunks = plan_chunks(levels, seeds, found, int(chunk))
+    resumed = sum(1 for nz in levels for s in seeds if (nz, s) in found)
+    timing = {"simulate_s": 0.0, "identify_s": 0.0, "n": 0}
+    if progress:
+        n_todo = sum(len(c.seeds) for c in chunks)
+        where = (f"scheduler {scheduler}" if scheduler else
+                 f"a LocalCluster of {n_workers or default_workers()} worker process(es)")
+        print(f"sweep {sc.name}: {len(levels)} noise level(s) x {len(seeds)} trial(s); "
+              f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
+              f"{where}", file=sys.stderr, flush=True)
+
+    def on_done(c: Chunk, rec: dict) -> None:
+        rec = {**rec, "config": config}
+        write_text(out / "trials" / f"{c.name}.json", json.dumps(rec) + "\n")
+        for t in rec["trials"]:
+            tr = TrialResult.from_json(t)
+            found[(tr.noise, tr.seed)] = tr
+            timing["identify_s"] += tr.seconds
+        timing["simulate_s"] += rec["simulate_s"]
+        timing["n"] += len(rec["trials"])
+
+    if chunks:
+        with dask_client(scheduler, n_workers) as client:
+            _execute(client, sc, chunks, identify_kw, simulate_kw, on_done, progress)
+    trial_list = tuple(found[(nz, s)] for nz in levels for s in seeds if (nz, s) in found)
+    summary = summarize(trial_list, levels, len(seeds))
+    vs = verdicts(summary)
+    timing["per_trial_s"] = timing["identify_s"] / timing["n"] if timing["n"] else 0.0
+    computed = int(timing["n"])
+    missing = len(levels) * len(seeds) - len(trial_list)
+    res = SweepResult(sc.name, levels, seeds, trial_list, summary, vs, computed, resumed,
+                      missing, time.perf_counter() - t0)
+    files = _write_outputs(out, res, config, timing, command)
+    return replace(res, files=files, wall_time_s=time.perf_counter() - t0)
+
+
+def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
+                   command: str | None) -> dict[str, Path]:
+    files: dict[str, Path] = {}
+    doc = {
+        "scene": res.scene, "config": dict(config), "noise_levels": list(res.noise_levels),
+        "seeds": [res.seeds[0], res.seeds[-1]], "trials_per_level": len(res.seeds),
+        "summary": [{"noise": lv.noise, "trials": lv.trials, "failed": lv.failed,
+                     "correction_failed": lv.correction_failed,
+                     "metrics": {k: asdict(st) for k, st in lv.stats.items()}}
+                    for lv in res.summary],
+        "verdicts": [asdict(v) for v in res.verdicts],
+        "failures": [{"noise": t.noise, "seed": t.seed, "error": t.error}
+                     for t in res.trials if t.failed],
+        "run": {"computed": res.computed, "resumed": res.resumed, "missing": res.missing,
+                "wall_time_s": round(res.wall_time_s, 3),
+                "simulate_cpu_s": round(timing["simulate_s"], 3),
+                "identify_cpu_s": round(timing["identify_s"], 3)},
+    }
+    files["sweep.json"] = write_text(out / "sweep.json", json.dumps(doc, indent=2) + "\n")
+    files["sweep.csv"] = write_text(out / "sweep.csv", summary_csv(res.summary))
+    files["trials.csv"] = write_text(out / "trials.csv", trials_csv(res.trials))
+    files["sweep.png"] = _plot(res.summary, res.scene, len(res.seeds), out / "sweep.png")
+    files["sweep.md"] = write_text(out / "sweep.md", _report(res, config, timing, command))
+    return files
+
+
+__all__ = ["Chunk", "LevelSummary", "METRICS", "Stat", "SweepResult", "TrialResult",
+           "Verdict", "dask_client", "load_finished", "parse_noise_levels", "plan_chunks",
+           "run_chunk", "run_sweep", "run_trial", "summarize", "summary_table",
+           "trial_metrics", "validate_noise_levels", "verdicts"]

@@ -1,0 +1,210 @@
+"""Noise-robustness sweeps: Dask LocalCluster and scheduler-address paths, resume without
+recomputation, determinism, failed trials recorded, the CLI on bad input.
+
+Fast by construction: the 3-DOF scene (512 samples) with an explicit ERA order, so one
+trial is one small ERA; a shared LocalCluster serves the scheduler-address tests.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+import scenes
+from harness import cli
+from harness import sweep as sw
+from harness.simulate import simulate_batch
+
+SCENE = "spring_mass_3dof"
+#: an explicit order skips the order search: one ERA per trial, a fraction of a second
+FAST = {"order": 6}
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """The address of a LocalCluster started by the test (worker processes, as a real
+    cluster: the workers import harness.sweep themselves)."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster:
+        yield cluster.scheduler_address
+
+
+def _sweep(out, scheduler, trials=2, noise=(0.0, 0.01), **kw):
+    kw.setdefault("identify_kw", FAST)
+    return sw.run_sweep(SCENE, noise, trials, out, scheduler=scheduler, chunk=2,
+                        progress=False, **kw)
+
+
+def _metrics(res):
+    return {(t.noise, t.seed): (dict(t.metrics), t.error) for t in res.trials}
+
+
+def test_local_cluster_default_writes_every_output(tmp_path):
+    res = sw.run_sweep(SCENE, [0.01, 0.0], 3, tmp_path, n_workers=2, chunk=2, progress=False,
+                       identify_kw=FAST)
+    assert res.noise_levels == (0.0, 0.01)  # sorted
+    assert res.computed == 6 and res.resumed == 0 and res.missing == 0
+    assert [(t.noise, t.seed) for t in res.trials] == [(nz, s) for nz in (0.0, 0.01)
+                                                       for s in (0, 1, 2)]
+    for name in ("sweep.csv", "sweep.json", "sweep.png", "sweep.md", "trials.csv"):
+        assert (tmp_path / name).stat().st_size > 0
+    rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
+    assert {r["metric"] for r in rows} == set(sw.METRICS)
+    assert {float(r["noise"]) for r in rows} == {0.0, 0.01}
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert [lv["noise"] for lv in doc["summary"]] == [0.0, 0.01]
+    lv0 = res.summary[0]
+    # without noise every seed is the same experiment: no spread, the exact 3-DOF modes
+    st = lv0.stats["mac_low_corrected"]
+    assert st.n == 3 and st.p10 == st.median == st.p90 > 0.999
+    assert lv0.stats["mac_low_corrected"].median > lv0.stats["mac_low_cbsi"].median
+    report = (tmp_path / "sweep.md").read_text()
+    assert "stops beating CBSI" in report or "beats CBSI at every level" in report
+    assert "sweep.png" in report
+    # the noise-free level must be won by the correction on both verdict metrics
+    assert all(0.0 in v.beats_at for v in res.verdicts)
+
+
+def test_scheduler_address_same_results_as_local(tmp_path, scheduler):
+    remote = _sweep(tmp_path / "remote", scheduler, trials=2)
+    local = _sweep(tmp_path / "local", None, trials=2, n_workers=1)
+    assert remote.computed == 4
+    # determinism: same seeds, same metrics, whichever cluster ran them
+    assert _metrics(remote) == _metrics(local)
+    # and the same as running the task in this process
+    rec = sw.run_chunk(scenes.load(SCENE), 0.01, [0, 1], FAST)
+    here = {(t["noise"], t["seed"]): (t["metrics"], t["error"]) for t in rec["trials"]}
+    assert {k: v for k, v in _metrics(remote).items() if k[0] == 0.01} == here
+    # seeds matter once there is noise (else "determinism" would be vacuous)
+    a, b = (remote.trials[2].metrics, remote.trials[3].metrics)
+    assert remote.trials[2].noise == 0.01 and a != b
+
+
+def test_resume_runs_only_the_missing_trials(tmp_path, scheduler):
+    first = _sweep(tmp_path, scheduler, trials=2)
+    assert first.computed == 4
+    files = {p.name: (p.stat().st_mtime_ns, p.read_bytes())
+             for p in (tmp_path / "trials").glob("*.json")}
+    assert len(files) == 2  # one chunk of 2 seeds per level
+
+    second = _sweep(tmp_path, scheduler, trials=5)
+    assert (second.computed, second.resumed, second.missing) == (6, 4, 0)
+    after = {p.name: (p.stat().st_mtime_ns, p.read_bytes())
+             for p in (tmp_path / "trials").glob("*.json")}
+    assert all(after[name] == files[name] for name in files)  # finished chunks untouched
+    new = [json.loads((tmp_path / "trials" / n).read_text()) for n in set(after) - set(files)]
+    assert sorted(s for rec in new for s in rec["seeds"]) == [2, 2, 3, 3, 4, 4]
+    # the resumed trials are the very records of the first run
+    m1, m2 = _metrics(first), _metrics(second)
+    assert all(m2[k] == v for k, v in m1.items())
+
+    # nothing left: no cluster is contacted at all (an unreachable address would fail)
+    third = _sweep(tmp_path, "tcp://127.0.0.1:9", trials=5)
+    assert (third.computed, third.resumed) == (0, 10)
+
+
+def test_resume_refuses_a_folder_of_another_sweep(tmp_path, scheduler):
+    _sweep(tmp_path, scheduler, trials=1, noise=(0.0,))
+    with pytest.raises(ValueError, match="another sweep"):
+        _sweep(tmp_path, scheduler, trials=1, noise=(0.0,), identify_kw={"order": 8})
+
+
+def test_failed_trials_are_recorded_not_raised(tmp_path, scheduler):
+    # no mode can pass EMAC >= 2: identify raises ExperimentError in every trial
+    res = _sweep(tmp_path, scheduler, trials=2, identify_kw={"order": 6, "emac_min": 2.0})
+    assert res.missing == 0 and all(t.failed for t in res.trials)
+    assert all("ExperimentError" in t.error and "EMAC" in t.error for t in res.trials)
+    assert [lv.failed for lv in res.summary] == [2, 2]
+    assert "4 trial(s) failed" in (tmp_path / "sweep.md").read_text()
+    # a failed trial counts as finished: a rerun does not retry it
+    assert _sweep(tmp_path, scheduler, trials=2,
+                  identify_kw={"order": 6, "emac_min": 2.0}).computed == 0
+
+
+def test_one_failing_trial_among_good_ones():
+    exps = simulate_batch(scenes.load(SCENE), [0, 1], noise=0.0)
+
+    def flaky(exp, **kw):
+        if exp.truth.noise["seed"] == 1:
+            raise ZeroDivisionError("boom")
+        from harness.identify import identify
+        return identify(exp, **kw)
+
+    ok, bad = (sw.run_trial(e, 0.0, s, FAST, identify_fn=flaky)
+               for e, s in zip(exps, [0, 1], strict=True))
+    assert not ok.failed and ok.metrics["n_paired"] == 3
+    assert bad.failed and bad.error == "ZeroDivisionError: boom"
+    assert set(bad.metrics) == set(sw.METRICS) and all(v is None for v in bad.metrics.values())
+    summary = sw.summarize([ok, bad], [0.0], 2)
+    assert summary[0].failed == 1 and summary[0].stats["mac_all_cbsi"].n == 1
+
+
+def test_cli_sweep_on_a_scheduler(tmp_path, scheduler, capsys):
+    rc = cli.main(["sweep", SCENE, "--noise", "0,0.01", "--trials", "2", "--scheduler",
+                   scheduler, "--out", str(tmp_path), "--chunk", "2"])
+    # the CLI takes no --order: the default order search runs (slower, any quality)
+    out = capsys.readouterr()
+    assert rc == 0
+    assert "1-MAC low corr" in out.out and "report:" in out.out
+    assert "noise 0.01" in out.err  # progress on stderr
+    assert (tmp_path / "sweep.md").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--noise", "a,b"], "'a' is not a number"),
+    (["--noise", "0,-0.1"], "finite fractions >= 0"),
+    (["--noise", "0.01,0.01"], "repeat"),
+    (["--noise", ","], "at least one noise level"),
+    (["--trials", "-3"], "--trials must be >= 1"),
+    (["--trials", "0"], "--trials must be >= 1"),
+    (["--trials", "x"], "--trials must be an integer"),
+    (["--workers", "0"], "--workers must be >= 1"),
+    (["--seed0", "-1"], "--seed0 must be >= 0"),
+    (["--scheduler", "localhost"], "tcp://host:8786"),
+])
+def test_cli_bad_input_is_a_clear_error(argv, message, capsys, tmp_path):
+    rc = cli.main(["sweep", SCENE, *argv, "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "trials").exists()  # rejected before anything ran
+
+
+def test_cli_unknown_scene(capsys):
+    assert cli.main(["sweep", "no_such_scene", "--trials", "1"]) == 2
+    assert "unknown scene" in capsys.readouterr().err
+
+
+def test_plan_chunks_skips_done_pairs():
+    done = {(0.0, 1), (0.0, 2), (0.5, 0)}
+    chunks = sw.plan_chunks([0.0, 0.5], range(5), done, 2)
+    assert [(c.noise, c.seeds) for c in chunks] == [
+        (0.0, (0, 3)), (0.0, (4,)), (0.5, (1, 2)), (0.5, (3, 4))]
+    assert len({c.name for c in chunks}) == len(chunks)
+
+
+def _level(noise, **medians):
+    stats = {k: sw.Stat(None, None, None, 0) for k in sw.METRICS}
+    stats.update({k: sw.Stat(v, v, v, 1) for k, v in medians.items()})
+    return sw.LevelSummary(noise, 1, 0, 0, stats)
+
+
+def test_verdict_first_level_not_better():
+    levels = [
+        _level(0.0, mac_low_cbsi=0.9, mac_low_corrected=0.99, xi_error_subset_cbsi=0.5,
+               xi_error_subset_corrected=0.1),
+        _level(0.01, mac_low_cbsi=0.9, mac_low_corrected=0.95, xi_error_subset_cbsi=0.5,
+               xi_error_subset_corrected=0.6),
+        _level(0.05, mac_low_cbsi=0.9, mac_low_corrected=0.8, xi_error_subset_cbsi=0.5,
+               xi_error_subset_corrected=0.4),
+    ]
+    mac, xi = sw.verdicts(levels)
+    assert mac.stops_at == 0.05 and mac.beats_at == (0.0, 0.01)
+    assert xi.stops_at == 0.01 and "better again at 0.05" in xi.text
+    every = sw.verdicts(levels[:1])[0]
+    assert every.stops_at is None and "every level tested" in every.text
+    # a level without a corrected value is not a win
+    assert sw.verdicts([_level(0.0, mac_low_cbsi=0.9)])[0].stops_at == 0.0
