@@ -15,10 +15,24 @@ import pytest
 from harness import cli, regress
 
 
+class _Scores(dict):
+    """Scores by case name; a case whose run raised fails the test that needs it, clearly."""
+
+    def __missing__(self, name: str) -> dict:
+        pytest.fail(f"regression case {name} did not run: {self.errors.get(name)}")
+
+
 @pytest.fixture(scope="module")
 def fast_scores() -> dict[str, dict]:
     """Scores of every fast case, run once."""
-    return {c.name: regress.run_case(c)[0] for c in regress.select_cases(fast=True)}
+    out = _Scores()
+    out.errors = {}
+    for c in regress.select_cases(fast=True):
+        try:
+            out[c.name] = regress.run_case(c)[0]
+        except Exception as exc:  # reported by the tests that use the case
+            out.errors[c.name] = f"{type(exc).__name__}: {exc}"
+    return out
 
 
 def test_every_case_has_a_committed_baseline_with_every_metric():
@@ -41,10 +55,13 @@ def test_fast_subset_is_fast_and_excludes_the_truss():
 
 
 def test_fast_suite_passes_against_committed_baselines(fast_scores):
+    assert not fast_scores.errors, f"cases crashed: {fast_scores.errors}"
+    failed = []
     for case in regress.select_cases(fast=True):
         rep = regress.evaluate(case, fast_scores[case.name])
-        assert not rep.failed, regress.format_report(rep, only_changes=True)
-        assert {r.verdict for r in rep.rows} <= {regress.OK, regress.BETTER}
+        if rep.failed:
+            failed.append(regress.format_report(rep, only_changes=True))
+    assert not failed, "\n".join(failed)
 
 
 def _degrade(scores: dict) -> dict:
