@@ -125,9 +125,11 @@ def select_physical(modes: idn.ComplexModes, emac: np.ndarray,
     return np.flatnonzero((emac >= emac_min) & (zeta > 0) & (zeta < zeta_max))
 
 
-def frequency_clusters(omega: np.ndarray, modes: np.ndarray,
+def frequency_clusters(omega: np.ndarray, zeta: np.ndarray, modes: np.ndarray,
                        gap: float = CLUSTER_GAP) -> list[np.ndarray]:
-    """Split ``modes`` into clusters of close natural frequencies (relative gap < ``gap``).
+    """Split ``modes`` into clusters of close natural frequencies: neighbours join when their
+    relative gap is below ``max(gap, 4 zeta)`` (a few half-power bandwidths; the paper's
+    heavily damped 3-DOF modes 1 and 2, zeta 0.39 and 0.23, are one cluster).
 
     Damping couples modes in proportion to 1 / (omega_i^2 - omega_j^2), so a complex mode's
     phase comes from its near neighbours; correcting each cluster on its own keeps the
@@ -137,7 +139,8 @@ def frequency_clusters(omega: np.ndarray, modes: np.ndarray,
     order = np.asarray(modes)[np.argsort(omega[modes])]
     groups: list[list[int]] = []
     for k in order:
-        if groups and omega[k] / omega[groups[-1][-1]] - 1.0 < gap:
+        if groups and omega[k] / omega[groups[-1][-1]] - 1.0 < max(
+                gap, 4 * max(zeta[k], zeta[groups[-1][-1]])):
             groups[-1].append(int(k))
         else:
             groups.append([int(k)])
@@ -145,13 +148,23 @@ def frequency_clusters(omega: np.ndarray, modes: np.ndarray,
 
 
 def _stabilized_order(markov: np.ndarray, dt: float, rows: int | None, cols: int | None,
-                      notes: list[str]) -> tuple[StabilizationDiagram, idn.EraResult]:
+                      notes: list[str]) -> tuple[StabilizationDiagram | None, idn.EraResult]:
     """The stabilization diagram up to the suggested order plus a margin, and ERA at the
-    order where most poles are stable."""
+    order where most poles are stable; on data with no noise (the singular values fall
+    to round-off right after the suggested order) the suggested order itself, and no
+    diagram."""
     probe = idn.era(markov, dt=dt, order=None, rows=rows, cols=cols)
     p, m = markov.shape[1:]
     max_order = min(probe.rows * p, probe.cols * m)
-    top = min(probe.suggested_order + ORDER_MARGIN, max_order)
+    sv = probe.singular_values
+    # Orders past the numerical rank only add round-off poles (exact data).
+    numerical_rank = 2 * (int(np.sum(sv > 1e-10 * sv[0])) // 2)
+    if numerical_rank <= probe.suggested_order:
+        notes.append(f"ERA order {probe.suggested_order}: the Hankel singular values fall to "
+                     "round-off after it (noise-free data)")
+        return None, idn.era(markov, dt=dt, order=probe.suggested_order, rows=probe.rows,
+                             cols=probe.cols)
+    top = min(probe.suggested_order + ORDER_MARGIN, max_order, numerical_rank)
     step = 2 if top <= 60 else 4
     orders = list(range(step, top + 1, step))
     diagram = stabilization(markov, dt, orders, rows=probe.rows, cols=probe.cols)
@@ -251,7 +264,8 @@ def identify(
         groups = [np.asarray(subset, dtype=int)]
     else:
         sub = subset_modes(mpc_kept, emac[keep], len(sens), subset)
-        groups = (frequency_clusters(np.sqrt(cb.omega2), sub) if subset == "auto"
+        w = np.sqrt(cb.omega2)
+        groups = (frequency_clusters(w, cb.xi / (2 * w), sub) if subset == "auto"
                   else [sub])
     sub = np.sort(np.concatenate(groups))
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")

@@ -78,3 +78,23 @@ def test_cli_run_on_the_paper_system(tmp_path, capsys):
 def test_cli_rejects_bad_sensor_name(tmp_path, capsys):
     assert main(["run", "spring_mass_3dof", "--sensors", "nope", "--out", str(tmp_path)]) == 2
     assert "neither an index nor an output name" in capsys.readouterr().err
+
+
+def test_table1_ordering_on_the_truss(truss_run, tmp_path):
+    """Table 1: over-determined correction > CBSI > standard on the low-MPC modes; the
+    under-determined 24-mode set still beats CBSI on the two most complex modes."""
+    from harness.table1 import build_table1, format_table1, write_table1
+
+    result, _ = truss_run
+    t = build_table1(result.identification, result.experiment.truth, "planar_truss_36dof", 0.0)
+    low = [r for r in t.rows if r["mpc"] < 0.85]
+    assert len(low) >= 3
+    mean = {c: np.mean([r[c] for r in low]) for c in ("standard", "cbsi", "overdetermined")}
+    assert mean["overdetermined"] > mean["cbsi"] > mean["standard"]
+    two = sorted(t.rows, key=lambda r: r["mpc"])[:2]
+    for r in two:
+        assert r["underdetermined"] > r["cbsi"]
+    assert "underdetermined" not in t.errors
+    files = write_table1(t, tmp_path)
+    assert json.loads(files["json"].read_text())["rows"][0]["mode"] == t.rows[0]["mode"]
+    assert "over-det" in format_table1(t)

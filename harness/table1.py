@@ -1,0 +1,161 @@
+"""The paper's Table 1 on our truss: MAC of identified vs exact normal modes, per method.
+
+Columns: MPC of the identified complex mode; the standard technique; symmetric CBSI; the
+correction with the over-determined MPC-selected subset (the "auto" rule, cluster by
+cluster); and two under-determined sets with more modes than sensors (the lowest-MPC two
+thirds of the modes, and all modes), solved by the paper's SQP.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import identification as idn
+import scenes
+
+from .atomic import write_text
+from .identify import Identification, identify
+from .scoring import exact_modes, pair_modes
+from .simulate import simulate_experiment
+
+COLUMNS = ("mpc", "standard", "cbsi", "overdetermined", "underdetermined", "all")
+
+
+@dataclass(frozen=True)
+class Table1:
+    """Rows (one per paired exact mode with MPC below ``mpc_max``) and what each column was.
+
+    ``rows[k]`` = {"mode": exact index (1-based), "freq_hz": f, "mpc": ..., "standard": MAC,
+    "cbsi": MAC, "overdetermined": MAC, "underdetermined": MAC, "all": MAC} (None where a
+    method failed or left the mode unpaired); ``columns`` says what each set was and
+    ``errors`` holds the message of any correction that failed.
+    """
+
+    scene: str
+    noise: float
+    rows: tuple[dict, ...]
+    columns: dict[str, str]
+    errors: dict[str, str]
+
+
+def _mac_by_exact(shapes: np.ndarray, freqs: np.ndarray, ex) -> dict[int, float]:
+    pairs = pair_modes(shapes, freqs, ex)
+    m = idn.mac(ex.phi_s, shapes)
+    return {e: float(m[e, k]) for e, k in pairs.items()}
+
+
+def build_table1(ident: Identification, truth, scene: str, noise: float,
+                 mpc_max: float = 0.99) -> Table1:
+    """Table 1 from one identification: the corrections differ only in the modes coupled."""
+    ex = exact_modes(truth)
+    cb = ident.cbsi
+    mpc_id = ident.mpc[ident.physical]
+    n, l_sensors = cb.n_modes, len(ident.sensors)
+    under = idn.select_modes_by_mpc(mpc_id, count=min(n, max(l_sensors + 1, (2 * n) // 3)))
+    sets = {
+        "overdetermined": None,  # the identification's own (auto) correction
+        "underdetermined": [int(i) for i in under],
+        "all": list(range(n)),
+    }
+    columns = {
+        "overdetermined": f"auto subset {list(ident.subset)} ({len(ident.subset)} modes, "
+                          f"{l_sensors} sensors)",
+        "underdetermined": f"{len(under)} lowest-MPC modes, {l_sensors} sensors",
+        "all": f"all {n} modes, {l_sensors} sensors",
+    }
+    macs: dict[str, dict[int, float]] = {
+        "standard": {e: float(v) for e, v in _std_macs(ident, ex).items()},
+        "cbsi": _mac_by_exact(cb.phi_y, np.sqrt(cb.omega2), ex),
+    }
+    errors: dict[str, str] = {}
+    for key, modes in sets.items():
+        try:
+            cm = ident.corrected if modes is None else _correct(cb, modes, columns, key)
+            if cm is None:
+                raise idn.IdentificationError(ident.correction_error or "no correction")
+            macs[key] = _mac_by_exact(cm.phi_y, np.sqrt(cm.omega2), ex)
+        except idn.IdentificationError as exc:
+            errors[key] = str(exc)
+            macs[key] = {}
+    pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), ex)
+    rows = []
+    for e in sorted(pairs):
+        k = pairs[e]
+        if mpc_id[k] >= mpc_max:
+            continue
+        row = {"mode": e + 1, "freq_hz": float(np.sqrt(ex.omega2[e]) / (2 * np.pi)),
+               "mpc": float(mpc_id[k])}
+        for key in COLUMNS[1:]:
+            row[key] = macs[key].get(e)
+        rows.append(row)
+    return Table1(scene, float(noise), tuple(rows), columns, errors)
+
+
+def _correct(cb: idn.CbsiModel, modes: list[int], columns: dict[str, str], key: str):
+    """The correction in the state form, or Eq. 28's where the state form has complex
+    frequencies (an under-determined Vd that meets Eq. 29 only on its own block)."""
+    try:
+        return idn.correct(cb, modes=modes)
+    except idn.IdentificationError as exc:
+        if "complex eigenvalues" not in str(exc):
+            raise
+        columns[key] += " (Eq. 28 form: the state form gave complex frequencies)"
+        return idn.correct(cb, modes=modes, form="eq28")
+
+
+def _std_macs(ident: Identification, ex) -> dict[int, float]:
+    cb = ident.cbsi
+    pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), ex)
+    m = idn.mac(ex.phi_s, ident.standard)
+    return {e: float(m[e, k]) for e, k in pairs.items()}
+
+
+def table1(scene: str = "planar_truss_36dof", noise: float = 0.0, seed: int = 0,
+           mpc_max: float = 0.99) -> Table1:
+    """Simulate the scene's pulse tests, identify from the data, and build Table 1."""
+    sc = scenes.load(scene)
+    exp = simulate_experiment(sc, noise=noise, seed=seed)
+    ident = identify(exp)
+    return build_table1(ident, exp.truth, sc.name, noise, mpc_max)
+
+
+def format_table1(t: Table1) -> str:
+    head = (f"{'mode':>4} {'f (Hz)':>8} {'MPC':>7} {'standard':>9} {'CBSI':>8} "
+            f"{'over-det':>9} {'under-det':>9} {'all':>8}")
+    lines = [head, "-" * len(head)]
+
+    def cell(v):
+        return f"{v:.4f}" if v is not None else "-"
+
+    for r in t.rows:
+        lines.append(f"{r['mode']:>4} {r['freq_hz']:>8.3f} {r['mpc']:>7.4f} "
+                     + " ".join(f"{cell(r[c]):>{w}}" for c, w in
+                                zip(COLUMNS[1:], (9, 8, 9, 9, 8), strict=True)))
+    lines.append("")
+    for key, what in t.columns.items():
+        lines.append(f"{key}: {what}")
+    for key, msg in t.errors.items():
+        lines.append(f"{key} failed: {msg}")
+    return "\n".join(lines)
+
+
+def write_table1(t: Table1, out: Path) -> dict[str, Path]:
+    """table1.json, table1.csv and table1.md in ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = {"scene": t.scene, "noise": t.noise, "rows": list(t.rows), "columns": t.columns,
+            "errors": t.errors}
+    csv_lines = [",".join(("mode", "freq_hz") + COLUMNS)]
+    for r in t.rows:
+        csv_lines.append(",".join("" if r[c] is None else repr(r[c])
+                                  for c in ("mode", "freq_hz") + COLUMNS))
+    md = f"# Table 1 analog: {t.scene}, noise {t.noise:g}\n\n```\n{format_table1(t)}\n```\n"
+    return {
+        "json": write_text(out / "table1.json", json.dumps(data, indent=2) + "\n"),
+        "csv": write_text(out / "table1.csv", "\n".join(csv_lines) + "\n"),
+        "md": write_text(out / "table1.md", md),
+    }
