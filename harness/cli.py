@@ -16,10 +16,16 @@ VERBS: tuple[str, ...] = (
     "paper",
     "scenes",
     "simulate",
+    "import",
+    "measured",
     "sweep",
     "regress",
     "dataset",
 )
+
+
+#: Verbs whose module name differs from the verb (``import`` is a Python keyword).
+_MODULES: dict[str, str] = {"import": "import_data"}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True
     for verb in VERBS:
-        module = importlib.import_module(f"harness.commands.{verb}")
+        module = importlib.import_module(f"harness.commands.{_MODULES.get(verb, verb)}")
         p = sub.add_parser(verb, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

@@ -1,0 +1,168 @@
+"""``modal-harness measured f16|beam``: the measured-data studies of issue 6.
+
+``f16``: import the F-16 GVT CSV (CSV route -> MCAP v1 -> read back), identify 2-15 Hz through
+the FRF route, ERA stabilization, MPC, CBSI, corrected normal modes (3 sensors) and the full
+modal damping matrix, with a split-record check. ``beam``: the beam accelerance FRFs through
+the inverse FFT and ERA, and what the 1 s record does to the damping (simulated). Both write
+``report.md``, ``results.json`` and ``figures/*.png`` under ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+HELP = "measured-data studies: the F-16 GVT (FRF route, CBSI, correction) or the beam FRFs"
+
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("study", choices=("f16", "beam"), help="which data set")
+    parser.add_argument("--data", default=None,
+                        help="the data file or folder (default ../shared/data/f16-gvt/"
+                             "F16Data_FullMSine_Level1.csv or ../shared/data/beam-frf)")
+    parser.add_argument("--out", default=None, help="output folder (default runs/<study>)")
+    parser.add_argument("--excerpt", action="store_true",
+                        help="f16: the first 3 periods only (1 transient + 2 averaged), no "
+                             "split-record check; beam: no window simulation (CI)")
+
+
+def _print_table(result, file=sys.stdout) -> None:
+    from harness.measured import mode_rows
+
+    print(f"{'mode':>4} {'f Hz':>9} {'publ.':>6} {'zeta %':>7} {'MPC':>6} {'EMAC':>5}"
+          + ("  CBSI f  corr. f" if result.cbsi is not None else ""), file=file)
+    for row in mode_rows(result):
+        pub = "-" if row["published_hz"] is None else f"{row['published_hz']:g}"
+        line = (f"{row['mode']:>4} {row['frequency_hz']:9.3f} {pub:>6} "
+                f"{100 * row['damping_ratio']:7.3f} {row['mpc']:6.3f} {row['emac']:5.2f}")
+        if result.cbsi is not None:
+            corr = row.get("corrected_frequency_hz")
+            line += f" {row['cbsi_frequency_hz']:7.3f} " + ("-" if corr is None else f"{corr:7.3f}")
+        print(line, file=file)
+
+
+def _describe(cm) -> dict:
+    """The correction's case, Eq. 29 residual and definiteness, as JSON values."""
+    import numpy as np
+
+    d = cm.definiteness
+    return {"case": str(cm.case),
+            "residual_consistency": float(np.max(np.abs(cm.residual_consistency))),
+            "min_eig_Kh": float(d.min_eig_k), "min_eig_Mh": float(d.min_eig_m),
+            "min_eig_Dh": float(d.min_eig_d),
+            "Xi_eigenvalues": np.linalg.eigvalsh(0.5 * (cm.Xi + cm.Xi.T)).tolist()}
+
+
+def _f16(args: argparse.Namespace, out: Path) -> dict:
+    import numpy as np
+
+    import harness
+    import identification as idn
+    from harness import measured as ms
+
+    csv = Path(args.data) if args.data else DATA / "f16-gvt" / "F16Data_FullMSine_Level1.csv"
+    periods = 3 if args.excerpt else None
+    exp = ms.f16_import(csv, periods=periods)
+    mcap = harness.write_experiment(out / "f16.mcap", exp)
+    exp = harness.read_experiment(mcap)
+    result = ms.f16_study(exp)
+    extra: dict = {"mcap": str(mcap)}
+    if result.corrected is not None:
+        cm = result.corrected
+        extra["correction"] = _describe(cm)
+        # the closest, most complex pair alone (well-determined with 3 sensors)
+        pair = tuple(int(i) for i in np.sort(np.argsort(result.mpc, kind="stable")[:2]))
+        try:
+            cp = idn.correct(result.cbsi, sensors=list(range(len(exp.outputs))),
+                             modes=list(pair))
+            extra["pair_correction"] = {"modes": list(pair), "Xi": cp.Xi.tolist(),
+                                        **_describe(cp)}
+        except idn.IdentificationError as exc:
+            extra["pair_correction"] = {"modes": list(pair), "error": str(exc)}
+    if not args.excerpt:
+        # split record: periods 2-5 and 6-9 (each after its own transient period) identified
+        # separately; the spread of Xi says what of it is data rather than noise
+        halves = [ms.f16_study(exp, n_periods=4),
+                  ms.f16_study(exp, first_period=4, n_periods=4)]
+        variants = halves + [ms.f16_study(exp, band_hz=(2.5, 14.0))]
+        xis = [v.corrected.Xi for v in variants if v.corrected is not None
+               and v.corrected.Xi.shape == (result.corrected.Xi.shape if result.corrected
+                                            is not None else None)]
+        extra["split_record"] = {
+            "frequency_hz": [v.frequency_hz.tolist() for v in halves],
+            "damping_ratio": [v.damping.tolist() for v in halves],
+            "Xi": [v.corrected.Xi.tolist() if v.corrected is not None else None
+                   for v in halves],
+        }
+        extra["band_2.5_14_Xi"] = (variants[2].corrected.Xi.tolist()
+                                   if variants[2].corrected is not None else None)
+        if xis and result.corrected is not None:
+            stack = np.array(xis + [result.corrected.Xi])
+            extra["Xi_spread_over_variants"] = (stack.max(axis=0) - stack.min(axis=0)).tolist()
+    paths = ms.write_outputs(result, out, extra, f_max=15.0)
+    _print_table(result)
+    if result.corrected is not None:
+        print("corrected modal damping matrix Xi (rad/s):")
+        print(np.array2string(result.corrected.Xi, precision=3, suppress_small=True))
+    for sub, err in result.attempts:
+        print(f"correction of modes {list(sub)} refused: {err}")
+    return paths
+
+
+def _beam(args: argparse.Namespace, out: Path) -> dict:
+    import numpy as np
+
+    from harness import measured as ms
+
+    folder = Path(args.data) if args.data else DATA / "beam-frf"
+    f, H = ms.beam_frf(folder)
+    result = ms.beam_study(f, H)
+    noise = ms.fit_residual(result)
+    extra: dict = {"era_fit_residual": noise}
+    if not args.excerpt:
+        # the same data at higher orders: how far the damping moves with the model order
+        high = ms.beam_study(f, H, orders=tuple(range(2, 81, 2)))
+        pairs = ms.match_modes(result.frequency_hz, high.frequency_hz, rel_tol=0.002)
+        extra["orders_2_80"] = {"order": high.physical.order,
+                                "pairs": [[int(i), float(high.frequency_hz[j]),
+                                           float(high.damping[j])] for i, j in pairs]}
+        rows = []
+        for fr, z in zip(result.frequency_hz, result.damping, strict=True):
+            w = ms.window_study(float(fr), float(z), noise=noise, seeds=5)
+            rows.append({"frequency_hz": float(fr), "zeta": float(z),
+                         "zeta_periodic_mean": float(w.zeta_periodic.mean()),
+                         "zeta_periodic_std": float(w.zeta_periodic.std()),
+                         "zeta_transient_mean": float(w.zeta_transient.mean()),
+                         "zeta_transient_std": float(w.zeta_transient.std()),
+                         "zeta_half_power_1hz_lines": w.zeta_half_power,
+                         "amplitude_left_at_1s": w.decay_in_record})
+        extra["window_study"] = rows
+        sigma = result.damping * 2 * np.pi * result.frequency_hz
+        extra["decay_rate_per_s"] = sigma.tolist()
+    paths = ms.write_outputs(result, out, extra, f_max=1000.0)
+    _print_table(result)
+    for row in extra.get("window_study", []):
+        print(f"1 s record, simulated {row['frequency_hz']:7.2f} Hz zeta "
+              f"{100 * row['zeta']:.4f} %: ERA periodic {100 * row['zeta_periodic_mean']:.4f}"
+              f" +- {100 * row['zeta_periodic_std']:.4f} %, transient "
+              f"{100 * row['zeta_transient_mean']:.4f} +- {100 * row['zeta_transient_std']:.4f}"
+              f" %, half-power on 1 Hz lines {100 * row['zeta_half_power_1hz_lines']:.3f} %")
+    return paths
+
+
+def run(args: argparse.Namespace) -> int:
+    from harness.cli import UserError
+
+    out = Path(args.out or f"runs/{args.study}")
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    paths = _f16(args, out) if args.study == "f16" else _beam(args, out)
+    print(f"wrote {', '.join(str(p) for p in paths.values())} "
+          f"({time.perf_counter() - start:.1f} s)")
+    return 0

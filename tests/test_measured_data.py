@@ -1,0 +1,90 @@
+"""Measured data (issue 6, items 4-5): the F-16 GVT excerpt and the beam FRFs, end to end
+through ``modal-harness measured``; the full F-16 record is a slow study."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness import measured as ms
+from harness.cli import main
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+F16 = DATA / "f16-gvt" / "F16Data_FullMSine_Level1.csv"
+BEAM = DATA / "beam-frf"
+
+needs_f16 = pytest.mark.skipif(not F16.is_file(), reason=f"no F-16 data at {F16}")
+needs_beam = pytest.mark.skipif(not BEAM.is_dir(), reason=f"no beam data at {BEAM}")
+
+
+def _check_f16(out: Path) -> dict:
+    res = json.loads((out / "results.json").read_text())
+    freqs = np.array([m["frequency_hz"] for m in res["modes"]])
+    # five of the six published modes (6.59 Hz has no consistent pole at this level)
+    for f_pub in (3.47, 3.96, 5.18, 7.32, 9.18):
+        assert np.min(np.abs(freqs - f_pub)) < 0.01 * f_pub
+    for m in res["modes"]:
+        assert 0.002 < m["damping_ratio"] < 0.03
+        assert m["mpc"] > 0.99  # nearly real modes at this excitation level
+    assert res["subset"] or res["refused_subsets"]  # corrected, or each refusal reported
+    if res["subset"]:
+        xi = np.array(res["Xi"])
+        assert xi.shape == (len(res["subset"]),) * 2 or xi.shape[0] == len(res["modes"])
+        np.testing.assert_allclose(xi, xi.T, atol=1e-8)
+    for name in ("stabilization", "mac", "damping_matrix"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 1000
+    assert (out / "f16.mcap").is_file() and (out / "report.md").is_file()
+    return res
+
+
+@needs_f16
+def test_f16_excerpt_end_to_end(tmp_path):
+    out = tmp_path / "f16"
+    assert main(["measured", "f16", "--excerpt", "--data", str(F16), "--out", str(out)]) == 0
+    _check_f16(out)
+
+
+@needs_f16
+@pytest.mark.slow
+def test_f16_full_record_and_split_check(tmp_path):
+    out = tmp_path / "f16"
+    assert main(["measured", "f16", "--data", str(F16), "--out", str(out)]) == 0
+    res = _check_f16(out)
+    a, b = (np.array(v) for v in res["split_record"]["frequency_hz"])
+    np.testing.assert_allclose(a, b, rtol=1e-3)  # the two halves agree on the frequencies
+
+
+@needs_beam
+def test_beam_six_modes(tmp_path):
+    out = tmp_path / "beam"
+    assert main(["measured", "beam", "--excerpt", "--data", str(BEAM), "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    freqs = np.array([m["frequency_hz"] for m in res["modes"]])
+    for f_pub in ms.BEAM_PUBLISHED_HZ:  # the README's peaks are read off 1 Hz lines
+        assert np.min(np.abs(freqs - f_pub)) < 0.015 * f_pub
+    for m in res["modes"]:
+        assert 0 < m["damping_ratio"] < 0.002  # lightly damped: below 0.2 %
+    assert (out / "figures" / "stabilization.png").stat().st_size > 1000
+
+
+def test_window_study_era_is_unbiased_half_power_is_not():
+    # a 52 Hz mode at 0.03 %: 90 % of its amplitude is left at the end of the 1 s record
+    w = ms.window_study(52.0, 3e-4, seeds=1)
+    assert w.decay_in_record > 0.85
+    assert w.zeta_periodic[0] == pytest.approx(3e-4, rel=1e-6)
+    assert w.zeta_transient[0] == pytest.approx(3e-4, rel=1e-6)
+    assert w.zeta_half_power > 10 * 3e-4  # the 1 Hz lines cannot resolve a 0.03 Hz peak
+
+
+def test_correct_with_fallback_reports_refusals():
+    import identification as idn
+    import scenes
+
+    s = scenes.load("spring_mass_3dof")
+    r = idn.era(scenes.markov_parameters(s, dt=0.1, n=200), dt=0.1, order=6)
+    cb = idn.cbsi(r, collocated={0: 1})
+    cm, sub, failed = ms.correct_with_fallback(cb, [1], np.array([0.9, 0.5, 0.99]))
+    assert cm is not None and sub == (0, 1, 2) and failed == ()
