@@ -17,6 +17,7 @@ import numpy as np
 import scenes
 from scenes import Scene
 
+from . import effects as _effects
 from .experiment import Experiment, Test, TruthRecord
 
 _INTEGRATORS = {"RK4": "mjINT_RK4", "Euler": "mjINT_EULER", "implicit": "mjINT_IMPLICIT",
@@ -225,7 +226,7 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
                    inputs: Sequence[int] | None = None, method: str = "mujoco",
                    output_quantity: str = "displacement",
                    damping: Sequence[np.ndarray] | None = None,
-                   progress: bool = False) -> list[Experiment]:
+                   progress: bool = False, effects: Sequence = ()) -> list[Experiment]:
     """Many experiments (seeds x damping variants) in one ``mujoco.rollout`` batch.
 
     Parameters
@@ -241,6 +242,9 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
     method : "mujoco" (rollout) or "exact" (scipy ZOH recursion).
     damping : optional damping matrices; the result has len(damping) * len(seeds)
         experiments (variant-major) and each truth record holds its D.
+    effects : undeclared effects (:mod:`harness.effects`: Effect objects, dicts or
+        ``KIND[:LOCATION][:key=value,...]`` strings), injected into the simulation and
+        listed only in the truth record.
 
     Returns
     -------
@@ -256,6 +260,12 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
         raise ValueError(f"process_noise must be a non-negative force std, got {process_noise!r}")
     s = setup(scene, dt, n_samples, substeps)
     plan = _plan(scene, inputs, amplitudes)
+    effects = _effects.as_effects(effects)
+    _effects.validate(scene, effects)
+    if damping is not None and any(e.kind not in _effects.OUTPUT_SIDE for e in effects):
+        raise ValueError("structural effects and damping variants cannot be combined")
+    if method == "exact" and any(e.kind not in _effects.OUTPUT_SIDE for e in effects):
+        raise ValueError("structural and integrator effects need method='mujoco', not 'exact'")
     m = len(scene.inputs)
     u_tests = np.stack([pulse(m, j, s.n_samples, a) for j, a in plan])
     variants = [None] if damping is None else [np.asarray(D, float) for D in damping]
@@ -284,12 +294,18 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
             ys.append(exact_response(sc, u_b[i], dt=s.dt, output_quantity=output_quantity,
                                      process_force=None if pf is None else pf[i][None]))
         y_b = np.stack(ys)
+    elif any(e.kind not in _effects.OUTPUT_SIDE for e in effects):
+        y_b = _effects.mujoco_response(scene, u_b, effects, dt=s.dt, substeps=s.substeps,
+                                       integrator=integrator, process_force=pf,
+                                       output_quantity=output_quantity)
     else:
         y_b = mujoco_response(scene, u_b, dt=s.dt, substeps=s.substeps, integrator=integrator,
                               process_force=pf, output_quantity=output_quantity,
                               damping=None if damping is None else d_all)
-    y_b = y_b.reshape(len(variants), runs_per_variant, len(plan), s.n_samples, -1)
     t = np.arange(s.n_samples) * s.dt
+    if effects:
+        y_b = _effects.apply_at_logging(y_b, u_b, t, scene, effects, s.dt)
+    y_b = y_b.reshape(len(variants), runs_per_variant, len(plan), s.n_samples, -1)
     out = []
     for v, D in enumerate(variants):
         sc = scene if D is None else _with_damping(scene, D)
@@ -309,7 +325,7 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
                 dt=s.dt, inputs=scene.input_names, outputs=scene.output_names,
                 output_quantity=output_quantity, collocated=scene.collocated_names,
                 tests=tests, scene=scene.name, description=scene.description,
-                truth=truth_record(sc, noise_info)))
+                truth=truth_record(sc, noise_info, [e.as_dict() for e in effects])))
     return out
 
 

@@ -27,6 +27,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pulse amplitude (repeat for several tests per input; default 1)")
     parser.add_argument("--exact", action="store_true",
                         help="use the exact (matrix exponential) response instead of MuJoCo")
+    parser.add_argument(
+        "--effect", action="append", default=None, metavar="KIND[:LOC][:k=v,...]",
+        help="inject an undeclared effect (repeatable; recorded only in the truth record): "
+             "sensor_bias:LOC:offset=X,drift=X/s | sensor_delay:LOC:seconds=S | "
+             "sample_offset:seconds=S | unmodeled_mode[:LOC]:frequency_hz=F,damping_ratio=Z,"
+             "gain=G | coulomb_friction:LOC:force=F | cubic_stiffness:LOC:k3=K "
+             "(force -k3 q^3) | quadratic_damping:LOC:c2=C (force -c2 v|v|) | "
+             "implicit_integrator:substeps=N; LOC is an output or DOF name, e.g. "
+             "--effect coulomb_friction:q2:force=0.05 --effect sensor_delay:q1:seconds=0.004")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         scene, noise=args.noise, seed=args.seed, process_noise=args.process_noise,
         dt=args.dt, n_samples=args.samples, substeps=args.substeps, integrator=args.integrator,
         amplitudes=tuple(args.amplitude or (1.0,)), method="exact" if args.exact else "mujoco",
-        progress=True)
+        progress=True, effects=tuple(args.effect or ()))
     print(f"simulated in {time.perf_counter() - start:.1f} s; writing {args.out}",
           file=sys.stderr)
     harness.write_experiment(args.out, exp)
