@@ -101,3 +101,34 @@ def test_mujoco_velocity_sensors_agree_with_displacement(chain3):
     b = identify(simulate_experiment(chain3, output_quantity="velocity"), order=6)
     _same_corrected(a, b, 1e-5)
 
+
+
+def _periodic_experiment(scene, quantity, period, periods, dt):
+    from harness.experiment import Experiment, Test
+    from harness.simulate import exact_response
+
+    rng = np.random.default_rng(1)
+    one = rng.standard_normal((period, len(scene.inputs)))  # periodic white noise: all lines
+    u = np.tile(one, (periods, 1))
+    y = exact_response(scene, u, dt=dt, output_quantity=quantity)
+    n = u.shape[0]
+    test = Test(input=scene.input_names[0], excitation="arbitrary", t=np.arange(n) * dt,
+                u=u, y=y, topic="/test/0")
+    return Experiment(dt=dt, inputs=scene.input_names, outputs=scene.output_names,
+                      output_quantity=quantity, collocated=scene.collocated_names,
+                      tests=(test,))
+
+
+@pytest.mark.parametrize("quantity", ["displacement", "acceleration"])
+def test_periodic_route_gives_the_pulse_test_modes(chain3, quantity):
+    from harness.markov import Periodic, markov_estimate
+
+    dt, period = 0.1, 1000  # 100 s periods: the slowest mode decays to ~1e-9 in one period
+    exp = _periodic_experiment(chain3, quantity, period, 3, dt)
+    est = markov_estimate(exp, periodic=Periodic(period=period, discard_periods=1))
+    assert est.route == "frf" and est.dt == dt
+    exact = scenes.markov_parameters(chain3, dt=dt, n=400, output_quantity=quantity)
+    np.testing.assert_allclose(est.markov[:400], exact, atol=1e-6 * np.abs(exact).max())
+    got = identify(exp, order=6, n_markov=400, periodic=Periodic(period=period))
+    ref = identify(simulate_experiment(chain3, method="exact", dt=dt, n_samples=400), order=6)
+    _same_corrected(ref, got, 1e-6)
