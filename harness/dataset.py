@@ -62,7 +62,14 @@ class SceneSpec:
 
 @dataclass(frozen=True)
 class ManifestRow:
-    """One file of a dataset: what was simulated, a truth summary and its checksum."""
+    """One file of a dataset: what was simulated, a truth summary and its checksum.
+
+    ``scene_params`` are the factory keywords (``{}`` for the defaults); ``noise`` the
+    measurement noise fraction of the RMS; ``n_samples`` per test. The truth summary is of
+    the exact complex modes: ``freq_*_hz`` = |lambda| / 2 pi, ``zeta_*`` damping ratios,
+    ``mpc_min`` and ``n_complex_modes`` (MPC < 0.85) at the sensors. ``format_version`` is
+    the MCAP format version of the file (docs/mcap-format.md).
+    """
 
     file: str
     scene: str
@@ -84,6 +91,10 @@ class ManifestRow:
     bytes: int
     sha256: str
     format_version: str
+
+    def __hash__(self) -> int:
+        # scene_params is a dict; a file is identified by its name and bytes
+        return hash((self.file, self.sha256))
 
 
 _ROW_FIELDS = tuple(f.name for f in fields(ManifestRow))

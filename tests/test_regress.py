@@ -72,9 +72,18 @@ def _degrade(scores: dict) -> dict:
     return s
 
 
+def _baseline_of(case: regress.Case, scores: dict) -> dict:
+    """A baseline made from ``scores``: the mechanics tests do not depend on whether the
+    code of the day still matches the committed baselines (the test above checks that)."""
+    return regress.baseline_document(case, regress.metrics_from_scores(scores),
+                                     regress.paired_modes(scores))
+
+
 def test_degraded_scores_fail_with_a_line_naming_the_metric(fast_scores):
     case = regress.select_cases(["spring_mass_3dof-noise0-seed0"])[0]
-    rep = regress.evaluate(case, _degrade(fast_scores[case.name]))
+    scores = fast_scores[case.name]
+    rows, _ = regress._judge_against(_baseline_of(case, scores), _degrade(scores))
+    rep = regress.CaseReport(case, {}, rows, 0.0)
     assert rep.failed
     worse = {r.metric for r in rep.rows if r.verdict == regress.WORSE}
     # mode 1 has MPC 0.56: the low-MPC mean drops too
@@ -86,7 +95,12 @@ def test_degraded_scores_fail_with_a_line_naming_the_metric(fast_scores):
     assert "FAIL" in text.splitlines()[0]
 
 
-def test_cli_exits_1_on_a_degraded_scorer(monkeypatch, capsys):
+def test_cli_exits_1_on_a_degraded_scorer(monkeypatch, capsys, tmp_path):
+    name = "spring_mass_3dof-noise0-seed0"
+    argv = ["regress", "--cases", name, "--baselines", str(tmp_path)]
+    assert cli.main([*argv, "--update"]) == 0
+    assert cli.main(argv) == 0
+    capsys.readouterr()
     real = regress.run_case
 
     def degraded(case):
@@ -94,9 +108,8 @@ def test_cli_exits_1_on_a_degraded_scorer(monkeypatch, capsys):
         return _degrade(scores), seconds
 
     monkeypatch.setattr(regress, "run_case", degraded)
-    rc = cli.main(["regress", "--cases", "spring_mass_3dof-noise0-seed0"])
+    assert cli.main(argv) == 1
     out = capsys.readouterr().out
-    assert rc == 1
     assert any("xi_error.corrected" in ln and "WORSE" in ln for ln in out.splitlines())
     assert "0/1 case(s) passed, 4 metric(s) worse" in out
 
@@ -116,9 +129,9 @@ def test_improvements_are_reported_not_failures(fast_scores):
     case = regress.select_cases(["chain-noise0-seed0"])[0]
     s = copy.deepcopy(fast_scores[case.name])
     s["xi_error"]["corrected"] /= 2
-    rep = regress.evaluate(case, s)
-    assert not rep.failed
-    assert {r.metric for r in rep.rows if r.verdict == regress.BETTER} == {"xi_error.corrected"}
+    rows, _ = regress._judge_against(_baseline_of(case, fast_scores[case.name]), s)
+    assert not regress.CaseReport(case, {}, rows, 0.0).failed
+    assert {r.metric for r in rows if r.verdict == regress.BETTER} == {"xi_error.corrected"}
 
 
 def test_newly_paired_modes_do_not_lower_the_mode_metrics(fast_scores):
@@ -126,13 +139,11 @@ def test_newly_paired_modes_do_not_lower_the_mode_metrics(fast_scores):
     # per-mode aggregates on the common modes only
     case = regress.select_cases(["random-noise0-seed0"])[0]
     base = fast_scores[case.name]
-    doc = regress.baseline_document(case, regress.metrics_from_scores(base),
-                                    regress.paired_modes(base))
+    assert regress.paired_modes(base) == (0, 1, 2, 3, 4, 5)
+    doc = _baseline_of(case, base)
     fewer = copy.deepcopy(base)
     fewer["modes"] = [m for m in fewer["modes"] if m["exact"] != 5]
-    doc_fewer = regress.baseline_document(case, regress.metrics_from_scores(fewer),
-                                          regress.paired_modes(fewer))
-    rows, notes = regress._judge_against(doc_fewer, base)
+    rows, notes = regress._judge_against(_baseline_of(case, fewer), base)
     assert {r.metric for r in rows if r.verdict != regress.OK} == {"n_paired"}
     assert any("newly paired: [6]" in n for n in notes)
     rows, notes = regress._judge_against(doc, fewer)
