@@ -30,9 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "split-record check; beam: no window simulation (CI)")
 
 
-def _print_table(result, file=sys.stdout) -> None:
+def _print_table(result, file=None) -> None:
     from harness.measured import mode_rows
 
+    file = sys.stdout if file is None else file  # looked up at call time (pytest swaps it)
     print(f"{'mode':>4} {'f Hz':>9} {'publ.':>6} {'zeta %':>7} {'MPC':>6} {'EMAC':>5}"
           + ("  CBSI f  corr. f" if result.cbsi is not None else ""), file=file)
     for row in mode_rows(result):
