@@ -221,6 +221,15 @@ def f16_study(
     sensors = list(range(len(exp.outputs)))
     corrected, sub, attempts = correct_with_fallback(cb, sensors, pm.mpc)
     est = fm.estimate
+    physical_xi = []
+    if corrected is not None:
+        # the SQP converging does not make Xi a damping matrix: it must be semi-definite
+        eig = np.linalg.eigvalsh(0.5 * (corrected.Xi + corrected.Xi.T))
+        if eig[0] < -1e-9 * max(abs(eig[-1]), 1e-300):
+            physical_xi.append(
+                f"the corrected Xi is INDEFINITE (eigenvalues {np.round(eig, 3).tolist()} rad/s): "
+                "not a physical damping matrix; the CBSI diagonal 2 zeta omega is the "
+                "defensible damping estimate")
     notes = (
         f"H1 over {est.n_averages} period(s) of {period} samples after discarding "
         f"{discard_periods}; input/output non-periodicity {est.input_nonperiodicity:.2%} / "
@@ -231,6 +240,7 @@ def f16_study(
         f"over {min_count} orders, EMAC >= {emac_min}; chosen order {pm.order}",
         f"correction: {len(sensors)} sensors, {len(sub)} of {pm.indices.size} modes coupled"
         + ("" if not attempts else f" ({len(attempts)} larger subset(s) refused)"),
+        *physical_xi,
     )
     return MeasuredResult(
         name="f16", markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
