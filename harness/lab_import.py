@@ -298,9 +298,16 @@ def _sampling(table: Table, opts: ImportOptions) -> tuple[float, np.ndarray | No
     elif table.dt is not None:
         dt = table.dt
     else:
+        hint = ""
+        for name in table.names:
+            if name.lower() in ("fs", "rate", "sampling", "sample_rate", "dt"):
+                first = table.columns[name][0]
+                hint = (f" (column {name!r} holds {first:g} in its first row: if that is the "
+                        f"rate in Hz, pass --fs {first:g})")
+                break
         raise ExperimentError(
-            f"{table.source} does not state the sampling: pass --dt SECONDS, --fs HZ or "
-            "--time COLUMN"
+            f"{table.source} does not state the sampling unambiguously: pass --dt SECONDS, "
+            f"--fs HZ or --time COLUMN{hint}"
         )
     if not (math.isfinite(dt) and dt > 0):
         raise ExperimentError(f"the sampling interval must be positive, got dt = {dt!r}")
