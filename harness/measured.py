@@ -175,39 +175,43 @@ def f16_import(csv_path: str | Path, periods: int | None = None) -> Experiment:
     return experiment_from_table(table, opts)
 
 
-def f16_study(
+def periodic_study(
     exp: Experiment,
     *,
-    period: int = F16_PERIOD,
+    period: int,
     discard_periods: int = 1,
     n_periods: int | None = None,
     first_period: int = 0,
-    band_hz: tuple[float, float] = (2.0, 15.0),
-    markov_dt: float = 1 / 50,
+    band_hz: tuple[float, float] | None = None,
+    markov_dt: float | None = None,
     orders: Sequence[int] = tuple(range(2, 81, 2)),
     min_count: int = 5,
     emac_min: float = 0.5,
+    name: str = "periodic",
+    published_hz: tuple[float, ...] = (),
 ) -> MeasuredResult:
-    """Modes, CBSI, corrected normal modes and full modal damping of the F-16 record.
+    """Modes, CBSI, corrected normal modes and full modal damping of a periodic-excitation
+    experiment (any output quantity; one test per input for MIMO, see ``h1_estimate``).
 
     Parameters
     ----------
-    exp : the imported experiment (one arbitrary-excitation test, acceleration outputs,
-        one collocated pair).
-    period, discard_periods, n_periods : the multisine's period (samples), leading periods
+    exp : the imported experiment (arbitrary-excitation tests, at least one collocated pair).
+    period, discard_periods, n_periods : the excitation's period (samples), leading periods
         dropped as transient, periods used (default all the rest).
     first_period : periods skipped before the discarded ones (for split-record checks).
-    band_hz : excited band, Hz; markov_dt : interval of the Markov parameters, s.
+    band_hz : excited band, Hz (modes outside are dropped); markov_dt : interval of the
+        Markov parameters, s (default the experiment's dt).
     orders, min_count, emac_min : the stabilization diagram and the physical-mode rule.
+    name, published_hz : labels for the report.
     """
-    if exp.output_quantity != "acceleration" or len(exp.tests) != 1:
-        raise ExperimentError("f16_study expects the imported F-16 record: one test, "
-                              "acceleration outputs")
-    test = exp.tests[0]
+    if not exp.collocated:
+        raise ExperimentError("the experiment declares no collocated pair: CBSI needs one "
+                              "(import with --collocated IN=OUT)")
     start = first_period * period
-    fm = markov_from_periodic(test.u[start:], test.y[start:], period=period,
-                              discard_periods=discard_periods, n_periods=n_periods,
-                              dt=exp.dt, band_hz=band_hz, markov_dt=markov_dt)
+    records = [(t.u[start:], t.y[start:]) for t in exp.tests]
+    fm = markov_from_periodic(records, period=period, discard_periods=discard_periods,
+                              n_periods=n_periods, dt=exp.dt, band_hz=band_hz,
+                              markov_dt=markov_dt)
     # the second half of the periodic pulse response is mostly the band-pass filter's tail
     # and the wrap-around: ERA sees the first half
     markov = fm.markov[: fm.period // 2]
@@ -230,11 +234,12 @@ def f16_study(
                 f"the corrected Xi is INDEFINITE (eigenvalues {np.round(eig, 3).tolist()} rad/s): "
                 "not a physical damping matrix; the CBSI diagonal 2 zeta omega is the "
                 "defensible damping estimate")
+    band = "all" if band_hz is None else f"{band_hz[0]:g}-{band_hz[1]:g} Hz"
     notes = (
         f"H1 over {est.n_averages} period(s) of {period} samples after discarding "
         f"{discard_periods}; input/output non-periodicity {est.input_nonperiodicity:.2%} / "
         f"{est.output_nonperiodicity:.2%}",
-        f"lines {band_hz[0]:g}-{band_hz[1]:g} Hz, Markov parameters at {1 / fm.dt:g} Hz "
+        f"lines {band}, Markov parameters at {1 / fm.dt:g} Hz "
         f"(P = {fm.period}), ERA on the first {markov.shape[0]}",
         f"stabilization orders {diagram.orders[0]}..{diagram.orders[-1]}; physical: stable "
         f"over {min_count} orders, EMAC >= {emac_min}; chosen order {pm.order}",
@@ -243,10 +248,21 @@ def f16_study(
         *physical_xi,
     )
     return MeasuredResult(
-        name="f16", markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
-        damping_range=chain_damping_range(diagram, pm), published_hz=F16_PUBLISHED_HZ,
+        name=name, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
+        damping_range=chain_damping_range(diagram, pm), published_hz=tuple(published_hz),
         inputs=exp.inputs, outputs=exp.outputs, cbsi=cb, corrected=corrected, subset=sub,
         attempts=attempts, notes=notes)
+
+
+def f16_study(exp: Experiment, **kw) -> MeasuredResult:
+    """:func:`periodic_study` with the F-16 multisine's settings: period 8192, first period
+    dropped, 2-15 Hz, Markov parameters at 50 Hz (any of them can be overridden)."""
+    if exp.output_quantity != "acceleration" or len(exp.tests) != 1:
+        raise ExperimentError("f16_study expects the imported F-16 record: one test, "
+                              "acceleration outputs")
+    opts = {"period": F16_PERIOD, "discard_periods": 1, "band_hz": (2.0, 15.0),
+            "markov_dt": 1 / 50, "name": "f16", "published_hz": F16_PUBLISHED_HZ, **kw}
+    return periodic_study(exp, **opts)
 
 
 def match_modes(f_a: np.ndarray, f_b: np.ndarray, rel_tol: float = 0.03) -> list[tuple[int, int]]:
@@ -454,7 +470,7 @@ def write_outputs(result: MeasuredResult, out: str | Path,
     fig_dir.mkdir(parents=True, exist_ok=True)
     d = result.diagram
     paths: dict[str, Path] = {}
-    band = f_max or max(max(result.published_hz) * 1.15,
+    band = f_max or max(*(1.15 * f for f in result.published_hz),
                         float(result.frequency_hz.max()) * 1.05)
     paths["stabilization"] = figures.stabilization(
         list(d.orders), [lv.frequency for lv in d.levels], [lv.stable for lv in d.levels],

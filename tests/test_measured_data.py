@@ -88,3 +88,19 @@ def test_correct_with_fallback_reports_refusals():
     cb = idn.cbsi(r, collocated={0: 1})
     cm, sub, failed = ms.correct_with_fallback(cb, [1], np.array([0.9, 0.5, 0.99]))
     assert cm is not None and sub == (0, 1, 2) and failed == ()
+
+
+@needs_f16
+def test_f16_through_the_import_cli_and_periodic_study(tmp_path):
+    mcap = tmp_path / "f16.mcap"
+    assert main(["import", "csv", str(F16), "--inputs", "Force", "--outputs",
+                 "Acceleration1,Acceleration2,Acceleration3", "--quantity", "acceleration",
+                 "--collocated", "Force=Acceleration1", "--fs", "400", "--units", "N,SI",
+                 "--rows", f":{3 * 8192}", "--out", str(mcap)]) == 0
+    out = tmp_path / "per"
+    assert main(["measured", "periodic", "--data", str(mcap), "--period", "8192", "--band",
+                 "2,15", "--markov-dt", "0.02", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    freqs = np.array([m["frequency_hz"] for m in res["modes"]])
+    for f_pub in (3.47, 3.96, 5.18, 7.32, 9.18):
+        assert np.min(np.abs(freqs - f_pub)) < 0.01 * f_pub

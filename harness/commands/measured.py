@@ -1,10 +1,12 @@
-"""``modal-harness measured f16|beam``: the measured-data studies of issue 6.
+"""``modal-harness measured f16|beam|periodic``: the measured-data studies of issue 6.
 
 ``f16``: import the F-16 GVT CSV (CSV route -> MCAP v1 -> read back), identify 2-15 Hz through
 the FRF route, ERA stabilization, MPC, CBSI, corrected normal modes (3 sensors) and the full
 modal damping matrix, with a split-record check. ``beam``: the beam accelerance FRFs through
 the inverse FFT and ERA, and what the 1 s record does to the damping (simulated). Both write
-``report.md``, ``results.json`` and ``figures/*.png`` under ``--out``.
+``report.md``, ``results.json`` and ``figures/*.png`` under ``--out``. ``periodic``: the
+F-16 analysis on any imported MCAP file with periodic excitation (``--data FILE.mcap
+--period N``); MCAP format v1 has no period field, so it is given here.
 """
 
 from __future__ import annotations
@@ -20,10 +22,21 @@ DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("study", choices=("f16", "beam"), help="which data set")
+    parser.add_argument("study", choices=("f16", "beam", "periodic"),
+                        help="which data set; periodic: an imported MCAP file (--data)")
     parser.add_argument("--data", default=None,
                         help="the data file or folder (default ../shared/data/f16-gvt/"
-                             "F16Data_FullMSine_Level1.csv or ../shared/data/beam-frf)")
+                             "F16Data_FullMSine_Level1.csv or ../shared/data/beam-frf; "
+                             "periodic: the .mcap file, required)")
+    parser.add_argument("--period", type=int, default=None,
+                        help="periodic: samples per period of the excitation (required)")
+    parser.add_argument("--discard", type=int, default=1,
+                        help="periodic: leading periods dropped as transient (default 1)")
+    parser.add_argument("--band", default=None, metavar="LO,HI",
+                        help="periodic: excited band in Hz (default all lines)")
+    parser.add_argument("--markov-dt", type=float, default=None,
+                        help="periodic: interval of the Markov parameters, s, a multiple of "
+                             "dt dividing the period (default dt)")
     parser.add_argument("--out", default=None, help="output folder (default runs/<study>)")
     parser.add_argument("--excerpt", action="store_true",
                         help="f16: the first 3 periods only (1 transient + 2 averaged), no "
@@ -155,6 +168,29 @@ def _beam(args: argparse.Namespace, out: Path) -> dict:
     return paths
 
 
+def _periodic(args: argparse.Namespace, out: Path) -> dict:
+    import harness
+    from harness import measured as ms
+    from harness.cli import UserError
+
+    if not args.data or args.period is None:
+        raise UserError("measured periodic needs --data FILE.mcap and --period SAMPLES")
+    band = None
+    if args.band:
+        try:
+            lo, hi = (float(v) for v in args.band.split(","))
+        except ValueError:
+            raise UserError(f"--band takes LO,HI in Hz, got {args.band!r}") from None
+        band = (lo, hi)
+    exp = harness.read_experiment(args.data)
+    result = ms.periodic_study(exp, period=args.period, discard_periods=args.discard,
+                               band_hz=band, markov_dt=args.markov_dt,
+                               name=Path(args.data).stem)
+    paths = ms.write_outputs(result, out, f_max=None if band is None else band[1])
+    _print_table(result)
+    return paths
+
+
 def run(args: argparse.Namespace) -> int:
     from harness.cli import UserError
 
@@ -163,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--out {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    paths = _f16(args, out) if args.study == "f16" else _beam(args, out)
+    paths = {"f16": _f16, "beam": _beam, "periodic": _periodic}[args.study](args, out)
     print(f"wrote {', '.join(str(p) for p in paths.values())} "
           f"({time.perf_counter() - start:.1f} s)")
     return 0
