@@ -494,6 +494,12 @@ def write_outputs(result: MeasuredResult, out: str | Path,
         paths["mac"] = figures.mac_matrix(b, b, "mode", "mode",
                                           f"{result.name}: auto-MAC of the input shapes",
                                           fig_dir / "mac.png")
+        # Xi's diagonal -2 Re(lam) needs no mass normalization; its off-diagonal terms need
+        # the correction, i.e. CBSI shapes (a collocated pair) and more sensors than one
+        paths["damping"] = figures.damping_matrix(
+            np.diag(-2 * result.physical.modes.lam.real),
+            f"{result.name}: diagonal modal damping 2 zeta omega (no CBSI: off-diagonal unknown)",
+            fig_dir / "damping_matrix.png")
     payload = {
         "name": result.name, "dt": result.dt, "period": result.period,
         "order": result.physical.order, "modes": mode_rows(result), "notes": list(result.notes),

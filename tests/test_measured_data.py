@@ -67,7 +67,8 @@ def test_beam_six_modes(tmp_path):
         assert np.min(np.abs(freqs - f_pub)) < 0.015 * f_pub
     for m in res["modes"]:
         assert 0 < m["damping_ratio"] < 0.002  # lightly damped: below 0.2 %
-    assert (out / "figures" / "stabilization.png").stat().st_size > 1000
+    for name in ("stabilization", "mac", "damping_matrix"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 1000
 
 
 def test_window_study_era_is_unbiased_half_power_is_not():
