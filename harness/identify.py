@@ -265,8 +265,12 @@ def identify(
     else:
         sub = subset_modes(mpc_kept, emac[keep], len(sens), subset)
         w = np.sqrt(cb.omega2)
-        groups = (frequency_clusters(w, cb.xi / (2 * w), sub) if subset == "auto"
-                  else [sub])
+        # With fewer sensors than modes the other modes' shapes are not independent of a
+        # subset's at the sensors, and a joint least squares mixes clusters; with at
+        # least as many sensors as modes nothing leaks and one solve is best (the chain:
+        # Xi error of its two complex modes 0.013 jointly, 0.53 split).
+        split = subset == "auto" and cb.n_modes > len(sens)
+        groups = frequency_clusters(w, cb.xi / (2 * w), sub) if split else [sub]
     sub = np.sort(np.concatenate(groups))
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
     corrected, err = None, None

@@ -158,10 +158,10 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
 
     Exact or nearly exact data show a cliff: the order is the even order at the largest
     drop of ``log10(s)``, among values above ``floor * s[0]`` (round-off). Noisy data show
-    a plateau instead (the noise floor): when no drop exceeds two decades, the order is the
-    number of singular values clearly above the plateau, taken as the median of the
-    trailing half of ``s``. This is a first guess: over-specify and filter the modes with a
-    consistent-mode indicator (EMAC) or a stabilization diagram on noisy data.
+    a slowly decaying noise floor instead: when no drop exceeds two decades, the order is
+    the last drop in the leading half of ``s`` that stands out from the typical step of
+    the trailing half. This is a first guess: over-specify and filter the modes with a
+    stabilization diagram on noisy data.
     """
     s = np.asarray(singular_values, dtype=float)
     if s.size < 2 or s[0] <= 0:
@@ -175,9 +175,19 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     best = int(np.argmax(np.where(candidates, gaps, -np.inf)))
     if gaps[best] >= 2.0 or s.size < 8:
         return int(orders[best])
-    plateau = float(np.median(s[s.size // 2 :]))
-    count = int(np.sum(s > 1.25 * plateau))
-    return max(2, 2 * ((count + 1) // 2))
+    # Noise singular values decay slowly and evenly; the signal ends at the last drop that
+    # stands out from that decay (20x the median step of the trailing half, and at least
+    # 0.1 decade). Measured: 3-DOF at 1 % noise 6, chain (6 DOF) at 0.5 % 12, truss at 2 % 76.
+    tail = gaps[gaps.size // 2 :]
+    step = float(np.median(tail)) if tail.size else 0.0
+    # Only the leading half: the smallest singular values of a full thin SVD fall off
+    # steeply at the very end, which is not signal.
+    head = np.arange(gaps.size) < gaps.size // 2
+    big = np.flatnonzero((gaps > max(0.1, 20 * step)) & (s[:-1] > floor * s[0]) & head)
+    if big.size == 0:
+        return int(orders[best])
+    last = int(orders[big[-1]])
+    return max(2, last + (last % 2))
 
 
 #: Largest H(0) (entries) the default block sizes build: about 64 MB of float64.
