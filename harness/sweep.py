@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -30,6 +31,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -132,13 +134,17 @@ class Stat:
 
 @dataclass(frozen=True)
 class LevelSummary:
-    """One noise level: trials asked for, trials failed, correction failures, statistics."""
+    """One noise level: trials asked for, trials failed, correction failures, statistics,
+    per-trial wins of the correction over CBSI."""
 
     noise: float
     trials: int
     failed: int
     correction_failed: int
     stats: Mapping[str, Stat]
+    #: per verdict metric: trials (not failed) where the corrected value is strictly better
+    #: than CBSI's; a failed correction counts as not better (the medians skip it instead)
+    wins: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -264,16 +270,21 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
               simulate_kw: Mapping | None = None) -> dict:
     """One task (runs on a worker): simulate the chunk's seeds once, identify and score each.
 
+    Without noise (and without process noise or effects) the seeds are the same
+    experiment: it is identified once and its metrics recorded for every seed (``seconds``
+    0 on the copies).
+
     Returns the JSON-ready chunk record (``trials``: one :meth:`TrialResult.to_json` per
-    seed; ``simulate_s``, ``seconds``, ``host``, ``pid`` for the timing summary). BLAS is
-    pinned to one thread: the workers already use every core (with 2 BLAS threads per
-    worker on 2 cores the same SVD varied from 5 ms to 1.6 s, engineering facts).
+    seed; ``simulate_s``, ``seconds`` (wall), ``cpu_s`` (this process, all threads),
+    ``host``, ``pid`` for the timing summary; ``code``, see :func:`code_fingerprint`).
+    BLAS is pinned to one thread: the workers already use every core (with 2 BLAS threads
+    per worker on 2 cores the same SVD varied from 5 ms to 1.6 s, engineering facts).
     """
     from threadpoolctl import threadpool_limits
 
     from .simulate import simulate_batch
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with threadpool_limits(limits=1, user_api="blas"):
         try:
             exps = simulate_batch(scene, list(seeds), noise=noise, **dict(simulate_kw or {}))
@@ -282,13 +293,20 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
         t_sim = time.perf_counter() - t0
         if exps is None:
             trials = [TrialResult(noise, s, _empty_metrics(), sim_error) for s in seeds]
+        elif noise == 0 and not any(dict(simulate_kw or {}).get(k)
+                                    for k in ("process_noise", "effects")):
+            # no randomness at all: every seed is the same experiment and identification
+            # is deterministic, so identify once (a fifth of a 5-level sweep otherwise)
+            first = run_trial(exps[0], noise, seeds[0], identify_kw)
+            trials = [first] + [replace(first, seed=s, seconds=0.0) for s in seeds[1:]]
         else:
             trials = [run_trial(e, noise, s, identify_kw) for e, s in zip(exps, seeds,
                                                                           strict=True)]
     return {"format": CHUNK_FORMAT, "noise": float(noise), "seeds": [int(s) for s in seeds],
             "trials": [t.to_json() for t in trials], "simulate_s": t_sim,
-            "seconds": time.perf_counter() - t0, "host": os.uname().nodename,
-            "pid": os.getpid()}
+            "seconds": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+            "host": os.uname().nodename,
+            "pid": os.getpid(), "code": code_fingerprint()}
 
 
 # --------------------------------------------------------------------------- storage
@@ -303,9 +321,43 @@ def scene_fingerprint(scene: Scene) -> str:
     return h.hexdigest()[:16]
 
 
+#: The code a trial's result depends on: packages and harness modules, hashed by source.
+_CODE_PACKAGES = ("identification", "scenes")
+_CODE_MODULES = ("harness.identify", "harness.scoring", "harness.simulate", "harness.markov",
+                 "harness.experiment", "harness.effects", "harness.sweep")
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """Hash of the source of everything a trial runs (identification, scenes, the harness
+    modules of simulation, identification and scoring).
+
+    Resume refuses trials made by other code (a changed identification would otherwise be
+    averaged with the old one), and the client refuses records from workers that run
+    other code than itself (an existing scheduler's workers may have another install).
+    """
+    import importlib
+
+    h = hashlib.sha256()
+    files: list[Path] = []
+    for pkg in _CODE_PACKAGES:
+        root = Path(importlib.import_module(pkg).__file__).parent
+        files += sorted(root.rglob("*.py"))
+    for m in _CODE_MODULES:
+        try:
+            files.append(Path(importlib.import_module(m).__file__))
+        except ImportError:  # a module this version of the package does not have
+            h.update(f"no {m}".encode())
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def sweep_config(scene: Scene, identify_kw: Mapping, simulate_kw: Mapping) -> dict:
     """What a stored trial depends on besides (noise, seed): resume only reuses equal ones."""
     cfg = {"scene": scene.name, "scene_fingerprint": scene_fingerprint(scene),
+           "code": code_fingerprint(),
            "identify": {k: identify_kw[k] for k in sorted(identify_kw)},
            "simulate": {k: simulate_kw[k] for k in sorted(simulate_kw)}}
     # as it reads back from JSON (tuples become lists), so a resume compares equal
@@ -334,7 +386,8 @@ def load_finished(out: Path, config: Mapping) -> dict[tuple[float, int], TrialRe
         if rec.get("config") != dict(config):
             raise ValueError(
                 f"{out} holds trials of another sweep ({path.name}: {rec.get('config')}; "
-                f"this one: {dict(config)}): choose another --out or remove that folder")
+                f"this one: {dict(config)}; 'code' differs when the identification code "
+                "changed): choose another --out or remove that folder")
         for t in rec["trials"]:
             tr = TrialResult.from_json(t)
             found[(tr.noise, tr.seed)] = tr
@@ -357,10 +410,10 @@ def plan_chunks(noise_levels: Sequence[float], seeds: Sequence[int],
 def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> Iterator:
     """A ``distributed.Client``: on a new ``LocalCluster`` (closed on exit) or ``scheduler``.
 
-    The local cluster uses worker processes with one thread each: identification holds
-    the GIL for much of its time (Python-level EMAC and pairing loops), so threads would
-    serialize, and one process per core leaves no BLAS or MuJoCo thread contention beyond
-    MuJoCo's own rollout threads.
+    The local cluster uses worker processes with one thread each: part of identification
+    is Python-level (EMAC, pairing, the SQP) and holds the GIL, so threads would
+    serialize, and one single-threaded process per core leaves no BLAS contention (BLAS
+    is pinned to one thread in each task; MuJoCo's rollout keeps its own threads).
     """
     from distributed import Client, LocalCluster
 
@@ -379,7 +432,11 @@ def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> I
         raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
     with client:
         if not client.scheduler_info().get("workers"):
-            client.wait_for_workers(1, timeout=60)
+            try:
+                client.wait_for_workers(1, timeout=60)
+            except TimeoutError as exc:
+                raise ValueError(f"the Dask scheduler at {scheduler!r} has no workers "
+                                 "(none joined within 60 s)") from exc
         yield client
 
 
@@ -450,6 +507,13 @@ def _stat(values: Sequence[float | None]) -> Stat:
     return Stat(float(med), float(p10), float(p90), int(v.size))
 
 
+def _better(corrected: float | None, cbsi: float | None, higher: bool) -> bool:
+    """Whether the corrected value is strictly better; a missing value never is."""
+    if corrected is None or cbsi is None:
+        return False
+    return corrected > cbsi if higher else corrected < cbsi
+
+
 def summarize(trials: Sequence[TrialResult], noise_levels: Sequence[float],
               n_trials: int) -> tuple[LevelSummary, ...]:
     """Per noise level and metric: median, 10th and 90th percentiles, failure counts."""
@@ -458,9 +522,12 @@ def summarize(trials: Sequence[TrialResult], noise_levels: Sequence[float],
         ts = [t for t in trials if t.noise == nz]
         ok = [t for t in ts if not t.failed]
         stats = {k: _stat([t.metrics.get(k) for t in ok]) for k in METRICS}
+        wins = {key: sum(_better(t.metrics.get(f"{key}_corrected"),
+                                 t.metrics.get(f"{key}_cbsi"), higher) for t in ok)
+                for key, _, higher in VERDICT_METRICS}
         out.append(LevelSummary(nz, n_trials, sum(t.failed for t in ts),
                                 sum(1 for t in ok if t.metrics.get("correction_failed")),
-                                stats))
+                                stats, wins))
     return tuple(out)
 
 
@@ -472,23 +539,31 @@ def verdicts(summary: Sequence[LevelSummary]) -> tuple[Verdict, ...]:
     """
     out = []
     for key, label, higher in VERDICT_METRICS:
-        beats = []
+        beats, medians = [], []
         for lv in summary:
             c, b = lv.stats[f"{key}_corrected"].median, lv.stats[f"{key}_cbsi"].median
-            ok = c is not None and b is not None and (c > b if higher else c < b)
-            beats.append(ok)
+            beats.append(_better(c, b, higher))
+            medians.append((c, b))
         levels = [lv.noise for lv in summary]
         won = tuple(nz for nz, ok in zip(levels, beats, strict=True) if ok)
         if all(beats):
             stop, text = None, (f"{label}: the correction beats CBSI at every level tested "
                                 f"(noise {', '.join(f'{x:g}' for x in levels)}).")
         else:
-            stop = levels[beats.index(False)]
+            i = beats.index(False)
+            stop, (c, b) = levels[i], medians[i]
             later = [nz for nz in won if nz > stop]
+            why = ("no corrected value there (correction failed or no coupled mode paired)"
+                   if c is None else f"median corrected {c:.4g} vs CBSI {_g(b, 4)}")
             text = (f"{label}: the correction stops beating CBSI at noise {stop:g} (first "
-                    f"level where its median is not better)")
+                    f"level where its median is not better: {why})")
             text += (f"; it is better again at {', '.join(f'{x:g}' for x in later)}."
                      if later else ".")
+        if any(lv.wins for lv in summary):
+            text += (" Per trial (a failed correction counts as not better) it is better in "
+                     + ", ".join(f"{lv.wins.get(key, 0)}/{lv.trials - lv.failed}"
+                                 for lv in summary)
+                     + " trials at those levels.")
         out.append(Verdict(key, label, stop, won, text))
     return tuple(out)
 
@@ -593,7 +668,10 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
         "channel's RMS. Medians over the trials, [10th, 90th percentile] in brackets. "
         "'low' = the modes the correction coupled (MPC < 0.85), matched to exact modes by "
         "the scorer's pairing; 'Xi blk' = relative Frobenius error of the modal damping "
-        "matrix on the block of those modes; 'Xi' = on every mode paired by both methods.",
+        "matrix on the block of those modes; 'Xi' = on every mode paired by both methods. "
+        "Trials whose correction failed have no corrected values: the corrected medians "
+        "skip them (counts in 'correction failed' below), the per-trial counts in the "
+        "verdicts count them as not better.",
         "",
         "## Where the correction stops beating CBSI", "",
     ]
@@ -602,9 +680,17 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
               "![error vs noise](sweep.png)", ""]
     lines += ["## Other metrics (medians)", "", "| noise | mac_all std / CBSI / corr | "
               "freq err CBSI / corr | zeta err | paired | unpaired exact / ident | coupled "
-              "| ERA order | correction failed |", "|---|---|---|---|---|---|---|---|---|"]
+              "| ERA order | correction failed | coupled exact modes (most common set) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for lv in res.summary:
         s = lv.stats
+        sets = Counter(t.coupled_exact for t in res.trials if t.noise == lv.noise
+                       and not t.failed)
+        common = "-"
+        if sets:
+            modes, k = sets.most_common(1)[0]
+            names = ", ".join(str(e + 1) for e in modes) or "none"
+            common = f"{names} ({k} of {sum(sets.values())})"
         lines.append(
             f"| {lv.noise:g} | {_g(s['mac_all_standard'].median, 4)} / "
             f"{_g(s['mac_all_cbsi'].median, 4)} / {_g(s['mac_all_corrected'].median, 4)} | "
@@ -612,7 +698,7 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
             f"{_g(s['zeta_error'].median)} | {_g(s['n_paired'].median)} | "
             f"{_g(s['n_unpaired_exact'].median)} / {_g(s['n_unpaired_identified'].median)} | "
             f"{_g(s['n_coupled'].median)} | {_g(s['era_order'].median)} | "
-            f"{lv.correction_failed} |")
+            f"{lv.correction_failed} | {common} |")
     failures = [t for t in res.trials if t.failed]
     lines += ["", "## Failures", ""]
     if not failures:
@@ -626,9 +712,11 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
     lines += ["", "## Run", "",
               f"* this run computed {res.computed} trial(s), found {res.resumed} finished on "
               f"disk (resume), {res.missing} missing; wall time {res.wall_time_s:.1f} s",
-              f"* CPU time in tasks (this run): simulation {timing['simulate_s']:.1f} s, "
-              f"identification + scoring {timing['identify_s']:.1f} s "
-              f"({timing['per_trial_s']:.2f} s per trial)",
+              f"* time in tasks (this run, summed over workers): {timing['task_s']:.1f} s "
+              f"wall, {timing['cpu_s']:.1f} s CPU (wall well above CPU: the workers "
+              f"waited for cores); simulation {timing['simulate_s']:.1f} s, "
+              f"identification + scoring {timing['identify_s']:.1f} s wall "
+              f"({timing['per_trial_s']:.2f} s per identified trial)",
               f"* configuration: `{json.dumps(dict(config))}`",
               "* per-trial metrics: `trials.csv`; per-level statistics: `sweep.csv`, "
               "`sweep.json`; raw task records: `trials/*.json`", ""]
@@ -721,7 +809,8 @@ def run_sweep(
     found = load_finished(out, config)
     chunks = plan_chunks(levels, seeds, found, int(chunk))
     resumed = sum(1 for nz in levels for s in seeds if (nz, s) in found)
-    timing = {"simulate_s": 0.0, "identify_s": 0.0, "n": 0}
+    timing = {"simulate_s": 0.0, "identify_s": 0.0, "task_s": 0.0, "cpu_s": 0.0, "n": 0,
+              "identified": 0}
     if progress:
         n_todo = sum(len(c.seeds) for c in chunks)
         where = (f"scheduler {scheduler}" if scheduler else
@@ -731,13 +820,21 @@ def run_sweep(
               f"{where}", file=sys.stderr, flush=True)
 
     def on_done(c: Chunk, rec: dict) -> None:
+        if rec.get("code") != config["code"]:
+            raise ValueError(
+                f"worker {rec.get('host')} (pid {rec.get('pid')}) runs other code than this "
+                f"client (fingerprint {rec.get('code')} vs {config['code']}): install the "
+                "same version of the package on the workers")
         rec = {**rec, "config": config}
         write_text(out / "trials" / f"{c.name}.json", json.dumps(rec) + "\n")
         for t in rec["trials"]:
             tr = TrialResult.from_json(t)
             found[(tr.noise, tr.seed)] = tr
             timing["identify_s"] += tr.seconds
+            timing["identified"] += tr.seconds > 0  # noise-free copies took no time
         timing["simulate_s"] += rec["simulate_s"]
+        timing["task_s"] += rec["seconds"]
+        timing["cpu_s"] += rec.get("cpu_s", 0.0)
         timing["n"] += len(rec["trials"])
 
     if chunks:
@@ -746,7 +843,7 @@ def run_sweep(
     trial_list = tuple(found[(nz, s)] for nz in levels for s in seeds if (nz, s) in found)
     summary = summarize(trial_list, levels, len(seeds))
     vs = verdicts(summary)
-    timing["per_trial_s"] = timing["identify_s"] / timing["n"] if timing["n"] else 0.0
+    timing["per_trial_s"] = timing["identify_s"] / max(timing["identified"], 1)
     computed = int(timing["n"])
     missing = len(levels) * len(seeds) - len(trial_list)
     res = SweepResult(sc.name, levels, seeds, trial_list, summary, vs, computed, resumed,
@@ -770,8 +867,10 @@ def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping
                      for t in res.trials if t.failed],
         "run": {"computed": res.computed, "resumed": res.resumed, "missing": res.missing,
                 "wall_time_s": round(res.wall_time_s, 3),
-                "simulate_cpu_s": round(timing["simulate_s"], 3),
-                "identify_cpu_s": round(timing["identify_s"], 3)},
+                "task_wall_s": round(timing["task_s"], 3),
+                "task_cpu_s": round(timing["cpu_s"], 3),
+                "simulate_wall_s": round(timing["simulate_s"], 3),
+                "identify_wall_s": round(timing["identify_s"], 3)},
     }
     files["sweep.json"] = write_text(out / "sweep.json", json.dumps(doc, indent=2) + "\n")
     files["sweep.csv"] = write_text(out / "sweep.csv", summary_csv(res.summary))

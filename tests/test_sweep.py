@@ -57,28 +57,29 @@ def test_local_cluster_default_writes_every_output(tmp_path):
     assert {float(r["noise"]) for r in rows} == {0.0, 0.01}
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert [lv["noise"] for lv in doc["summary"]] == [0.0, 0.01]
-    lv0 = res.summary[0]
-    # without noise every seed is the same experiment: no spread, the exact 3-DOF modes
-    st = lv0.stats["mac_low_corrected"]
-    assert st.n == 3 and st.p10 == st.median == st.p90 > 0.999
-    assert lv0.stats["mac_low_corrected"].median > lv0.stats["mac_low_cbsi"].median
+    # without noise every seed is the same experiment: no spread (what the values are is
+    # the identification's business, tested elsewhere)
+    st = res.summary[0].stats["mac_low_cbsi"]
+    assert st.n == 3 and st.p10 == st.median == st.p90
     report = (tmp_path / "sweep.md").read_text()
     assert "stops beating CBSI" in report or "beats CBSI at every level" in report
-    assert "sweep.png" in report
-    # the noise-free level must be won by the correction on both verdict metrics
-    assert all(0.0 in v.beats_at for v in res.verdicts)
+    assert "sweep.png" in report and "## Failures" in report
+    assert [v.metric for v in res.verdicts] == ["mac_low", "xi_error_subset"]
 
 
-def test_scheduler_address_same_results_as_local(tmp_path, scheduler):
+def test_scheduler_address_is_deterministic(tmp_path, scheduler):
     remote = _sweep(tmp_path / "remote", scheduler, trials=2)
-    local = _sweep(tmp_path / "local", None, trials=2, n_workers=1)
     assert remote.computed == 4
-    # determinism: same seeds, same metrics, whichever cluster ran them
-    assert _metrics(remote) == _metrics(local)
-    # and the same as running the task in this process
-    rec = sw.run_chunk(scenes.load(SCENE), 0.01, [0, 1], FAST)
-    here = {(t["noise"], t["seed"]): (t["metrics"], t["error"]) for t in rec["trials"]}
-    assert {k: v for k, v in _metrics(remote).items() if k[0] == 0.01} == here
+    # determinism: same seeds, same metrics, whether a worker process ran them (on the
+    # scheduler's cluster) or this process
+    here = {}
+    for nz in (0.0, 0.01):
+        rec = sw.run_chunk(scenes.load(SCENE), nz, [0, 1], FAST)
+        here.update({(t["noise"], t["seed"]): (t["metrics"], t["error"])
+                     for t in rec["trials"]})
+    assert _metrics(remote) == here
+    # and a second sweep on the cluster repeats them
+    assert _metrics(_sweep(tmp_path / "again", scheduler, trials=2)) == here
     # seeds matter once there is noise (else "determinism" would be vacuous)
     a, b = (remote.trials[2].metrics, remote.trials[3].metrics)
     assert remote.trials[2].noise == 0.01 and a != b
@@ -111,6 +112,13 @@ def test_resume_refuses_a_folder_of_another_sweep(tmp_path, scheduler):
     _sweep(tmp_path, scheduler, trials=1, noise=(0.0,))
     with pytest.raises(ValueError, match="another sweep"):
         _sweep(tmp_path, scheduler, trials=1, noise=(0.0,), identify_kw={"order": 8})
+    # trials made by other identification code are not mixed in either
+    (chunk,) = (tmp_path / "trials").glob("*.json")
+    rec = json.loads(chunk.read_text())
+    rec["config"]["code"] = "0" * 16
+    chunk.write_text(json.dumps(rec))
+    with pytest.raises(ValueError, match="'code' differs"):
+        _sweep(tmp_path, scheduler, trials=1, noise=(0.0,))
 
 
 def test_failed_trials_are_recorded_not_raised(tmp_path, scheduler):
@@ -141,12 +149,24 @@ def test_one_failing_trial_among_good_ones():
     assert set(bad.metrics) == set(sw.METRICS) and all(v is None for v in bad.metrics.values())
     summary = sw.summarize([ok, bad], [0.0], 2)
     assert summary[0].failed == 1 and summary[0].stats["mac_all_cbsi"].n == 1
+    assert set(summary[0].wins) == {"mac_low", "xi_error_subset"}
+    assert all(0 <= w <= 1 for w in summary[0].wins.values())  # the failed one never wins
+
+
+def test_noise_free_chunk_identifies_once():
+    sc = scenes.load(SCENE)
+    rec = sw.run_chunk(sc, 0.0, [0, 1, 2], FAST)
+    ms = [t["metrics"] for t in rec["trials"]]
+    assert ms[0] == ms[1] == ms[2] and [t["seed"] for t in rec["trials"]] == [0, 1, 2]
+    assert [t["seconds"] > 0 for t in rec["trials"]] == [True, False, False]
+    # the copy is what identifying that seed's own experiment gives
+    exp = simulate_batch(sc, [2], noise=0.0)[0]
+    assert dict(sw.run_trial(exp, 0.0, 2, FAST).metrics) == ms[2]
 
 
 def test_cli_sweep_on_a_scheduler(tmp_path, scheduler, capsys):
     rc = cli.main(["sweep", SCENE, "--noise", "0,0.01", "--trials", "2", "--scheduler",
-                   scheduler, "--out", str(tmp_path), "--chunk", "2"])
-    # the CLI takes no --order: the default order search runs (slower, any quality)
+                   scheduler, "--out", str(tmp_path), "--chunk", "2", "--order", "6"])
     out = capsys.readouterr()
     assert rc == 0
     assert "1-MAC low corr" in out.out and "report:" in out.out
@@ -163,6 +183,7 @@ def test_cli_sweep_on_a_scheduler(tmp_path, scheduler, capsys):
     (["--trials", "0"], "--trials must be >= 1"),
     (["--trials", "x"], "--trials must be an integer"),
     (["--workers", "0"], "--workers must be >= 1"),
+    (["--order", "0"], "--order must be >= 2"),
     (["--seed0", "-1"], "--seed0 must be >= 0"),
     (["--scheduler", "localhost"], "tcp://host:8786"),
 ])
@@ -206,5 +227,8 @@ def test_verdict_first_level_not_better():
     assert xi.stops_at == 0.01 and "better again at 0.05" in xi.text
     every = sw.verdicts(levels[:1])[0]
     assert every.stops_at is None and "every level tested" in every.text
+    with_wins = [sw.LevelSummary(lv.noise, 4, 1, 0, lv.stats, {"mac_low": 3})
+                 for lv in levels]
+    assert "better in 3/3, 3/3, 3/3 trials" in sw.verdicts(with_wins)[0].text
     # a level without a corrected value is not a win
     assert sw.verdicts([_level(0.0, mac_low_cbsi=0.9)])[0].stops_at == 0.0

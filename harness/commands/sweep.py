@@ -31,6 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "--scheduler)")
     p.add_argument("--chunk", default=None,
                    help="seeds per Dask task, each simulated once (default 10)")
+    p.add_argument("--order", default=None,
+                   help="ERA state dimension passed to identify (default: chosen from the "
+                        "data)")
     p.add_argument("--rows", default=None,
                    help="ERA block rows passed to identify (default: ERA's)")
     p.add_argument("--cols", default=None,
@@ -65,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler is not None and "://" not in args.scheduler:
         raise ValueError(f"--scheduler must be an address like tcp://host:8786, "
                          f"got {args.scheduler!r}")
-    identify_kw = {k: v for k, v in (("rows", _int("--rows", args.rows, 1)),
+    identify_kw = {k: v for k, v in (("order", _int("--order", args.order, 2)),
+                                     ("rows", _int("--rows", args.rows, 1)),
                                      ("cols", _int("--cols", args.cols, 1))) if v is not None}
     out = args.out if args.out is not None else Path("runs") / f"sweep-{args.scene}"
     command = "modal-harness " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
