@@ -9,7 +9,9 @@ from .cbsi import CbsiModel, cbsi
 from .correction import CorrectedModel, consistency_residual, correct, generalized_matrices
 from .era import EraResult, block_hankel, era, leading_svd, suggest_order
 from .errors import IdentificationError
+from .frf import markov_from_frf, markov_from_periodic
 from .indicators import emac, mac, mpc, select_modes_by_mpc, standard_real_mode
+from .inverse import PhysicalModel, physical_from_complex_modes, physical_from_normal_modes
 from .modal import (
     ComplexModes,
     complex_modes_continuous,
@@ -17,10 +19,22 @@ from .modal import (
     to_continuous,
     to_discrete,
 )
+from .okid import OkidResult, okid
 from .output_quantity import to_displacement
 from .realization import ContinuousRealization, DiscreteRealization, markov_parameters
+from .stabilization import StabilizationDiagram, physical_modes, stabilization
 
 __all__ = [
+    "OkidResult",
+    "PhysicalModel",
+    "StabilizationDiagram",
+    "markov_from_frf",
+    "markov_from_periodic",
+    "okid",
+    "physical_from_complex_modes",
+    "physical_from_normal_modes",
+    "physical_modes",
+    "stabilization",
     "CbsiModel",
     "ComplexModes",
     "ContinuousRealization",
