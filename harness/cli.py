@@ -21,6 +21,7 @@ VERBS: tuple[str, ...] = (
     "sweep",
     "regress",
     "dataset",
+    "diagnose",
 )
 
 

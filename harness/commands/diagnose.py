@@ -1,0 +1,49 @@
+"""``modal-harness diagnose``: residual of the identified linear model -> undeclared effects."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = ("diagnose an MCAP experiment: linear-model residual, noise test, and the undeclared "
+        "effects (bias, delay, offset, missing mode, friction, cubic spring, v|v| damping) "
+        "that explain it")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="experiment .mcap file (format v1)")
+    parser.add_argument("--json", default=None, metavar="OUT",
+                        help="write the diagnosis as JSON (atomically) to OUT")
+    parser.add_argument("--order", type=int, default=None,
+                        help="ERA order of the initial linear model (default 2 * outputs + 4)")
+    parser.add_argument("--max-effects", type=int, default=3,
+                        help="at most this many effects are added (default 3)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import harness
+    from harness.atomic import write_text
+    from harness.diagnose import diagnose
+
+    if args.max_effects < 0:
+        raise ValueError(f"--max-effects must be >= 0, got {args.max_effects}")
+    if args.order is not None and (args.order < 2 or args.order % 2):
+        raise ValueError(f"--order must be a positive even number, got {args.order}")
+    exp = harness.read_experiment(args.file)
+    dg = diagnose(exp, order=args.order, max_effects=args.max_effects)
+    print(f"NRMSE before {dg.nrmse_before:.4g}, after {dg.nrmse_after:.4g}, noise floor "
+          f"{dg.noise_floor:.4g}; consistent with noise: {dg.consistent_with_noise} "
+          f"(Ljung-Box p {dg.ljung_box_p:.3g})")
+    for e in dg.effects:
+        prm = ", ".join(f"{k}={v:.4g} +- {e.parameters_std.get(k, float('nan')):.2g}"
+                        for k, v in e.parameters.items())
+        print(f"  {e.kind} at {e.location or 'record'}: {prm}; NRMSE {e.nrmse_before:.4g} -> "
+              f"{e.nrmse_after:.4g}; {e.evidence}")
+    if not dg.effects:
+        print("  no effect beyond noise found")
+    if dg.truth_error_before is not None:
+        print(f"  vs truth before: {dg.truth_error_before}")
+        print(f"  vs truth after:  {dg.truth_error_after}")
+    if args.json:
+        write_text(args.json, dg.to_json())
+        print(f"wrote {args.json}")
+    return 0
