@@ -13,6 +13,7 @@ import sys
 #: Verbs in the order ``modal-harness --help`` lists them.
 VERBS: tuple[str, ...] = (
     "run",
+    "table1",
     "paper",
     "scenes",
     "simulate",
