@@ -171,24 +171,18 @@ def write_report(out: Path, sc: Scene, exp: Experiment, ident: Identification,
 
 
 def _stabilization_figure(ident: Identification, name: str, fig: Path) -> dict[str, Path]:
-    """Stabilization diagram from the same Markov parameters (orders up to the one used)."""
+    """The stabilization diagram the identification chose its order from; for data that
+    needed none (noise-free), one computed over the orders up to the one used."""
     import identification as idn
 
-    top = ident.era.order
-    orders = list(range(max(2, top - 40), top + 1, 4))
-    freqs, stable, prev = [], [], None
-    for o in orders:
-        r = idn.era(ident.markov, dt=ident.era.dt, order=o, rows=ident.era.rows,
-                    cols=ident.era.cols)
-        md = idn.complex_modes_discrete(r)
-        f = md.natural_frequency / (2 * np.pi)
-        ok = np.zeros(f.size, dtype=bool)
-        if prev is not None and prev.size:
-            ok = np.min(np.abs(f[:, None] / prev[None, :] - 1), axis=1) < 0.01
-        freqs.append(f)
-        stable.append(ok)
-        prev = f
-    path = figures.stabilization(orders, freqs, stable, ident.era.singular_values,
+    d = ident.stabilization
+    if d is None:
+        top = ident.era.order
+        d = idn.stabilization(ident.markov, ident.era.dt, list(range(2, top + 9, 2)),
+                              rows=ident.era.rows, cols=ident.era.cols)
+    path = figures.stabilization([lv.order for lv in d.levels],
+                                 [lv.frequency for lv in d.levels],
+                                 [lv.stable for lv in d.levels], d.singular_values,
                                  f"{name}: Hankel singular values and stabilization",
                                  fig / "stabilization.png")
     return {"fig_stabilization": path}
