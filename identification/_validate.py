@@ -9,20 +9,19 @@ from .errors import IdentificationError
 
 def real_array(x: object, name: str, ndim: int | None = None) -> np.ndarray:
     """``x`` as a finite float array of ``ndim`` dimensions, or a clear error."""
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise IdentificationError(f"{name} must be a real numeric array ({exc})") from None
-    _check(a, name, ndim)
-    return a
+    return _numeric(x, name, ndim, float, "a real numeric array")
 
 
 def complex_array(x: object, name: str, ndim: int | None = None) -> np.ndarray:
     """``x`` as a finite complex array of ``ndim`` dimensions, or a clear error."""
+    return _numeric(x, name, ndim, complex, "a numeric array")
+
+
+def _numeric(x: object, name: str, ndim: int | None, dtype: type, what: str) -> np.ndarray:
     try:
-        a = np.asarray(x, dtype=complex)
+        a = np.asarray(x, dtype=dtype)
     except (TypeError, ValueError) as exc:
-        raise IdentificationError(f"{name} must be a numeric array ({exc})") from None
+        raise IdentificationError(f"{name} must be {what} ({exc})") from None
     _check(a, name, ndim)
     return a
 
