@@ -713,8 +713,10 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
               f"* this run computed {res.computed} trial(s), found {res.resumed} finished on "
               f"disk (resume), {res.missing} missing; wall time {res.wall_time_s:.1f} s",
               f"* time in tasks (this run, summed over workers): {timing['task_s']:.1f} s "
-              f"wall, {timing['cpu_s']:.1f} s CPU (wall well above CPU: the workers "
-              f"waited for cores); simulation {timing['simulate_s']:.1f} s, "
+              f"wall, {timing['cpu_s']:.1f} s CPU"
+              + (" (wall well above CPU: the workers waited for cores held by other "
+                 "processes)" if timing["task_s"] > 1.5 * timing["cpu_s"] else "")
+              + f"; simulation {timing['simulate_s']:.1f} s, "
               f"identification + scoring {timing['identify_s']:.1f} s wall "
               f"({timing['per_trial_s']:.2f} s per identified trial)",
               f"* configuration: `{json.dumps(dict(config))}`",
