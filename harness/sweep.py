@@ -440,6 +440,25 @@ def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> I
         yield client
 
 
+@contextlib.contextmanager
+def folder_lock(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out/.sweep.lock`` (released when the process ends,
+    however it ends, so an interrupted sweep leaves no stale lock)."""
+    import fcntl
+
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".sweep.lock", "a+") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ValueError(f"another sweep is running in {out}: wait for it, or use "
+                             "another --out") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def default_workers() -> int:
     """One worker per core this process may use (2 on the project's machine)."""
     try:
@@ -808,50 +827,52 @@ def run_sweep(
     out = Path(out)
     seeds = tuple(range(int(seed0), int(seed0) + int(trials)))
     config = sweep_config(sc, identify_kw, simulate_kw)
-    found = load_finished(out, config)
-    chunks = plan_chunks(levels, seeds, found, int(chunk))
-    resumed = sum(1 for nz in levels for s in seeds if (nz, s) in found)
-    timing = {"simulate_s": 0.0, "identify_s": 0.0, "task_s": 0.0, "cpu_s": 0.0, "n": 0,
-              "identified": 0}
-    if progress:
-        n_todo = sum(len(c.seeds) for c in chunks)
-        where = (f"scheduler {scheduler}" if scheduler else
-                 f"a LocalCluster of {n_workers or default_workers()} worker process(es)")
-        print(f"sweep {sc.name}: {len(levels)} noise level(s) x {len(seeds)} trial(s); "
-              f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
-              f"{where}", file=sys.stderr, flush=True)
+    # one sweep at a time per folder: two would compute the same trials twice
+    with folder_lock(out):
+        found = load_finished(out, config)
+        chunks = plan_chunks(levels, seeds, found, int(chunk))
+        resumed = sum(1 for nz in levels for s in seeds if (nz, s) in found)
+        timing = {"simulate_s": 0.0, "identify_s": 0.0, "task_s": 0.0, "cpu_s": 0.0, "n": 0,
+                  "identified": 0}
+        if progress:
+            n_todo = sum(len(c.seeds) for c in chunks)
+            where = (f"scheduler {scheduler}" if scheduler else
+                     f"a LocalCluster of {n_workers or default_workers()} worker process(es)")
+            print(f"sweep {sc.name}: {len(levels)} noise level(s) x {len(seeds)} trial(s); "
+                  f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
+                  f"{where}", file=sys.stderr, flush=True)
 
-    def on_done(c: Chunk, rec: dict) -> None:
-        if rec.get("code") != config["code"]:
-            raise ValueError(
-                f"worker {rec.get('host')} (pid {rec.get('pid')}) runs other code than this "
-                f"client (fingerprint {rec.get('code')} vs {config['code']}): install the "
-                "same version of the package on the workers")
-        rec = {**rec, "config": config}
-        write_text(out / "trials" / f"{c.name}.json", json.dumps(rec) + "\n")
-        for t in rec["trials"]:
-            tr = TrialResult.from_json(t)
-            found[(tr.noise, tr.seed)] = tr
-            timing["identify_s"] += tr.seconds
-            timing["identified"] += tr.seconds > 0  # noise-free copies took no time
-        timing["simulate_s"] += rec["simulate_s"]
-        timing["task_s"] += rec["seconds"]
-        timing["cpu_s"] += rec.get("cpu_s", 0.0)
-        timing["n"] += len(rec["trials"])
+        def on_done(c: Chunk, rec: dict) -> None:
+            if rec.get("code") != config["code"]:
+                raise ValueError(
+                    f"worker {rec.get('host')} (pid {rec.get('pid')}) runs other code than this "
+                    f"client (fingerprint {rec.get('code')} vs {config['code']}): install the "
+                    "same version of the package on the workers")
+            rec = {**rec, "config": config}
+            write_text(out / "trials" / f"{c.name}.json", json.dumps(rec) + "\n")
+            for t in rec["trials"]:
+                tr = TrialResult.from_json(t)
+                found[(tr.noise, tr.seed)] = tr
+                timing["identify_s"] += tr.seconds
+                timing["identified"] += tr.seconds > 0  # noise-free copies took no time
+            timing["simulate_s"] += rec["simulate_s"]
+            timing["task_s"] += rec["seconds"]
+            timing["cpu_s"] += rec.get("cpu_s", 0.0)
+            timing["n"] += len(rec["trials"])
 
-    if chunks:
-        with dask_client(scheduler, n_workers) as client:
-            _execute(client, sc, chunks, identify_kw, simulate_kw, on_done, progress)
-    trial_list = tuple(found[(nz, s)] for nz in levels for s in seeds if (nz, s) in found)
-    summary = summarize(trial_list, levels, len(seeds))
-    vs = verdicts(summary)
-    timing["per_trial_s"] = timing["identify_s"] / max(timing["identified"], 1)
-    computed = int(timing["n"])
-    missing = len(levels) * len(seeds) - len(trial_list)
-    res = SweepResult(sc.name, levels, seeds, trial_list, summary, vs, computed, resumed,
-                      missing, time.perf_counter() - t0)
-    files = _write_outputs(out, res, config, timing, command)
-    return replace(res, files=files, wall_time_s=time.perf_counter() - t0)
+        if chunks:
+            with dask_client(scheduler, n_workers) as client:
+                _execute(client, sc, chunks, identify_kw, simulate_kw, on_done, progress)
+        trial_list = tuple(found[(nz, s)] for nz in levels for s in seeds if (nz, s) in found)
+        summary = summarize(trial_list, levels, len(seeds))
+        vs = verdicts(summary)
+        timing["per_trial_s"] = timing["identify_s"] / max(timing["identified"], 1)
+        computed = int(timing["n"])
+        missing = len(levels) * len(seeds) - len(trial_list)
+        res = SweepResult(sc.name, levels, seeds, trial_list, summary, vs, computed, resumed,
+                          missing, time.perf_counter() - t0)
+        files = _write_outputs(out, res, config, timing, command)
+        return replace(res, files=files, wall_time_s=time.perf_counter() - t0)
 
 
 def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
@@ -883,6 +904,7 @@ def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping
 
 
 __all__ = ["Chunk", "LevelSummary", "METRICS", "Stat", "SweepResult", "TrialResult",
-           "Verdict", "dask_client", "load_finished", "parse_noise_levels", "plan_chunks",
-           "run_chunk", "run_sweep", "run_trial", "summarize", "summary_table",
-           "trial_metrics", "validate_noise_levels", "verdicts"]
+           "Verdict", "code_fingerprint", "dask_client", "folder_lock", "load_finished",
+           "parse_noise_levels", "plan_chunks", "run_chunk", "run_sweep", "run_trial",
+           "summarize", "summary_table", "trial_metrics", "validate_noise_levels",
+           "verdicts"]

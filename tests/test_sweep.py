@@ -121,6 +121,12 @@ def test_resume_refuses_a_folder_of_another_sweep(tmp_path, scheduler):
         _sweep(tmp_path, scheduler, trials=1, noise=(0.0,))
 
 
+def test_one_sweep_at_a_time_per_folder(tmp_path):
+    with sw.folder_lock(tmp_path), pytest.raises(ValueError, match="another sweep is running"):
+        _sweep(tmp_path, None, trials=1, noise=(0.0,))
+    assert not (tmp_path / "trials").exists()
+
+
 def test_failed_trials_are_recorded_not_raised(tmp_path, scheduler):
     # no mode can pass EMAC >= 2: identify raises ExperimentError in every trial
     res = _sweep(tmp_path, scheduler, trials=2, identify_kw={"order": 6, "emac_min": 2.0})
