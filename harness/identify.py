@@ -271,6 +271,11 @@ def identify(
         # Xi error of its two complex modes 0.013 jointly, 0.53 split).
         split = subset == "auto" and cb.n_modes > len(sens)
         groups = frequency_clusters(w, cb.xi / (2 * w), sub) if split else [sub]
+        if split:
+            # A lone complex mode owes its phase to neighbours outside the subset: a 1 x 1
+            # Vd cannot represent that, so it stays as CBSI gives it (on the noise-free
+            # truss, coupling mode 28 alone raised the coupled-block Xi error 0.005 -> 0.24).
+            groups = [g for g in groups if g.size > 1] or groups
     sub = np.sort(np.concatenate(groups))
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
     corrected, err = None, None
