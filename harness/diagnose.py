@@ -50,7 +50,11 @@ FLOOR_RATIO = 1.25
 BIC_MARGIN = 10.0
 #: Integrator sub-steps per sample of the nonlinear modal simulation.
 SUBSTEPS = 8
+#: ... enough for smooth (cubic, v|v|) effect forces
+SUBSTEPS_SMOOTH = 4
 MAX_EFFECTS = 3
+#: an added effect must also remove this fraction of the residual energy
+MIN_GAIN = 0.08
 #: candidate kinds, in the order they are tried (ties: the first wins)
 CANDIDATES = ("sensor_bias", "sensor_delay", "sample_offset", "unmodeled_mode",
               "coulomb_friction", "cubic_stiffness", "quadratic_damping")
@@ -203,12 +207,12 @@ def _structural_force(e: FittedEffect, y: np.ndarray, v: np.ndarray, v_eps: floa
 
 
 def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarray, dt: float,
-                   quantity: str = "displacement", substeps: int = SUBSTEPS,
+                   quantity: str = "displacement", substeps: int | None = None,
                    return_state: bool = False):
     """(B, N, p) outputs of the modal model plus effects for (B, N, m) ZOH inputs.
 
-    Linear part exact (matrix exponential); structural effect forces are evaluated at the
-    start of each of ``substeps`` sub-steps and held over it (first order in the step).
+    Linear part exact (matrix exponential); structural effect forces enter each of
+    ``substeps`` sub-steps as a held force, Heun-averaged over its two ends.
     With ``return_state`` also the (B, N, 2n) modal states at the samples.
     """
     u = np.asarray(u, float)
@@ -221,6 +225,9 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
     if not structural:
         states = _linear_states(A, B, u, dt)
     else:
+        if substeps is None:
+            friction = any(e.kind == "coulomb_friction" for e in structural)
+            substeps = SUBSTEPS if friction else SUBSTEPS_SMOOTH
         h = dt / substeps
         G = np.vstack([mm.phi_y[e.channel] for e in structural]).T  # (n, E)
         Ad, BdAll = _discrete(A, np.hstack([B, np.vstack([np.zeros_like(G), G])]), h)
@@ -234,15 +241,25 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
             v_eps.append(max(2.0 * h * abs(f) * g, 1e-12))
         x = np.zeros((nb, 2 * n))
         AdT, BgT = Ad.T, Bg.T
+        # positions and velocities of the effect DOFs in one product per sub-step
+        Cpv = np.vstack([np.hstack([Cq[rows], np.zeros_like(Cq[rows])]),
+                         np.hstack([np.zeros_like(Cq[rows]), Cq[rows]])]).T
+        ne = len(structural)
+
+        def forces(x):
+            pv = x @ Cpv
+            return np.stack([_structural_force(e, pv[:, i], pv[:, ne + i], v_eps[i])
+                             for i, e in enumerate(structural)], axis=1)
+
         for k in range(N):
             states[:, k] = x
             dk = drive[:, k]
             for _ in range(substeps):
-                ypos = x[:, :n] @ Cq[rows].T
-                yvel = x[:, n:] @ Cq[rows].T
-                f = np.stack([_structural_force(e, ypos[:, i], yvel[:, i], v_eps[i])
-                              for i, e in enumerate(structural)], axis=1)
-                x = x @ AdT + dk + f @ BgT
+                # Heun: the force at both ends of the sub-step, averaged (second order)
+                base = x @ AdT + dk
+                f0 = forces(x)
+                f1 = forces(base + f0 @ BgT)
+                x = base + (0.5 * (f0 + f1)) @ BgT
     if quantity == "displacement":
         y = states[:, :, :n] @ Cq.T
     elif quantity == "velocity":
@@ -308,30 +325,36 @@ def _initial_model(exp: Experiment, order: int | None) -> ModalModel:
 
     ERA is asked for four states more than two per output so that record-wide artifacts
     (a bias is a real pole at z = 1, a drift a double one) do not crowd out a structural
-    mode; the modes kept are the ``p`` with the largest peak contribution |c| |b| / |Re lam|.
+    mode; the modes kept are the ``p`` with the largest pulse amplitude |c| |b|.
     """
-    from .identify import identify
+    from .identify import collocated_indices, identify
 
     p = len(exp.outputs)
     idf = identify(exp, order=order or 2 * p + 4, emac_min=0.0)
     modes = idf.modes
-    weight = (np.linalg.norm(modes.c, axis=0) * np.linalg.norm(modes.b, axis=1)
-              / np.maximum(np.abs(modes.lam.real), 1e-12))
+    # initial pulse-response amplitude, not energy: a lightly damped, lightly excited extra
+    # mode has a large energy but a small amplitude, and it is the one the model should lack
+    weight = np.linalg.norm(modes.c, axis=0) * np.linalg.norm(modes.b, axis=1)
     keep = np.sort(np.argsort(-weight)[:p])
     modes = idn.ComplexModes(lam=modes.lam[keep], b=modes.b[keep], c=modes.c[:, keep],
                              d=modes.d, excluded=modes.excluded)
-    colloc = dict(idf.cbsi.collocated) if hasattr(idf.cbsi, "collocated") else None
-    from .identify import collocated_indices
-
     colloc = collocated_indices(exp)
     if not colloc:
         raise ValueError("diagnose needs at least one collocated input/output pair")
     try:
-        cm = idn.correct(idn.cbsi(modes, collocated=colloc))
+        cb = idn.cbsi(modes, collocated=colloc)
     except idn.IdentificationError as exc:
-        raise ValueError(f"the linear model could not be corrected: {exc}") from exc
-    return ModalModel(np.asarray(cm.omega2, float), 0.5 * (cm.Xi + cm.Xi.T),
-                      np.real(np.asarray(cm.phi_y, float)), np.real(np.asarray(cm.phi_u, float)))
+        raise ValueError(f"no linear model: CBSI failed: {exc}") from exc
+    try:
+        cm = idn.correct(cb)
+        Xi, phi_y, phi_u = 0.5 * (cm.Xi + cm.Xi.T), cm.phi_y, cm.phi_u
+        omega2 = cm.omega2
+    except idn.IdentificationError:
+        # an effect can distort the modes past a physical correction; the CBSI model
+        # (diagonal Xi) is still a fair start for the output-error fit
+        omega2, Xi, phi_y, phi_u = cb.omega2, np.diag(cb.xi), cb.phi_y, cb.phi_u
+    return ModalModel(np.asarray(omega2, float), np.asarray(Xi, float),
+                      np.real(np.asarray(phi_y, float)), np.real(np.asarray(phi_u, float)))
 
 
 # ------------------------------------------------------------------------------ fitting
@@ -399,17 +422,27 @@ def _layout(d: _Data, mm: ModalModel) -> Layout:
 
 
 def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
-        linear: bool = True, max_nfev: int | None = None) -> Fit:
-    """Least-squares output-error fit of the linear parameters and the effects' together."""
+        linear: str | None = None, max_nfev: int | None = None) -> Fit:
+    """Least-squares output-error fit of the linear parameters and the effects' together.
+
+    ``linear``: which linear parameters are fitted with the effects: "all" (frequencies,
+    damping, mode shapes; the default: a nonlinearity biases the mode shapes of the
+    linear-only fit, and holding them left a cubic spring at 1.6x the noise floor),
+    "modal" (frequencies and Xi) or "none".
+    """
+    structural = any(e.kind in fx.STRUCTURAL for e in effects)
+    if linear is None:
+        linear = "all"
     lay = _layout(d, mm)
     p = d.y.shape[-1]
-    v_lin = lay.pack(mm)
+    v_all = lay.pack(mm)
+    n_lin = {"all": len(v_all), "modal": mm.n + mm.n * (mm.n + 1) // 2, "none": 0}[linear]
+    v_lin = v_all[:n_lin]
     v_eff = _effect_vector(effects, p)
 
     def split(v):
-        if linear:
-            return lay.unpack(v[: len(v_lin)]), _effects_from(v[len(v_lin) :], effects, p)
-        return mm, _effects_from(v, effects, p)
+        m2 = lay.unpack(np.concatenate([v[:n_lin], v_all[n_lin:]])) if n_lin else mm
+        return m2, _effects_from(v[n_lin:], effects, p)
 
     def fun(v):
         m2, e2 = split(v)
@@ -421,13 +454,12 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     lo_e, hi_e = _effect_bounds(effects, p, d.dt)
     margin = 1e-9 * np.clip(hi_e - lo_e, 0, 1)
     v_eff = np.clip(v_eff, lo_e + margin, hi_e - margin)
-    v0 = np.concatenate([v_lin, v_eff]) if linear else v_eff
-    lo = np.concatenate([np.full(len(v_lin), -np.inf), lo_e]) if linear else lo_e
-    hi = np.concatenate([np.full(len(v_lin), np.inf), hi_e]) if linear else hi_e
+    v0 = np.concatenate([v_lin, v_eff])
+    lo = np.concatenate([np.full(n_lin, -np.inf), lo_e])
+    hi = np.concatenate([np.full(n_lin, np.inf), hi_e])
     scale = np.abs(v0) + 1e-3 * (np.max(np.abs(v0)) if v0.size else 1.0)
     if max_nfev is None:
-        max_nfev = 40 * max(len(v0), 1) if not any(e.kind in fx.STRUCTURAL for e in effects) \
-            else 6 * (len(v0) + 1)
+        max_nfev = 6 * (len(v0) + 1) if structural else 40 * max(len(v0), 1)
     res = scipy.optimize.least_squares(fun, v0, x_scale=scale, method="trf", max_nfev=max_nfev,
                                        bounds=(lo, hi))
     m2, e2 = split(res.x)
@@ -439,13 +471,13 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
         std = np.sqrt(np.clip(np.diag(cov), 0, None))
     except np.linalg.LinAlgError:
         std = np.full(len(res.x), np.nan)
-    std_e = std[len(v_lin) :] if linear else std
+    std_e = std[n_lin:]
     stds, k = [], 0
     for e in e2:
         names = _effect_names(e, p)
         stds.append(dict(zip(names, map(float, std_e[k : k + len(names)]), strict=True)))
         k += len(names)
-    jac_lin = res.jac[:, : len(v_lin)] if linear else None
+    jac_lin = res.jac[:, :n_lin] if n_lin else None
     return _evaluate(d, m2, e2, jac_lin, stds)
 
 
@@ -585,8 +617,27 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
             if (kind, j) in have:
                 continue
             x = _linear_response_to_force(d, f, j, -g)
-            add(kind, j, x, lambda c, name=name: {name: max(float(c), 0.0)},
-                f"residual vs response to a {what} force at channel {j}")
+            if kind != "coulomb_friction":
+                add(kind, j, x, lambda c, name=name: {name: max(float(c), 0.0)},
+                    f"residual vs response to a {what} force at channel {j}")
+                continue
+            # dry friction sticks: far from linear in its force, so it is scored by a
+            # one-parameter nonlinear fit (linear model held) instead of a regression
+            _, coef, corr = _score(rw, x * w, Q)
+            # coarse log grid first: the SSE is not convex in the force once it sticks
+            u_max = float(np.max(np.abs(d.u)))
+            grid = [c * u_max for c in (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2)]
+            sses = [_evaluate(d, f.model, f.effects + (FittedEffect(kind, j, {"force": g0}),)
+                              ).sse for g0 in grid]
+            f0 = grid[int(np.argmin(sses))]
+            trial = fit(d, f.model, f.effects + (FittedEffect(kind, j, {"force": f0}),),
+                        linear="none", max_nfev=10)
+            gain = max(sse - trial.sse, 0.0) / sse
+            out.append(Candidate(trial.effects[-1], gain, corr,
+                                 f"residual vs response to a {what} force at channel {j}: "
+                                 f"correlation {corr:+.2f}; a friction force "
+                                 f"{trial.effects[-1].parameters['force']:.3g} explains "
+                                 f"{100 * gain:.0f}% of the residual energy"))
     add("sample_offset", None, -ydot, lambda c: {"seconds": max(float(c), 0.0)},
         "residual vs -d(prediction)/dt on every channel")
     # missing mode: the strongest peak of the pooled residual spectrum
@@ -755,7 +806,8 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int) -> Diagnosis
         for c in cands[:2]:
             trial = fit(d, f.model, f.effects + (c.effect,))
             change = bic(trial, n_obs) - bic(f, n_obs)
-            if change < -BIC_MARGIN:
+            # BIC alone accepts tiny systematic terms on long records: ask for a visible gain
+            if change < -BIC_MARGIN and trial.sse < (1 - MIN_GAIN) * f.sse:
                 accepted = True
                 break
         if not accepted:

@@ -1,0 +1,135 @@
+"""Diagnosis: clean data is consistent with noise; each injected effect is found first, at
+the right place, with its parameter within 20 % at 1 % noise, and the residual drops to the
+noise floor (or 3x)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+import harness
+import scenes
+from harness.diagnose import diagnose
+
+NOISE = 0.01
+AMPLITUDES = (1.0, 3.0)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return scenes.load("spring_mass_3dof")
+
+
+def _experiment(scene, effects=(), seed=1):
+    return harness.simulate_experiment(scene, noise=NOISE, seed=seed, amplitudes=AMPLITUDES,
+                                       effects=list(effects))
+
+
+def _check_found(dg, kind, location, name, injected):
+    """The first effect is the injected one, fitted within 20 %, residual at the floor."""
+    assert dg.effects, f"nothing found; candidates {dg.candidates}"
+    first = dg.effects[0]
+    assert (first.kind, first.location) == (kind, location), dg.candidates
+    fitted = first.parameters[name]
+    assert abs(fitted - injected) <= 0.2 * abs(injected), (fitted, injected)
+    assert first.parameters_std[name] > 0
+    at_floor = dg.nrmse_after <= 1.25 * dg.noise_floor
+    assert at_floor or dg.nrmse_after <= dg.nrmse_before / 3, (dg.nrmse_before,
+                                                               dg.nrmse_after, dg.noise_floor)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_clean_data_is_consistent_with_noise(scene, seed):
+    dg = diagnose(_experiment(scene, seed=seed))
+    assert dg.consistent_with_noise
+    assert dg.effects == ()
+    # the noise floor estimate recovers the injected 1 % of each channel's RMS
+    assert dg.noise_floor == pytest.approx(NOISE, rel=0.15)
+    assert dg.nrmse_after == pytest.approx(NOISE, rel=0.15)
+    # a clean fit recovers the modal truth closely
+    assert dg.truth_error_after["frequency_rel_max"] < 0.01
+
+
+def test_sensor_bias_is_found_with_offset_and_drift(scene):
+    dg = diagnose(_experiment(scene, ["sensor_bias:q1:offset=0.01,drift=0.001"]))
+    _check_found(dg, "sensor_bias", "q1", "offset", 0.01)
+    assert dg.effects[0].parameters["drift"] == pytest.approx(0.001, rel=0.2)
+    assert dg.consistent_with_noise and len(dg.effects) == 1
+    assert dg.nrmse_after <= dg.nrmse_before / 3
+
+
+@pytest.mark.parametrize("channel", ["q1", pytest.param("q2", marks=pytest.mark.slow)])
+def test_sensor_delay_is_found_on_its_channel(scene, channel):
+    dg = diagnose(_experiment(scene, [f"sensor_delay:{channel}:seconds=0.03"]))
+    _check_found(dg, "sensor_delay", channel, "seconds", 0.03)
+    # the delay had corrupted the modal parameters; modelled, they return to the truth
+    assert dg.truth_error_after["xi_rel"] < dg.truth_error_before["xi_rel"]
+
+
+@pytest.mark.slow
+def test_sample_offset_is_found_as_a_record_wide_delay(scene):
+    dg = diagnose(_experiment(scene, ["sample_offset:seconds=0.05"]))
+    _check_found(dg, "sample_offset", None, "seconds", 0.05)
+
+
+def test_diagnose_verb_writes_the_pinned_json(scene, tmp_path, capsys):
+    from harness.commands import diagnose as verb
+
+    path = tmp_path / "d.mcap"
+    harness.write_experiment(path, _experiment(scene, ["sensor_bias:q3:offset=0.002"]))
+    parser = argparse.ArgumentParser()
+    verb.add_arguments(parser)
+    out = tmp_path / "d.json"
+    assert verb.run(parser.parse_args([str(path), "--json", str(out)])) == 0
+    doc = json.loads(out.read_text())
+    for key in ("nrmse_before", "nrmse_after", "noise_floor", "consistent_with_noise",
+                "effects"):
+        assert key in doc
+    e = doc["effects"][0]
+    assert set(e) >= {"kind", "location", "parameters", "nrmse_before", "nrmse_after",
+                      "evidence"}
+    assert (e["kind"], e["location"]) == ("sensor_bias", "q3")
+    assert set(e["parameters"]) == {"offset", "drift"}
+    assert "truth_error_before" in doc and "truth_error_after" in doc
+    assert "sensor_bias at q3" in capsys.readouterr().out
+
+
+def test_diagnose_refuses_unusable_records(scene):
+    exp = _experiment(scene)
+    bad = harness.Experiment(dt=exp.dt, inputs=exp.inputs, outputs=exp.outputs,
+                             output_quantity="acceleration", collocated=exp.collocated,
+                             tests=exp.tests)
+    with pytest.raises(ValueError, match="displacement or velocity"):
+        diagnose(bad)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spec, kind, location, name, value", [
+    ("cubic_stiffness:q2:k3=20", "cubic_stiffness", "q2", "k3", 20.0),
+    ("quadratic_damping:q2:c2=1", "quadratic_damping", "q2", "c2", 1.0),
+    ("coulomb_friction:q1:force=0.003", "coulomb_friction", "q1", "force", 0.003),
+    ("coulomb_friction:q2:force=0.005", "coulomb_friction", "q2", "force", 0.005),
+])
+def test_structural_effect_is_found(scene, spec, kind, location, name, value):
+    dg = diagnose(_experiment(scene, [spec]))
+    _check_found(dg, kind, location, name, value)
+
+
+@pytest.mark.slow
+def test_two_effects_at_once_are_both_found(scene):
+    dg = diagnose(_experiment(scene, ["sensor_bias:q1:offset=0.01",
+                                      "sensor_delay:q2:seconds=0.03"]))
+    found = {(e.kind, e.location) for e in dg.effects}
+    assert {("sensor_bias", "q1"), ("sensor_delay", "q2")} <= found
+    delay = next(e for e in dg.effects if e.kind == "sensor_delay")
+    assert delay.parameters["seconds"] == pytest.approx(0.03, rel=0.2)
+
+
+@pytest.mark.slow
+def test_false_alarm_rate_over_20_seeds(scene):
+    """Measured: 0 false alarms in 20 seeds (seeds 100..119, 1 % noise)."""
+    alarms = [s for s in range(100, 120) if diagnose(_experiment(scene, seed=s)).effects]
+    assert len(alarms) <= 1, alarms

@@ -1,0 +1,133 @@
+"""Undeclared effects: parsing, MJCF injection, logging-side injection, truth record only."""
+
+from __future__ import annotations
+
+import argparse
+
+import mujoco
+import numpy as np
+import pytest
+
+import harness
+import scenes
+from harness import effects as fx
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return scenes.load("spring_mass_3dof")
+
+
+def test_parse_round_trips_the_cli_syntax():
+    e = fx.parse_effect("coulomb_friction:q2:force=0.05")
+    assert (e.kind, e.location, e.parameters) == ("coulomb_friction", "q2", {"force": 0.05})
+    e = fx.parse_effect("sensor_bias:q1:offset=0.01,drift=0.002")
+    assert e.parameters == {"offset": 0.01, "drift": 0.002}
+    e = fx.parse_effect("unmodeled_mode:frequency_hz=3")
+    assert e.location is None and e.parameters["damping_ratio"] == 0.01  # default filled
+    assert fx.parse_effect("sensor_bias:q1:offset=0.1").parameters["drift"] == 0.0
+
+
+@pytest.mark.parametrize("bad, words", [
+    ("nonsense:q1:x=1", "unknown effect kind"),
+    ("coulomb_friction:force=1", "needs a location"),
+    ("cubic_stiffness:q1", "needs parameter 'k3'"),
+    ("sensor_delay:q1:seconds=abc", "not a number"),
+    ("sensor_delay:q1:second=1", "has no parameter"),
+    ("coulomb_friction:q1:force=-1", ">= 0"),
+])
+def test_bad_specs_say_what_is_wrong(bad, words):
+    with pytest.raises(ValueError, match=words):
+        fx.parse_effect(bad)
+
+
+def test_unknown_location_is_refused(scene):
+    with pytest.raises(ValueError, match="neither an output"):
+        harness.simulate_experiment(scene, effects=["cubic_stiffness:q9:k3=1"])
+
+
+def test_mjcf_is_unchanged_without_structural_effects(scene):
+    xml = scene.mjcf()
+    assert fx.apply_to_mjcf(xml, scene, ()) == xml
+    assert fx.apply_to_mjcf(xml, scene, fx.as_effects(["sensor_bias:q1:offset=1"])) == xml
+
+
+def test_mjcf_effects_are_native_mujoco_forces(scene):
+    """Polynomial stiffness/damping give -k3 q^3 and -c2 v|v| on top of the linear forces."""
+    xml = fx.apply_to_mjcf(scene.mjcf(), scene, fx.as_effects(
+        ["cubic_stiffness:q3:k3=100", "quadratic_damping:q1:c2=7",
+         "coulomb_friction:q2:force=0.5"]))
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    d.qpos[:] = [0.0, 0.0, 0.1]
+    d.qvel[:] = [0.2, 0.0, 0.0]
+    mujoco.mj_forward(m, d)
+    linear = -(scene.K @ d.qpos) - scene.D @ d.qvel
+    np.testing.assert_allclose(d.qfrc_passive - linear, [-7 * 0.04, 0.0, -100 * 1e-3],
+                               atol=1e-12)
+    assert m.dof_frictionloss.tolist() == [0.0, 0.5, 0.0]
+
+
+def test_effects_appear_only_in_the_truth_record(scene, tmp_path):
+    exp = harness.simulate_experiment(scene, effects=["sensor_delay:q1:seconds=0.03"])
+    assert exp.truth.effects == ({"kind": "sensor_delay", "location": "q1",
+                                  "parameters": {"seconds": 0.03}},)
+    path = tmp_path / "x.mcap"
+    harness.write_experiment(path, exp)
+    back = harness.read_experiment(path)
+    assert back.truth.effects == exp.truth.effects
+    assert "sensor_delay" not in (back.description or "")
+
+
+def test_logging_effects_change_only_their_channel(scene):
+    clean = harness.simulate_experiment(scene)
+    y0 = clean.tests[0].y
+    t = clean.tests[0].t
+    bias = harness.simulate_experiment(scene, effects=["sensor_bias:q2:offset=0.1,drift=0.01"])
+    np.testing.assert_allclose(bias.tests[0].y[:, 1] - y0[:, 1], 0.1 + 0.01 * t, atol=1e-12)
+    np.testing.assert_array_equal(bias.tests[0].y[:, [0, 2]], y0[:, [0, 2]])
+    # a whole-sample delay shifts exactly
+    dly = harness.simulate_experiment(scene, effects=[f"sensor_delay:q3:seconds={2 * scene.dt}"])
+    np.testing.assert_allclose(dly.tests[0].y[2:, 2], y0[:-2, 2], atol=1e-12)
+    np.testing.assert_array_equal(dly.tests[0].y[:2, 2], 0.0)
+
+
+def test_fractional_delay_is_accurate_on_a_response_from_rest():
+    """A 0.3-sample delay of a smooth response starting at rest, vs the exact shift."""
+    dt = 0.1
+
+    def f(t):
+        return np.where(t > 0, t**2 * np.exp(-t / 2) * np.sin(2 * t), 0.0)
+
+    t = np.arange(200) * dt
+    d = fx.delay_signal(f(t)[:, None], dt, 0.3 * dt)[:, 0]
+    assert np.max(np.abs(d - f(t - 0.3 * dt))) < 1e-3 * np.max(np.abs(f(t)))
+
+
+def test_simulate_verb_accepts_repeated_effects(tmp_path):
+    from harness.commands import simulate
+
+    parser = argparse.ArgumentParser()
+    simulate.add_arguments(parser)
+    out = tmp_path / "e.mcap"
+    args = parser.parse_args(["spring_mass_3dof", "--out", str(out), "--samples", "64",
+                              "--effect", "cubic_stiffness:q2:k3=20",
+                              "--effect", "sensor_bias:q1:offset=0.01"])
+    assert simulate.run(args) == 0
+    exp = harness.read_experiment(out)
+    assert [e["kind"] for e in exp.truth.effects] == ["cubic_stiffness", "sensor_bias"]
+    assert "coulomb_friction:q2:force" in parser.format_help()
+
+
+def test_structural_effects_change_the_response(scene):
+    clean = harness.simulate_experiment(scene, amplitudes=(3.0,)).tests[0].y
+    for spec in ("coulomb_friction:q2:force=0.005", "cubic_stiffness:q2:k3=20",
+                 "quadratic_damping:q2:c2=1", "implicit_integrator:substeps=1"):
+        y = harness.simulate_experiment(scene, amplitudes=(3.0,), effects=[spec]).tests[0].y
+        rel = np.sqrt(np.mean((y - clean) ** 2) / np.mean(clean**2))
+        assert 1e-3 < rel < 1.0, spec
+
+
+def test_structural_effects_need_mujoco(scene):
+    with pytest.raises(ValueError, match="need method='mujoco'"):
+        harness.simulate_experiment(scene, method="exact", effects=["cubic_stiffness:q1:k3=1"])
