@@ -727,13 +727,35 @@ def _model_dict(mm: ModalModel) -> dict:
             "damping_ratio": (np.diag(mm.Xi) / (2 * w)).tolist(), "Xi": mm.Xi.tolist()}
 
 
-def _public(e: FittedEffect, outputs: Sequence[str]) -> tuple[str | None, dict, list[str]]:
+#: an extra mode is reported at one output when every other output sees it this much less
+SINGLE_CHANNEL = 0.1
+
+
+def _public(e: FittedEffect, outputs: Sequence[str],
+            weight: np.ndarray) -> tuple[str | None, dict[str, float]]:
+    """Location and parameters in the pinned form (gains of an extra mode renamed by output).
+
+    An extra mode whose gain (relative to each channel's RMS) is concentrated on one output
+    is located there; otherwise it is record-wide (location None).
+    """
     loc = None if e.channel is None else outputs[e.channel]
     prm = dict(e.parameters)
-    extra = []
     if e.kind == "unmodeled_mode":
-        extra = [k for k in prm if k.startswith("gain_")]
-    return loc, prm, extra
+        gains = {int(k.split("_")[1]): v for k, v in prm.items() if k.startswith("gain_")}
+        prm = {k: v for k, v in prm.items() if not k.startswith("gain_")}
+        w = np.mean(weight, axis=(0, 1))
+        rel = {j: abs(g) * w[j] for j, g in gains.items()}
+        top = max(rel, key=rel.get)
+        if loc is None and all(r <= SINGLE_CHANNEL * rel[top] for j, r in rel.items()
+                               if j != top):
+            loc = outputs[top]
+        prm.update({f"gain_{outputs[j]}": float(g) for j, g in gains.items()})
+    return loc, prm
+
+
+def _rename_gains(std: dict[str, float], outputs: Sequence[str]) -> dict[str, float]:
+    return {(f"gain_{outputs[int(k[5:])]}" if k.startswith("gain_") else k): v
+            for k, v in std.items()}
 
 
 def _consistent(d: _Data, f: Fit) -> tuple[bool, float, float, float]:
@@ -816,14 +838,17 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int) -> Diagnosis
         f = trial
         after = nrmse(d, f.residual)[1]
         e = f.effects[-1]
-        loc, prm, _ = _public(e, exp.outputs)
-        found.append(FoundEffect(e.kind, loc, prm, f.effect_std[-1], before, after,
+        loc, prm = _public(e, exp.outputs, d.weight)
+        found.append(FoundEffect(e.kind, loc, prm, _rename_gains(f.effect_std[-1], exp.outputs),
+                                 before, after,
                                  c.evidence, float(change)))
         ok, overall, floor, p_lb = _consistent(d, f)
     # later fits refine earlier effects: report their final values
     final = []
     for fe, e, std in zip(found, f.effects, f.effect_std, strict=True):
-        final.append(replace(fe, parameters=_public(e, exp.outputs)[1], parameters_std=std))
+        loc, prm = _public(e, exp.outputs, d.weight)
+        final.append(replace(fe, location=loc, parameters=prm,
+                             parameters_std=_rename_gains(std, exp.outputs)))
     per0, all0 = nrmse(d, first.residual)
     per1, _ = nrmse(d, f.residual)
     return Diagnosis(

@@ -132,3 +132,12 @@ def test_false_alarm_rate_over_20_seeds(scene):
     """Measured: 0 false alarms in 20 seeds (seeds 100..119, 1 % noise)."""
     alarms = [s for s in range(100, 120) if diagnose(_experiment(scene, seed=s)).effects]
     assert len(alarms) <= 1, alarms
+
+
+def test_unmodeled_mode_is_found_at_its_frequency(scene):
+    """A 2 Hz mode (zeta 1 %) seen only at q1, 10 % of its peak: the weakest in amplitude."""
+    dg = diagnose(_experiment(scene, ["unmodeled_mode:q1:frequency_hz=2,damping_ratio=0.01,"
+                                      "gain=0.1"]))
+    _check_found(dg, "unmodeled_mode", "q1", "frequency_hz", 2.0)
+    assert dg.effects[0].parameters["damping_ratio"] == pytest.approx(0.01, rel=0.2)
+    assert dg.consistent_with_noise
