@@ -143,6 +143,7 @@ _EFFECT_PARAMS = {
     "coulomb_friction": ("force",),
     "cubic_stiffness": ("k3",),
     "quadratic_damping": ("c2",),
+    "implicit_integrator": (),  # sub-steps are a discrete choice, tried, not fitted
 }
 
 
@@ -195,6 +196,33 @@ def _linear_states(A: np.ndarray, B: np.ndarray, u: np.ndarray, dt: float) -> np
     return np.real(z @ V.T)
 
 
+def _implicit_states(mm: ModalModel, u: np.ndarray, dt: float, substeps: int) -> np.ndarray:
+    """(B, N, 2n) states of MuJoCo's implicit integrator applied to the modal model.
+
+    MuJoCo's ``implicit`` step treats the damping implicitly and the stiffness explicitly:
+    v+ = v + h (I + h Xi)^-1 (phi_u^T u - Omega^2 q - Xi v), q+ = q + h v+ (unit modal
+    mass), with the input held over the step.
+    """
+    n = mm.n
+    h = dt / substeps
+    Minv = np.linalg.inv(np.eye(n) + h * mm.Xi)
+    # one step as a linear map on [q, v] plus the input drive
+    Av = np.hstack([-h * Minv @ np.diag(mm.omega2), np.eye(n) - h * Minv @ mm.Xi])
+    A1 = np.vstack([np.hstack([np.eye(n), np.zeros((n, n))]) + h * Av, Av])
+    Bv = h * Minv @ mm.phi_u.T
+    B1 = np.vstack([h * Bv, Bv])
+    # sub-steps of one sample compose into one map (the input is held over the sample)
+    Ad = np.linalg.matrix_power(A1, substeps)
+    Bd = sum(np.linalg.matrix_power(A1, k) for k in range(substeps)) @ B1
+    x = np.zeros((u.shape[0], 2 * n))
+    out = np.empty((u.shape[0], u.shape[1], 2 * n))
+    drive = u @ Bd.T
+    for k in range(u.shape[1]):
+        out[:, k] = x
+        x = x @ Ad.T + drive[:, k]
+    return out
+
+
 def _structural_force(e: FittedEffect, y: np.ndarray, v: np.ndarray, v_eps: float) -> np.ndarray:
     """Generalized force (sign: acting on the structure) of a structural effect at a DOF."""
     prm = e.parameters
@@ -222,7 +250,10 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
     structural = [e for e in effects if e.kind in fx.STRUCTURAL]
     Cq = mm.phi_y
     states = np.empty((nb, N, 2 * n))
-    if not structural:
+    implicit = [e for e in effects if e.kind == "implicit_integrator"]
+    if implicit and not structural:
+        states = _implicit_states(mm, u, dt, int(implicit[0].parameters["substeps"]))
+    elif not structural:
         states = _linear_states(A, B, u, dt)
     else:
         if substeps is None:
@@ -402,8 +433,9 @@ def _effects_from(v: np.ndarray, effects: Sequence[FittedEffect], p: int):
     out, k = [], 0
     for e in effects:
         names = _effect_names(e, p)
-        out.append(replace(e, parameters=dict(zip(names, map(float, v[k : k + len(names)]),
-                                                 strict=True))))
+        fitted = dict(zip(names, map(float, v[k : k + len(names)]), strict=True))
+        # parameters that are not fitted (implicit sub-steps) are kept
+        out.append(replace(e, parameters={**e.parameters, **fitted}))
         k += len(names)
     return tuple(out)
 
@@ -640,6 +672,16 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
                                  f"{100 * gain:.0f}% of the residual energy"))
     add("sample_offset", None, -ydot, lambda c: {"seconds": max(float(c), 0.0)},
         "residual vs -d(prediction)/dt on every channel")
+    if not any(e.kind in fx.STRUCTURAL or e.kind == "implicit_integrator" for e in f.effects):
+        # a simulator artifact: the same modal model stepped by MuJoCo's implicit integrator
+        for sub in (1, 2):
+            trial = fit(d, f.model, f.effects + (
+                FittedEffect("implicit_integrator", None, {"substeps": float(sub)}),))
+            gain = max(sse - trial.sse, 0.0) / sse
+            out.append(Candidate(trial.effects[-1], gain, math.sqrt(gain),
+                                 f"the model stepped by an implicit integrator ({sub} step(s) "
+                                 f"per sample) explains {100 * gain:.0f}% of the residual "
+                                 "energy"))
     # missing mode: the strongest peak of the pooled residual spectrum
     if ("unmodeled_mode", None) not in have:
         N = rw.shape[1]

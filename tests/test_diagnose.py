@@ -34,7 +34,7 @@ def _check_found(dg, kind, location, name, injected):
     assert (first.kind, first.location) == (kind, location), dg.candidates
     fitted = first.parameters[name]
     assert abs(fitted - injected) <= 0.2 * abs(injected), (fitted, injected)
-    assert first.parameters_std[name] > 0
+    assert first.parameters_std.get(name, 1.0) > 0  # sub-steps are not fitted
     at_floor = dg.nrmse_after <= 1.25 * dg.noise_floor
     assert at_floor or dg.nrmse_after <= dg.nrmse_before / 3, (dg.nrmse_before,
                                                                dg.nrmse_after, dg.noise_floor)
@@ -141,3 +141,12 @@ def test_unmodeled_mode_is_found_at_its_frequency(scene):
     _check_found(dg, "unmodeled_mode", "q1", "frequency_hz", 2.0)
     assert dg.effects[0].parameters["damping_ratio"] == pytest.approx(0.01, rel=0.2)
     assert dg.consistent_with_noise
+
+
+def test_implicit_integrator_artifact_is_found(scene):
+    """MuJoCo's implicit integrator at one step per sample: the simulator's own artifact."""
+    dg = diagnose(_experiment(scene, ["implicit_integrator:substeps=1"]))
+    _check_found(dg, "implicit_integrator", None, "substeps", 1.0)
+    assert dg.consistent_with_noise
+    # modelling the artifact removes most of the modal error it caused
+    assert dg.truth_error_after["xi_rel"] < dg.truth_error_before["xi_rel"] / 5
