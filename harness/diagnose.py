@@ -904,5 +904,34 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int) -> Diagnosis
         truth_error_after=truth_error(exp, f.model), candidates=first_candidates)
 
 
+def plot_residuals(dg: Diagnosis, outputs: Sequence[str], dt: float, path, test: int = -1):
+    """PNG of one test's residual per channel before and after the effects were added."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .atomic import atomic_path
+
+    r0, r1 = dg.residual_before[test], dg.residual_after[test]
+    t = np.arange(r0.shape[0]) * dt
+    fig, axes = plt.subplots(len(outputs), 1, figsize=(8, 1.8 * len(outputs) + 0.6),
+                             sharex=True, squeeze=False)
+    for j, ax in enumerate(axes[:, 0]):
+        ax.plot(t, r0[:, j], lw=0.8, label="linear model")
+        ax.plot(t, r1[:, j], lw=0.8, label="with effects" if dg.effects else "(no effect)")
+        ax.set_ylabel(f"{outputs[j]} residual")
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    found = ", ".join(f"{e.kind}@{e.location or 'record'}" for e in dg.effects) or "none"
+    axes[0, 0].set_title(f"NRMSE {dg.nrmse_before:.3g} -> {dg.nrmse_after:.3g} "
+                         f"(noise floor {dg.noise_floor:.3g}); effects: {found}", fontsize=9)
+    axes[-1, 0].set_xlabel("t, s")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
 __all__ = ["Diagnosis", "FoundEffect", "ModalModel", "candidates", "diagnose", "ljung_box",
-           "noise_floor", "simulate_model", "truth_error"]
+           "noise_floor", "plot_residuals", "simulate_model", "truth_error"]

@@ -82,7 +82,9 @@ def test_diagnose_verb_writes_the_pinned_json(scene, tmp_path, capsys):
     parser = argparse.ArgumentParser()
     verb.add_arguments(parser)
     out = tmp_path / "d.json"
-    assert verb.run(parser.parse_args([str(path), "--json", str(out)])) == 0
+    png = tmp_path / "r.png"
+    assert verb.run(parser.parse_args([str(path), "--json", str(out), "--plot", str(png)])) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
     doc = json.loads(out.read_text())
     for key in ("nrmse_before", "nrmse_after", "noise_floor", "consistent_with_noise",
                 "effects"):

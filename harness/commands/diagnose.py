@@ -13,6 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="experiment .mcap file (format v1)")
     parser.add_argument("--json", default=None, metavar="OUT",
                         help="write the diagnosis as JSON (atomically) to OUT")
+    parser.add_argument("--plot", default=None, metavar="PNG",
+                        help="plot the last test's residual before/after the effects to PNG")
     parser.add_argument("--order", type=int, default=None,
                         help="ERA order of the initial linear model (default 2 * outputs + 4)")
     parser.add_argument("--max-effects", type=int, default=3,
@@ -46,4 +48,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         write_text(args.json, dg.to_json())
         print(f"wrote {args.json}")
+    if args.plot:
+        from harness.diagnose import plot_residuals
+
+        plot_residuals(dg, exp.outputs, exp.dt, args.plot)
+        print(f"wrote {args.plot}")
     return 0
