@@ -169,18 +169,22 @@ def _state_matrices(mm: ModalModel) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _linear_states(A: np.ndarray, B: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    """(B, N, ns) states x[k] (x[0] = 0) of the ZOH-discretized system, by modal filters.
+    """(B, N, ns) states x[k] (x[0] = 0) of the ZOH-discretized system, by modal filters."""
+    return _discrete_states(*_discrete(A, B, dt), u)
+
+
+def _discrete_states(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(B, N, ns) states of x[k+1] = Ad x[k] + Bd u[k], x[0] = 0.
 
     In the eigenbasis of Ad every state is a first-order recursion, run by
     ``scipy.signal.lfilter`` (compiled) instead of a Python loop over samples.
     """
     import scipy.signal
 
-    Ad, Bd = _discrete(A, B, dt)
     lam, V = np.linalg.eig(Ad)
     if np.linalg.cond(V) > 1e8:  # defective: fall back to the plain recursion
-        x = np.zeros((u.shape[0], A.shape[0]))
-        out = np.empty((u.shape[0], u.shape[1], A.shape[0]))
+        x = np.zeros((u.shape[0], Ad.shape[0]))
+        out = np.empty((u.shape[0], u.shape[1], Ad.shape[0]))
         drive = u @ Bd.T
         for k in range(u.shape[1]):
             out[:, k] = x
@@ -214,13 +218,7 @@ def _implicit_states(mm: ModalModel, u: np.ndarray, dt: float, substeps: int) ->
     # sub-steps of one sample compose into one map (the input is held over the sample)
     Ad = np.linalg.matrix_power(A1, substeps)
     Bd = sum(np.linalg.matrix_power(A1, k) for k in range(substeps)) @ B1
-    x = np.zeros((u.shape[0], 2 * n))
-    out = np.empty((u.shape[0], u.shape[1], 2 * n))
-    drive = u @ Bd.T
-    for k in range(u.shape[1]):
-        out[:, k] = x
-        x = x @ Ad.T + drive[:, k]
-    return out
+    return _discrete_states(Ad, Bd, u)
 
 
 def _structural_force(e: FittedEffect, y: np.ndarray, v: np.ndarray, v_eps: float) -> np.ndarray:
@@ -675,8 +673,10 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
     if not any(e.kind in fx.STRUCTURAL or e.kind == "implicit_integrator" for e in f.effects):
         # a simulator artifact: the same modal model stepped by MuJoCo's implicit integrator
         for sub in (1, 2):
+            # a short fit scores it; the accepted candidate is refitted in full
             trial = fit(d, f.model, f.effects + (
-                FittedEffect("implicit_integrator", None, {"substeps": float(sub)}),))
+                FittedEffect("implicit_integrator", None, {"substeps": float(sub)}),),
+                max_nfev=3 * (f.n_params + 1))
             gain = max(sse - trial.sse, 0.0) / sse
             out.append(Candidate(trial.effects[-1], gain, math.sqrt(gain),
                                  f"the model stepped by an implicit integrator ({sub} step(s) "
