@@ -221,12 +221,12 @@ def _implicit_states(mm: ModalModel, u: np.ndarray, dt: float, substeps: int) ->
     return _discrete_states(Ad, Bd, u)
 
 
-def _structural_force(e: FittedEffect, y: np.ndarray, v: np.ndarray, v_eps: float) -> np.ndarray:
-    """Generalized force (sign: acting on the structure) of a structural effect at a DOF."""
+def _structural_force(e: FittedEffect, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Force (acting on the structure) of a smooth structural effect at a DOF (friction:
+    zero here, it is applied as a stick/slip impulse in :func:`simulate_model`)."""
     prm = e.parameters
     if e.kind == "coulomb_friction":
-        # regularized sign: explicit in the step, v_eps keeps it stable (see simulate_model)
-        return -prm["force"] * np.tanh(v / v_eps)
+        return np.zeros_like(v)
     if e.kind == "cubic_stiffness":
         return -prm["k3"] * y**3
     return -prm["c2"] * v * np.abs(v)
@@ -263,11 +263,6 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
         Bd, Bg = BdAll[:, : B.shape[1]], BdAll[:, B.shape[1] :]
         drive = u @ Bd.T
         rows = np.array([e.channel for e in structural])
-        gains = np.array([float(mm.phi_y[j] @ mm.phi_y[j]) for j in rows])
-        v_eps = []
-        for e, g in zip(structural, gains, strict=True):
-            f = e.parameters.get("force", 0.0)
-            v_eps.append(max(2.0 * h * abs(f) * g, 1e-12))
         x = np.zeros((nb, 2 * n))
         AdT, BgT = Ad.T, Bg.T
         # positions and velocities of the effect DOFs in one product per sub-step
@@ -275,10 +270,18 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
                          np.hstack([np.zeros_like(Cq[rows]), Cq[rows]])]).T
         ne = len(structural)
 
+        smooth = [i for i, e in enumerate(structural) if e.kind != "coulomb_friction"]
+        dry = [(i, e.parameters["force"]) for i, e in enumerate(structural)
+               if e.kind == "coulomb_friction"]
+        # velocity change at a friction DOF per unit force held over a sub-step
+        dv_df = [float(Bg[:, i] @ Cpv[:, ne + i]) for i, _ in dry]
+
         def forces(x):
             pv = x @ Cpv
-            return np.stack([_structural_force(e, pv[:, i], pv[:, ne + i], v_eps[i])
-                             for i, e in enumerate(structural)], axis=1)
+            f = np.zeros((x.shape[0], ne))
+            for i in smooth:
+                f[:, i] = _structural_force(structural[i], pv[:, i], pv[:, ne + i])
+            return f
 
         for k in range(N):
             states[:, k] = x
@@ -286,9 +289,17 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
             for _ in range(substeps):
                 # Heun: the force at both ends of the sub-step, averaged (second order)
                 base = x @ AdT + dk
-                f0 = forces(x)
-                f1 = forces(base + f0 @ BgT)
-                x = base + (0.5 * (f0 + f1)) @ BgT
+                if smooth:
+                    f0 = forces(x)
+                    f1 = forces(base + f0 @ BgT)
+                    base = base + (0.5 * (f0 + f1)) @ BgT
+                # dry friction as MuJoCo's hard frictionloss: the force that stops the DOF
+                # over the sub-step if it is within +-F (stick), else +-F against it (slip)
+                for (i, F), g in zip(dry, dv_df, strict=True):
+                    v_trial = base @ Cpv[:, ne + i]
+                    f = np.clip(-v_trial / g, -F, F)
+                    base = base + f[:, None] * Bg[:, i]
+                x = base
     if quantity == "displacement":
         y = states[:, :, :n] @ Cq.T
     elif quantity == "velocity":

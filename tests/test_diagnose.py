@@ -112,11 +112,7 @@ def test_diagnose_refuses_unusable_records(scene):
     ("cubic_stiffness:q2:k3=20", "cubic_stiffness", "q2", "k3", 20.0),
     ("quadratic_damping:q2:c2=1", "quadratic_damping", "q2", "c2", 1.0),
     ("coulomb_friction:q1:force=0.003", "coulomb_friction", "q1", "force", 0.003),
-    pytest.param("coulomb_friction:q2:force=0.005", "coulomb_friction", "q2", "force", 0.005,
-                 marks=pytest.mark.xfail(strict=False, reason=(
-                     "measured: kind, location and force right (0.00557 vs 0.005) but NRMSE "
-                     "0.090 -> 0.034, 2.7x not 3x: the tanh-regularized friction of the modal "
-                     "simulation creeps where MuJoCo's hard frictionloss sticks"))),
+    ("coulomb_friction:q2:force=0.005", "coulomb_friction", "q2", "force", 0.005),
 ])
 def test_structural_effect_is_found(scene, spec, kind, location, name, value):
     dg = diagnose(_experiment(scene, [spec]))
