@@ -153,3 +153,13 @@ def test_implicit_integrator_artifact_is_found(scene):
     assert dg.consistent_with_noise
     # modelling the artifact removes most of the modal error it caused
     assert dg.truth_error_after["xi_rel"] < dg.truth_error_before["xi_rel"] / 5
+
+
+def test_velocity_outputs_are_diagnosed_too(scene):
+    """Velocity sensors: the same modal model read as phi_y q'; a bias on q3 is found."""
+    exp = harness.simulate_experiment(scene, noise=NOISE, seed=4, amplitudes=AMPLITUDES,
+                                      output_quantity="velocity",
+                                      effects=["sensor_bias:q3:offset=0.002"])
+    dg = diagnose(exp)
+    _check_found(dg, "sensor_bias", "q3", "offset", 0.002)
+    assert dg.consistent_with_noise
