@@ -870,7 +870,10 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int) -> Diagnosis
     ok, overall, floor, p_lb = _consistent(d, f)
     found: list[FoundEffect] = []
     first_candidates: tuple[dict, ...] = ()
-    while not ok and len(found) < max_effects:
+    # an effect must remove MIN_GAIN of the residual energy; once that would take the
+    # residual below the noise floor no candidate can pass, so the (costly) search stops
+    while (not ok and len(found) < max_effects
+           and overall**2 * (1 - MIN_GAIN) > floor**2):
         cands = candidates(d, f)
         if not first_candidates:
             first_candidates = tuple(
