@@ -50,7 +50,7 @@ def markov_from_pulses(exp: Experiment, n_markov: int | None = None) -> np.ndarr
     for k, test in enumerate(exp.tests):
         if test.excitation != "pulse":
             raise ExperimentError(
-                f"test {k} has excitation {test.excitation!r}: use markov_from_experiment, "
+                f"test {k} has excitation {test.excitation!r}: use markov_estimate, "
                 "which routes arbitrary excitation through OKID"
             )
         if test.y.shape[0] < n:
@@ -141,11 +141,3 @@ def markov_estimate(exp: Experiment, n_markov: int | None = None,
         n_periods=periodic.n_periods, discard_periods=periodic.discard_periods, dt=exp.dt,
         band_hz=periodic.band_hz, markov_dt=periodic.markov_dt)
     return MarkovEstimate(fm.markov, fm.dt, "frf", fm)
-
-
-def markov_from_experiment(exp: Experiment, n_markov: int | None = None,
-                           periodic: Periodic | None = None) -> np.ndarray:
-    """Markov parameters from any experiment: pulses directly, arbitrary input via OKID, or
-    via the FRF route when ``periodic`` is given (then at ``periodic.markov_dt``; use
-    :func:`markov_estimate` to get that interval back)."""
-    return markov_estimate(exp, n_markov, periodic).markov

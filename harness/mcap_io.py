@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path
 from .experiment import Experiment, ExperimentError, Test, TruthRecord
 
 FORMAT_VERSION = "1"
@@ -73,38 +73,30 @@ def write_experiment(path: str | os.PathLike, exp: Experiment, *,
         meta["scene"] = exp.scene
     if exp.description is not None:
         meta["description"] = exp.description
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-            w.start(profile="", library="modal-harness")
-            schema = w.register_schema(SCHEMA_NAME, "jsonschema",
-                                       json.dumps(SAMPLE_SCHEMA).encode())
-            w.add_metadata(EXPERIMENT_RECORD, meta)
-            if exp.truth is not None:
-                tr = exp.truth
-                w.add_metadata(TRUTH_RECORD, {
-                    "M": _matrix(tr.M), "D": _matrix(tr.D), "K": _matrix(tr.K),
-                    "B": _matrix(tr.B), "H": _matrix(tr.H),
-                    "noise": json.dumps(tr.noise), "effects": json.dumps(list(tr.effects)),
-                })
-            dumps = json.dumps
-            for test in exp.tests:
-                ch = w.register_channel(test.topic, "json", schema)
-                for k, (t, u, y) in enumerate(zip(test.t.tolist(), test.u.tolist(),
-                                                  test.y.tolist(), strict=True)):
-                    ns = _ns(t)
-                    w.add_message(ch, log_time=ns, publish_time=ns, sequence=k,
-                                  data=dumps({"t": t, "u": u, "y": y}).encode())
-            w.finish()
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600; a data file is for sharing
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        w.start(profile="", library="modal-harness")
+        schema = w.register_schema(SCHEMA_NAME, "jsonschema",
+                                   json.dumps(SAMPLE_SCHEMA).encode())
+        w.add_metadata(EXPERIMENT_RECORD, meta)
+        if exp.truth is not None:
+            tr = exp.truth
+            w.add_metadata(TRUTH_RECORD, {
+                "M": _matrix(tr.M), "D": _matrix(tr.D), "K": _matrix(tr.K),
+                "B": _matrix(tr.B), "H": _matrix(tr.H),
+                "noise": json.dumps(tr.noise), "effects": json.dumps(list(tr.effects)),
+            })
+        dumps = json.dumps
+        for test in exp.tests:
+            ch = w.register_channel(test.topic, "json", schema)
+            for k, (t, u, y) in enumerate(zip(test.t.tolist(), test.u.tolist(),
+                                              test.y.tolist(), strict=True)):
+                ns = _ns(t)
+                w.add_message(ch, log_time=ns, publish_time=ns, sequence=k,
+                              data=dumps({"t": t, "u": u, "y": y}).encode())
+        w.finish()
+        f.flush()
+        os.fsync(f.fileno())
     return path
 
 
