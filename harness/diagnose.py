@@ -387,7 +387,7 @@ def _initial_model(exp: Experiment, order: int | None) -> ModalModel:
         raise ValueError(f"no linear model: CBSI failed: {exc}") from exc
     try:
         cm = idn.correct(cb)
-        Xi, phi_y, phi_u = 0.5 * (cm.Xi + cm.Xi.T), cm.phi_y, cm.phi_u
+        Xi, phi_y, phi_u = cm.Xi, cm.phi_y, cm.phi_u  # correct() returns Xi symmetric
         omega2 = cm.omega2
     except idn.IdentificationError:
         # an effect can distort the modes past a physical correction; the CBSI model

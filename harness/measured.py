@@ -228,7 +228,7 @@ def periodic_study(
     physical_xi = []
     if corrected is not None:
         # the SQP converging does not make Xi a damping matrix: it must be semi-definite
-        eig = np.linalg.eigvalsh(0.5 * (corrected.Xi + corrected.Xi.T))
+        eig = np.linalg.eigvalsh(corrected.Xi)
         if eig[0] < -1e-9 * max(abs(eig[-1]), 1e-300):
             physical_xi.append(
                 f"the corrected Xi is INDEFINITE (eigenvalues {np.round(eig, 3).tolist()} rad/s): "

@@ -68,7 +68,7 @@ def _describe(cm) -> dict:
             "residual_consistency": float(np.max(np.abs(cm.residual_consistency))),
             "min_eig_Kh": float(d.min_eig_k), "min_eig_Mh": float(d.min_eig_m),
             "min_eig_Dh": float(d.min_eig_d),
-            "Xi_eigenvalues": np.linalg.eigvalsh(0.5 * (cm.Xi + cm.Xi.T)).tolist()}
+            "Xi_eigenvalues": np.linalg.eigvalsh(cm.Xi).tolist()}
 
 
 def _f16(args: argparse.Namespace, out: Path) -> dict:
