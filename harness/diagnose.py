@@ -30,6 +30,7 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -40,6 +41,7 @@ import identification as idn
 
 from . import effects as fx
 from .experiment import Experiment
+from .markov import Periodic
 
 #: Ljung-Box lags per series and the p-value below which the residual is "not white".
 LB_LAGS = 20
@@ -53,8 +55,12 @@ SUBSTEPS = 8
 #: ... enough for smooth (cubic, v|v|) effect forces
 SUBSTEPS_SMOOTH = 4
 MAX_EFFECTS = 3
+#: how the input behaves between samples (see :func:`simulate_model`)
+HOLDS = ("zoh", "foh")
 #: an added effect must also remove this fraction of the residual energy
 MIN_GAIN = 0.08
+#: a runner-up candidate scoring at least this fraction of the best is fitted as well
+RUNNER_UP = 0.5
 #: candidate kinds, in the order they are tried (ties: the first wins)
 CANDIDATES = ("sensor_bias", "sensor_delay", "sample_offset", "unmodeled_mode",
               "coulomb_friction", "cubic_stiffness", "quadratic_damping")
@@ -73,12 +79,21 @@ class ModalModel:
     Xi : (n, n) symmetric modal damping matrix, rad/s.
     phi_y : (p, n) mode shapes at the outputs (displacement).
     phi_u : (m, n) mode shapes at the inputs.
+    residual : (p, m, 2) or None: out-of-band residual terms ``y += R0 u + R2 dt^2 u''``
+        (measured quantity). For a band-limited fit of accelerations, R0 is the mass line of
+        the modes below the band and R2 the static flexibility of those above it (Ewins,
+        Modal Testing, sec. 4.3); without them the driving point of the F-16 misfits by 53 %.
+    xi_diagonal : the fits hold Xi diagonal. For more modes than sensors whose correction
+        is not a damping matrix: there a full Xi fit of the F-16 drove one mode's damping
+        negative and moved frequencies by 10 % for a 1 % lower residual.
     """
 
     omega2: np.ndarray
     Xi: np.ndarray
     phi_y: np.ndarray
     phi_u: np.ndarray
+    residual: np.ndarray | None = None
+    xi_diagonal: bool = False
 
     @property
     def n(self) -> int:
@@ -102,16 +117,39 @@ class Layout:
     p: int
     m: int
     tied: dict[int, int]  # input index -> output index sharing its mode-shape row
+    residual: bool = False  # the model carries out-of-band residual terms
+    xi_diagonal: bool = False  # Xi held diagonal (not identifiable: more modes than sensors)
+
+    def _xi_index(self) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        return (np.arange(n), np.arange(n)) if self.xi_diagonal else np.triu_indices(n)
 
     def size(self) -> int:
-        return self.n + self.n * (self.n + 1) // 2 + self.p * self.n + \
-            (self.m - len(self.tied)) * self.n
+        return self.n + len(self._xi_index()[0]) + self.p * self.n + \
+            (self.m - len(self.tied)) * self.n + (2 * self.p * self.m if self.residual else 0)
 
     def pack(self, mm: ModalModel) -> np.ndarray:
-        iu = np.triu_indices(self.n)
+        iu = self._xi_index()
         free_u = [j for j in range(self.m) if j not in self.tied]
+        extra = [mm.residual.ravel()] if self.residual else []
         return np.concatenate([mm.omega2, mm.Xi[iu], mm.phi_y.ravel(),
-                               mm.phi_u[free_u].ravel()])
+                               mm.phi_u[free_u].ravel(), *extra])
+
+    def scales(self, mm: ModalModel, residual_scale: float = 1.0) -> np.ndarray:
+        """Typical size of each packed parameter (the solver's ``x_scale``): |omega2|, the
+        geometric mean of the two modes' diagonal damping for Xi entries, each mode's RMS
+        shape for its shape entries. One scale for all would let a trust-region step of
+        the size of omega2 (~1e3) move a mode shape of 0.03 (it did, on the F-16)."""
+        iu = self._xi_index()
+        xd = np.abs(np.diag(mm.Xi)) + 1e-6 * np.sqrt(np.abs(mm.omega2))
+        col = np.sqrt(np.mean(np.vstack([mm.phi_y, mm.phi_u]) ** 2, axis=0)) + 1e-300
+        free_u = [j for j in range(self.m) if j not in self.tied]
+        parts = [np.abs(mm.omega2) + 1e-6 * np.max(np.abs(mm.omega2)),
+                 np.sqrt(np.outer(xd, xd))[iu], np.tile(col, self.p),
+                 np.tile(col, len(free_u))]
+        if self.residual:
+            parts.append(np.full(2 * self.p * self.m, residual_scale))
+        return np.concatenate(parts)
 
     def unpack(self, v: np.ndarray) -> ModalModel:
         n, p, m = self.n, self.p, self.m
@@ -119,7 +157,7 @@ class Layout:
         omega2 = v[k : k + n]
         k += n
         Xi = np.zeros((n, n))
-        iu = np.triu_indices(n)
+        iu = self._xi_index()
         Xi[iu] = v[k : k + len(iu[0])]
         Xi = Xi + np.triu(Xi, 1).T
         k += len(iu[0])
@@ -132,7 +170,8 @@ class Layout:
             else:
                 phi_u[j] = v[k : k + n]
                 k += n
-        return ModalModel(omega2.copy(), Xi, phi_y.copy(), phi_u)
+        residual = v[k : k + 2 * p * m].reshape(p, m, 2).copy() if self.residual else None
+        return ModalModel(omega2.copy(), Xi, phi_y.copy(), phi_u, residual, self.xi_diagonal)
 
 
 # effect parameter vectors (fit order) per kind
@@ -161,6 +200,23 @@ def _discrete(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.nd
     return E[:ns, :ns], E[:ns, ns:]
 
 
+def _ramp_gain(A: np.ndarray, B: np.ndarray, h: float) -> np.ndarray:
+    """Gamma1 = int_0^h e^(A (h - s)) B s / h ds: the state response to an input ramping
+    from 0 to 1 over a step (first-order hold: x+ = Ad x + Gamma0 u_k + Gamma1 (u_k+1 - u_k))."""
+    ns, nb = A.shape[0], B.shape[1]
+    Mx = np.zeros((ns + 2 * nb, ns + 2 * nb))
+    Mx[:ns, :ns], Mx[:ns, ns : ns + nb] = A * h, B * h
+    Mx[ns : ns + nb, ns + nb :] = np.eye(nb)
+    return scipy.linalg.expm(Mx)[:ns, ns + nb :]
+
+
+def _input_steps(u: np.ndarray) -> np.ndarray:
+    """(B, N, m) u[k+1] - u[k], the last step flat (the input is not known past the record)."""
+    du = np.zeros_like(u)
+    du[:, :-1] = np.diff(u, axis=1)
+    return du
+
+
 def _state_matrices(mm: ModalModel) -> tuple[np.ndarray, np.ndarray]:
     n = mm.n
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(mm.omega2), -mm.Xi]])
@@ -168,13 +224,22 @@ def _state_matrices(mm: ModalModel) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def _linear_states(A: np.ndarray, B: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    """(B, N, ns) states x[k] (x[0] = 0) of the ZOH-discretized system, by modal filters."""
-    return _discrete_states(*_discrete(A, B, dt), u)
+def _linear_states(A: np.ndarray, B: np.ndarray, u: np.ndarray, dt: float,
+                   hold: str = "zoh") -> np.ndarray:
+    """(B, N, ns) states x[k] (x[0] = 0) of the discretized system, by modal filters.
+
+    ``hold``: "zoh" (the input held over each sample, as MuJoCo applies ``ctrl``) or "foh"
+    (linear between samples: a measured, band-limited force).
+    """
+    Ad, Bd = _discrete(A, B, dt)
+    drive = u @ Bd.T
+    if hold == "foh":
+        drive = drive + _input_steps(u) @ _ramp_gain(A, B, dt).T
+    return _discrete_states(Ad, drive)
 
 
-def _discrete_states(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """(B, N, ns) states of x[k+1] = Ad x[k] + Bd u[k], x[0] = 0.
+def _discrete_states(Ad: np.ndarray, drive: np.ndarray) -> np.ndarray:
+    """(B, N, ns) states of x[k+1] = Ad x[k] + drive[k], x[0] = 0 (drive (B, N, ns)).
 
     In the eigenbasis of Ad every state is a first-order recursion, run by
     ``scipy.signal.lfilter`` (compiled) instead of a Python loop over samples.
@@ -183,14 +248,13 @@ def _discrete_states(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray) -> np.ndarra
 
     lam, V = np.linalg.eig(Ad)
     if np.linalg.cond(V) > 1e8:  # defective: fall back to the plain recursion
-        x = np.zeros((u.shape[0], Ad.shape[0]))
-        out = np.empty((u.shape[0], u.shape[1], Ad.shape[0]))
-        drive = u @ Bd.T
-        for k in range(u.shape[1]):
+        x = np.zeros((drive.shape[0], Ad.shape[0]))
+        out = np.empty(drive.shape)
+        for k in range(drive.shape[1]):
             out[:, k] = x
             x = x @ Ad.T + drive[:, k]
         return out
-    g = u @ np.linalg.solve(V, Bd).T  # (B, N, ns) modal drive
+    g = drive @ np.linalg.inv(V).T  # (B, N, ns) modal drive
     z = np.empty(g.shape, dtype=complex)
     for i, li in enumerate(lam):
         # z[k+1] = li z[k] + g[k]  ->  z = filter(g) delayed by one sample
@@ -218,7 +282,25 @@ def _implicit_states(mm: ModalModel, u: np.ndarray, dt: float, substeps: int) ->
     # sub-steps of one sample compose into one map (the input is held over the sample)
     Ad = np.linalg.matrix_power(A1, substeps)
     Bd = sum(np.linalg.matrix_power(A1, k) for k in range(substeps)) @ B1
-    return _discrete_states(Ad, Bd, u)
+    return _discrete_states(Ad, u @ Bd.T)
+
+
+def oscillator_response(u: np.ndarray, dt: float, frequency_hz: float, damping_ratio: float,
+                        quantity: str = "displacement", hold: str = "zoh") -> np.ndarray:
+    """(B, N) response of x'' + 2 z w x' + w^2 x = sum of the (B, N, m) held inputs (unit
+    modal mass), sensed as ``quantity``: the regressor of an extra mode.
+
+    Frequency in Hz; the displacement is :func:`harness.effects.mode_response`'s exactly.
+    """
+    w = 2 * np.pi * frequency_hz
+    A = np.array([[0.0, 1.0], [-w * w, -2 * damping_ratio * w]])
+    f = np.sum(np.asarray(u, float), axis=-1, keepdims=True)
+    x = _linear_states(A, np.array([[0.0], [1.0]]), f, dt, hold)
+    if quantity == "displacement":
+        return x[..., 0]
+    if quantity == "velocity":
+        return x[..., 1]
+    return f[..., 0] + x @ A[1]
 
 
 def _structural_force(e: FittedEffect, y: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -234,13 +316,16 @@ def _structural_force(e: FittedEffect, y: np.ndarray, v: np.ndarray) -> np.ndarr
 
 def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarray, dt: float,
                    quantity: str = "displacement", substeps: int | None = None,
-                   return_state: bool = False):
-    """(B, N, p) outputs of the modal model plus effects for (B, N, m) ZOH inputs.
+                   return_state: bool = False, hold: str = "zoh"):
+    """(B, N, p) outputs of the modal model plus effects for (B, N, m) inputs.
 
-    Linear part exact (matrix exponential); structural effect forces enter each of
+    Linear part exact (matrix exponential) for the input ``hold`` ("zoh": held over each
+    sample; "foh": linear between samples); structural effect forces enter each of
     ``substeps`` sub-steps as a held force, Heun-averaged over its two ends.
     With ``return_state`` also the (B, N, 2n) modal states at the samples.
     """
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
     u = np.asarray(u, float)
     nb, N, _ = u.shape
     n = mm.n
@@ -252,7 +337,7 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
     if implicit and not structural:
         states = _implicit_states(mm, u, dt, int(implicit[0].parameters["substeps"]))
     elif not structural:
-        states = _linear_states(A, B, u, dt)
+        states = _linear_states(A, B, u, dt, hold)
     else:
         if substeps is None:
             friction = any(e.kind == "coulomb_friction" for e in structural)
@@ -262,6 +347,12 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
         Ad, BdAll = _discrete(A, np.hstack([B, np.vstack([np.zeros_like(G), G])]), h)
         Bd, Bg = BdAll[:, : B.shape[1]], BdAll[:, B.shape[1] :]
         drive = u @ Bd.T
+        # first-order hold: sub-step i of a sample sees the input ramp's part
+        # u_k + (u_k+1 - u_k) i / S, plus the ramp within the sub-step
+        ramp = None
+        if hold == "foh":
+            du, G1 = _input_steps(u), _ramp_gain(A, B, h)
+            ramp = [du @ ((i * Bd + G1) / substeps).T for i in range(substeps)]
         rows = np.array([e.channel for e in structural])
         x = np.zeros((nb, 2 * n))
         AdT, BgT = Ad.T, Bg.T
@@ -283,29 +374,50 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
                 f[:, i] = _structural_force(structural[i], pv[:, i], pv[:, ne + i])
             return f
 
+        # force of the effects at each sample (acceleration outputs see it directly);
+        # friction: the force of the last sub-step before the sample
+        effect_force = np.zeros((nb, N, ne))
+        f_dry = np.zeros((nb, len(dry)))
         for k in range(N):
             states[:, k] = x
+            if smooth:
+                effect_force[:, k] = forces(x)
+            if dry and k:
+                effect_force[:, k, [i for i, _ in dry]] = f_dry
             dk = drive[:, k]
-            for _ in range(substeps):
+            for i in range(substeps):
                 # Heun: the force at both ends of the sub-step, averaged (second order)
-                base = x @ AdT + dk
+                base = x @ AdT + dk if ramp is None else x @ AdT + dk + ramp[i][:, k]
                 if smooth:
                     f0 = forces(x)
                     f1 = forces(base + f0 @ BgT)
                     base = base + (0.5 * (f0 + f1)) @ BgT
                 # dry friction as MuJoCo's hard frictionloss: the force that stops the DOF
                 # over the sub-step if it is within +-F (stick), else +-F against it (slip)
-                for (i, F), g in zip(dry, dv_df, strict=True):
+                f_dry = np.zeros((nb, len(dry)))
+                for c, ((i, F), g) in enumerate(zip(dry, dv_df, strict=True)):
                     v_trial = base @ Cpv[:, ne + i]
                     f = np.clip(-v_trial / g, -F, F)
+                    f_dry[:, c] = f
                     base = base + f[:, None] * Bg[:, i]
                 x = base
     if quantity == "displacement":
         y = states[:, :, :n] @ Cq.T
     elif quantity == "velocity":
         y = states[:, :, n:] @ Cq.T
+    elif quantity == "acceleration":
+        # the sampled acceleration under a held input: phi_y q'' at t_k with u[k] (the
+        # feed-through C_a B of the discrete model), plus the effect forces at the sample
+        qdd = u @ mm.phi_u - states[:, :, :n] * mm.omega2 - states[:, :, n:] @ mm.Xi.T
+        if structural:
+            qdd = qdd + effect_force @ G.T
+        y = qdd @ Cq.T
     else:
-        raise ValueError(f"diagnose handles displacement or velocity outputs, not {quantity!r}")
+        raise ValueError(f"output quantity must be displacement, velocity or acceleration, "
+                         f"not {quantity!r}")
+    if mm.residual is not None:
+        udd = np.gradient(np.gradient(u, axis=1), axis=1)  # u'' dt^2
+        y = y + u @ mm.residual[:, :, 0].T + udd @ mm.residual[:, :, 1].T
     if not np.all(np.isfinite(y)):  # an unstable trial model: no output effects on inf
         y = np.full_like(y, np.nan)
         return (y, states) if return_state else y
@@ -319,8 +431,8 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
         elif e.kind == "sample_offset":
             y = fx.delay_signal(y, dt, prm["seconds"])
         elif e.kind == "unmodeled_mode":
-            xm = fx.mode_response(u, np.ones(u.shape[-1]), dt, prm["frequency_hz"],
-                                  max(prm["damping_ratio"], 0.0))
+            xm = oscillator_response(u, dt, prm["frequency_hz"],
+                                     max(prm["damping_ratio"], 0.0), quantity, hold)
             cols = range(y.shape[-1]) if j is None else (j,)
             for c in cols:
                 y[..., c] += prm[f"gain_{c}"] * xm
@@ -332,16 +444,53 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
 
 @dataclass(frozen=True)
 class _Data:
+    """What the fit sees. Periodic records: one averaged period, repeated ``warmup``
+    times before the scored one so the model reaches its periodic steady state; the
+    residual is scored on the last period, on the excited DFT lines only."""
+
     u: np.ndarray  # (B, N, m)
     y: np.ndarray  # (B, N, p)
     dt: float
     quantity: str
-    weight: np.ndarray  # (B, 1, p) 1 / RMS of each test's channel
+    weight: np.ndarray  # (B, 1, p) 1 / RMS of each test's (scored) channel
     amplitude: np.ndarray  # (B,) peak |u| of each test
     tied: dict[int, int]  # collocated input -> output index (shared mode-shape row)
+    hold: str = "zoh"
+    start: int = 0  # first scored sample
+    lines: np.ndarray | None = None  # rfft lines of the scored segment kept (None: all)
+    noise_var: np.ndarray | None = None  # (p,) weighted noise variance per scored sample
+    noise_dof: int = 0  # degrees of freedom of noise_var
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """(B, Ns, k) the scored part of a (B, N, k) signal: after ``start``, band-limited."""
+        x = x[:, self.start :]
+        if self.lines is None:
+            return x
+        X = np.fft.rfft(x, axis=1)
+        X[:, ~self.lines] = 0.0
+        return np.fft.irfft(X, n=x.shape[1], axis=1)
+
+    @property
+    def n_obs(self) -> int:
+        """Independent observations in the scored residual (real DFT coefficients)."""
+        B, N, p = self.y.shape
+        if self.lines is None:
+            return B * (N - self.start) * p
+        return 2 * int(np.sum(self.lines)) * B * p
+
+    @cached_property
+    def y_scored(self) -> np.ndarray:
+        return self.project(self.y)
 
 
-def _data(exp: Experiment) -> _Data:
+def default_hold(exp: Experiment) -> str:
+    """ZOH for pulse tests and harness simulations (MuJoCo holds ``ctrl`` over a sample),
+    FOH for measured arbitrary excitation (a sampled, band-limited force)."""
+    pulse = all(t.excitation == "pulse" for t in exp.tests)
+    return "zoh" if pulse or exp.truth is not None else "foh"
+
+
+def _data(exp: Experiment, hold: str | None = None) -> _Data:
     from .identify import collocated_indices
 
     lengths = {t.y.shape[0] for t in exp.tests}
@@ -349,18 +498,68 @@ def _data(exp: Experiment) -> _Data:
         raise ValueError(f"diagnose needs tests of one length, got lengths {sorted(lengths)}")
     u = np.stack([t.u for t in exp.tests]).astype(float)
     y = np.stack([t.y for t in exp.tests]).astype(float)
-    if exp.output_quantity not in ("displacement", "velocity"):
-        raise ValueError("diagnose handles displacement or velocity outputs, not "
-                         f"{exp.output_quantity!r}")
     # weights: the harness' noise is a fraction of each test's channel RMS
     rms = np.sqrt(np.mean(y**2, axis=1, keepdims=True))
     if np.any(rms == 0):
         raise ValueError("an output channel is identically zero; nothing to diagnose")
     return _Data(u, y, float(exp.dt), exp.output_quantity, 1.0 / rms,
-                 np.max(np.abs(u), axis=(1, 2)), dict(collocated_indices(exp)))
+                 np.max(np.abs(u), axis=(1, 2)), dict(collocated_indices(exp)),
+                 hold or default_hold(exp))
 
 
-def _initial_model(exp: Experiment, order: int | None) -> ModalModel:
+def _periodic_data(exp: Experiment, periodic: Periodic, hold: str | None,
+                   warmup: int) -> _Data:
+    """The averaged period of every test, ``warmup`` + 1 times, scored on the last, on the
+    band's lines; the noise of the average from the spread over periods."""
+    from .identify import collocated_indices
+
+    P = periodic.period
+    avg_u, avg_y, noise = [], [], []
+    for t in exp.tests:
+        total = t.y.shape[0] // P
+        n_used = total - periodic.discard_periods if periodic.n_periods is None \
+            else periodic.n_periods
+        if n_used < 2 or periodic.discard_periods + n_used > total:
+            raise ValueError(
+                f"test {t.topic or t.input} holds {total} whole period(s) of {P} samples; "
+                f"the diagnosis needs at least 2 after discarding {periodic.discard_periods} "
+                "(the noise is the spread over periods)")
+        sl = slice(periodic.discard_periods * P, (periodic.discard_periods + n_used) * P)
+        uu = t.u[sl].reshape(n_used, P, -1)
+        yy = t.y[sl].reshape(n_used, P, -1)
+        avg_u.append(uu.mean(axis=0))
+        avg_y.append(yy.mean(axis=0))
+        noise.append(yy - yy.mean(axis=0))
+    lines = None
+    if periodic.band_hz is not None:
+        f = np.fft.rfftfreq(P, exp.dt)
+        lines = (f >= periodic.band_hz[0]) & (f <= periodic.band_hz[1])
+        if not lines.any():
+            raise ValueError(f"no DFT line of the period in band {periodic.band_hz} Hz")
+    reps = warmup + 1
+    u = np.stack([np.tile(a, (reps, 1)) for a in avg_u])
+    y = np.stack([np.tile(a, (reps, 1)) for a in avg_y])
+    d = _Data(u, y, float(exp.dt), exp.output_quantity, np.ones((len(exp.tests), 1,
+                                                                   y.shape[-1])),
+              np.max(np.abs(u), axis=(1, 2)), dict(collocated_indices(exp)),
+              hold or default_hold(exp), start=warmup * P, lines=lines)
+    rms = np.sqrt(np.mean(d.y_scored**2, axis=1, keepdims=True))
+    if np.any(rms == 0):
+        raise ValueError("an output channel has no response in the band; nothing to diagnose")
+    # variance of the average's (band-limited) noise per sample: spread over periods / n
+    var = []
+    for b, e in enumerate(noise):
+        n_used = e.shape[0]
+        ep = _Data(e, e, d.dt, d.quantity, d.weight, d.amplitude, d.tied, lines=lines)
+        var.append(np.sum(ep.y_scored**2, axis=(0, 1)) / (P * (n_used - 1)) / n_used
+                   / rms[b, 0] ** 2)
+    dof = sum(2 * int(np.sum(lines)) * (e.shape[0] - 1) if lines is not None
+              else P * (e.shape[0] - 1) for e in noise) * y.shape[-1]
+    return replace(d, weight=1.0 / rms, noise_var=np.mean(var, axis=0), noise_dof=dof)
+
+
+def _initial_model(exp: Experiment, order: int | None,
+                   periodic: Periodic | None = None) -> ModalModel:
     """Second-order model of the strongest underdamped ERA modes (at most one per output).
 
     ERA is asked for four states more than two per output so that record-wide artifacts
@@ -370,7 +569,7 @@ def _initial_model(exp: Experiment, order: int | None) -> ModalModel:
     from .identify import collocated_indices, identify
 
     p = len(exp.outputs)
-    idf = identify(exp, order=order or 2 * p + 4, emac_min=0.0)
+    idf = identify(exp, order=order or 2 * p + 4, emac_min=0.0, periodic=periodic)
     modes = idf.modes
     # initial pulse-response amplitude, not energy: a lightly damped, lightly excited extra
     # mode has a large energy but a small amplitude, and it is the one the model should lack
@@ -402,11 +601,14 @@ def _initial_model(exp: Experiment, order: int | None) -> ModalModel:
 
 @dataclass(frozen=True)
 class Fit:
-    """A fitted model: modal model, effects, weighted residual, SSE, parameter std."""
+    """A fitted model: modal model, effects, weighted residual, SSE, parameter std.
+
+    ``residual`` and ``prediction`` are the scored part (``_Data.project``); ``states``
+    cover the whole simulated record."""
 
     model: ModalModel
     effects: tuple[FittedEffect, ...]
-    residual: np.ndarray  # (B, N, p) measured - predicted (data units)
+    residual: np.ndarray  # (B, Ns, p) measured - predicted (data units)
     prediction: np.ndarray
     states: np.ndarray
     sse: float  # weighted
@@ -423,7 +625,7 @@ def _effect_bounds(effects: Sequence[FittedEffect], p: int,
         for name in _effect_names(e, p):
             if name == "seconds":
                 lo.append(0.0), hi.append(10 * dt)
-            elif name in ("force", "k3", "c2"):
+            elif name in ("force", "c2"):
                 lo.append(0.0), hi.append(np.inf)
             elif name == "damping_ratio":
                 lo.append(1e-4), hi.append(0.5)
@@ -451,15 +653,18 @@ def _effects_from(v: np.ndarray, effects: Sequence[FittedEffect], p: int):
 
 def _evaluate(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect], jac=None,
               effect_std=()) -> Fit:
-    yp, st = simulate_model(mm, effects, d.u, d.dt, d.quantity, return_state=True)
-    r = d.y - yp
+    yp, st = simulate_model(mm, effects, d.u, d.dt, d.quantity, return_state=True,
+                            hold=d.hold)
+    yp = d.project(yp)
+    r = d.y_scored - yp
     sse = float(np.sum((r * d.weight) ** 2))
     k = _layout(d, mm).size() + len(_effect_vector(effects, d.y.shape[-1]))
     return Fit(mm, tuple(effects), r, yp, st, sse, k, jac, tuple(effect_std))
 
 
 def _layout(d: _Data, mm: ModalModel) -> Layout:
-    return Layout(mm.n, d.y.shape[-1], d.u.shape[-1], d.tied)
+    return Layout(mm.n, d.y.shape[-1], d.u.shape[-1], d.tied, mm.residual is not None,
+                  mm.xi_diagonal)
 
 
 def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
@@ -477,7 +682,8 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     lay = _layout(d, mm)
     p = d.y.shape[-1]
     v_all = lay.pack(mm)
-    n_lin = {"all": len(v_all), "modal": mm.n + mm.n * (mm.n + 1) // 2, "none": 0}[linear]
+    n_modal = mm.n + len(lay._xi_index()[0])
+    n_lin = {"all": len(v_all), "modal": n_modal, "none": 0}[linear]
     v_lin = v_all[:n_lin]
     v_eff = _effect_vector(effects, p)
 
@@ -488,7 +694,8 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     def fun(v):
         m2, e2 = split(v)
         with np.errstate(all="ignore"):
-            r = ((d.y - simulate_model(m2, e2, d.u, d.dt, d.quantity)) * d.weight).ravel()
+            yp = simulate_model(m2, e2, d.u, d.dt, d.quantity, hold=d.hold)
+            r = ((d.y_scored - d.project(yp)) * d.weight).ravel()
         # an unstable trial step: a large finite residual sends the solver back
         return np.where(np.isfinite(r), r, 1e6)
 
@@ -498,7 +705,11 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     v0 = np.concatenate([v_lin, v_eff])
     lo = np.concatenate([np.full(n_lin, -np.inf), lo_e])
     hi = np.concatenate([np.full(n_lin, np.inf), hi_e])
-    scale = np.abs(v0) + 1e-3 * (np.max(np.abs(v0)) if v0.size else 1.0)
+    # residual terms start at zero: their scale is output over input RMS
+    ratio = float(np.sqrt(np.mean(d.y_scored**2)) / max(np.sqrt(np.mean(d.u**2)), 1e-300))
+    scale = np.concatenate([lay.scales(mm, ratio)[:n_lin],
+                            np.abs(v_eff) + 1e-3 * (np.max(np.abs(v_eff)) if v_eff.size
+                                                    else 1.0)])
     if max_nfev is None:
         max_nfev = 6 * (len(v0) + 1) if structural else 40 * max(len(v0), 1)
     res = scipy.optimize.least_squares(fun, v0, x_scale=scale, method="trf", max_nfev=max_nfev,
@@ -522,6 +733,63 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     return _evaluate(d, m2, e2, jac_lin, stds)
 
 
+def frequency_response(mm: ModalModel, omega: np.ndarray, dt: float,
+                       quantity: str = "displacement", hold: str = "zoh") -> np.ndarray:
+    """(L, p, m) periodic steady-state response of the sampled linear model (no effects) at
+    ``omega`` rad/s, in the measured quantity: the transfer function of exactly the
+    recursion :func:`simulate_model` runs (ZOH or FOH), residual terms included (their
+    u'' dt^2 basis is a double central difference: -sin^2(omega dt))."""
+    n = mm.n
+    A, B = _state_matrices(mm)
+    Ad, Bd = _discrete(A, B, dt)
+    z = np.exp(1j * omega * dt)
+    drive = np.broadcast_to(Bd, (len(omega),) + Bd.shape).astype(complex)
+    if hold == "foh":
+        G1 = _ramp_gain(A, B, dt)
+        drive = drive + (z - 1)[:, None, None] * G1
+    X = np.linalg.solve(z[:, None, None] * np.eye(2 * n) - Ad, drive)  # (L, 2n, m)
+    if quantity == "displacement":
+        H = mm.phi_y @ X[:, :n]
+    elif quantity == "velocity":
+        H = mm.phi_y @ X[:, n:]
+    else:
+        H = mm.phi_y @ (A[n:] @ X + mm.phi_u.T)  # q'' = -Omega^2 q - Xi q' + phi_u^T u
+    if mm.residual is not None:
+        H = H + mm.residual[None, :, :, 0] - (np.sin(omega * dt) ** 2)[:, None, None] * \
+            mm.residual[None, :, :, 1]
+    return H
+
+
+def fit_periodic_linear(d: _Data, mm: ModalModel) -> ModalModel:
+    """Output-error fit of the linear model to the averaged period on the scored lines, in
+    the frequency domain (the steady state is exact there, and one evaluation is a few
+    small solves instead of a simulation of the warm-up). Its result starts the
+    time-domain fit, which then takes a few iterations instead of hundreds."""
+    lay = _layout(d, mm)
+    P = d.y.shape[1] - d.start
+    U = np.fft.rfft(d.u[:, d.start :], axis=1)
+    Y = np.fft.rfft(d.y[:, d.start :], axis=1)
+    lines = np.ones(U.shape[1], bool) if d.lines is None else d.lines.copy()
+    lines[0] = False  # the mean is not a steady-state response of a structure
+    omega = 2 * np.pi * np.fft.rfftfreq(P, d.dt)[lines]
+    U, Y = U[:, lines], Y[:, lines]
+    w = d.weight  # (B, 1, p)
+
+    def fun(v):
+        m2 = lay.unpack(v)
+        if np.any(np.linalg.eigvals(_state_matrices(m2)[0]).real >= 0):
+            # the steady state of an unstable model exists on paper only: send it back
+            return np.full(2 * Y.size, 1e6)
+        H = frequency_response(m2, omega, d.dt, d.quantity, d.hold)
+        E = (Y - np.einsum("lpm,blm->blp", H, U)) * w
+        return np.concatenate([E.real.ravel(), E.imag.ravel()])
+
+    ratio = float(np.sqrt(np.mean(d.y_scored**2)) / max(np.sqrt(np.mean(d.u**2)), 1e-300))
+    res = scipy.optimize.least_squares(fun, lay.pack(mm), x_scale=lay.scales(mm, ratio),
+                                       method="trf", max_nfev=200 * (lay.size() + 1))
+    return lay.unpack(res.x)
+
+
 # ------------------------------------------------------------------------------ statistics
 
 
@@ -532,8 +800,11 @@ def _band_start(d: _Data, mm: ModalModel) -> float:
 
 
 def noise_floor(d: _Data, f: Fit) -> np.ndarray:
-    """(p,) noise std per channel (relative to the channel RMS) from the flat top of the
-    weighted residual periodogram."""
+    """(p,) noise std per channel (relative to the channel RMS): periodic records, from
+    the spread over periods; otherwise from the flat top of the weighted residual
+    periodogram."""
+    if d.noise_var is not None:
+        return np.sqrt(d.noise_var)
     r = f.residual * d.weight
     N = r.shape[1]
     P = np.abs(np.fft.rfft(r - r.mean(axis=1, keepdims=True), axis=1)) ** 2 / N
@@ -583,10 +854,10 @@ class Candidate:
 
 
 def _linear_response_to_force(d: _Data, f: Fit, j: int, force: np.ndarray) -> np.ndarray:
-    """(B, N, p) response of the linear model to a (B, N) force at output j's DOF."""
+    """(B, Ns, p) scored response of the linear model to a (B, N) force at output j's DOF."""
     mm = f.model
-    m2 = replace(mm, phi_u=mm.phi_y[j][None, :])
-    return simulate_model(m2, (), force[..., None], d.dt, d.quantity)
+    m2 = replace(mm, phi_u=mm.phi_y[j][None, :], residual=None)
+    return d.project(simulate_model(m2, (), force[..., None], d.dt, d.quantity, hold=d.hold))
 
 
 def _score(r: np.ndarray, x: np.ndarray, Q: np.ndarray | None) -> tuple[float, float, float]:
@@ -616,12 +887,8 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
     have = {(e.kind, e.channel) for e in f.effects}
     out: list[Candidate] = []
     ydot = np.gradient(f.prediction, d.dt, axis=1)
-    if d.quantity == "displacement":
-        pos = f.states[:, :, :n] @ f.model.phi_y.T
-        vel = f.states[:, :, n:] @ f.model.phi_y.T
-    else:
-        vel = f.states[:, :, n:] @ f.model.phi_y.T
-        pos = f.states[:, :, :n] @ f.model.phi_y.T
+    pos = f.states[:, :, :n] @ f.model.phi_y.T
+    vel = f.states[:, :, n:] @ f.model.phi_y.T
 
     def add(kind, j, x, params_from_coef, what):
         if (kind, j) in have:
@@ -634,10 +901,10 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
     for j in range(p):
         only = np.zeros_like(f.residual)
         # bias: offset and drift fitted together on that channel (two regressors)
-        X = np.zeros((2,) + f.residual.shape)
+        X = np.zeros((2,) + d.y.shape)
         X[0, ..., j] = 1.0
         X[1, ..., j] = t[None, :]
-        A = (X * w).reshape(2, -1).T
+        A = (np.stack([d.project(x) for x in X]) * w).reshape(2, -1).T
         if Q is not None:
             A = A - Q @ (Q.T @ A)
         coef, *_ = np.linalg.lstsq(A, rw.ravel(), rcond=None)
@@ -658,6 +925,10 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
             if (kind, j) in have:
                 continue
             x = _linear_response_to_force(d, f, j, -g)
+            if kind == "cubic_stiffness":  # hardening or softening
+                add(kind, j, x, lambda c, name=name: {name: float(c)},
+                    f"residual vs response to a {what} force at channel {j}")
+                continue
             if kind != "coulomb_friction":
                 add(kind, j, x, lambda c, name=name: {name: max(float(c), 0.0)},
                     f"residual vs response to a {what} force at channel {j}")
@@ -700,12 +971,12 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
         freqs = np.fft.rfftfreq(N, d.dt)
         k = int(np.argmax(P[1:])) + 1
         fpk = float(freqs[k])
-        xm = fx.mode_response(d.u, np.ones(d.u.shape[-1]), d.dt, fpk, 0.01)
+        xm = oscillator_response(d.u, d.dt, fpk, 0.01, d.quantity, d.hold)
         gains, e_sse = {}, 0.0
         for c in range(p):
-            X = np.zeros_like(f.residual)
+            X = np.zeros(d.y.shape)
             X[..., c] = xm
-            s_c, coef, _ = _score(rw, X * w, Q)
+            s_c, coef, _ = _score(rw, d.project(X) * w, Q)
             gains[f"gain_{c}"] = coef
             e_sse += s_c
         peak = P[k] / max(np.median(P[1:]), 1e-300)
@@ -714,6 +985,9 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
             math.sqrt(e_sse / sse), f"residual spectral peak at {fpk:.3g} Hz "
             f"({peak:.0f}x the median level): explains {100 * e_sse / sse:.0f}% of the "
             "residual energy"))
+    # a trial that blew up (an unstable friction trial on a long record) proposes nothing
+    out = [c for c in out if math.isfinite(c.explained)
+           and all(math.isfinite(v) for v in c.effect.parameters.values())]
     out.sort(key=lambda c: -c.explained)
     return out
 
@@ -744,7 +1018,7 @@ class Diagnosis:
     effects: tuple[FoundEffect, ...]
     nrmse_channels_before: dict[str, float]
     nrmse_channels_after: dict[str, float]
-    ljung_box_p: float
+    ljung_box_p: float | None  # None when the noise test is not Ljung-Box (periodic records)
     model_before: ModalModel
     model_after: ModalModel
     residual_before: np.ndarray
@@ -752,6 +1026,9 @@ class Diagnosis:
     truth_error_before: dict | None = None
     truth_error_after: dict | None = None
     candidates: tuple[dict, ...] = ()
+    noise_test: str = "ljung-box"
+    noise_test_p: float = float("nan")
+    notes: tuple[str, ...] = ()
 
     def as_dict(self) -> dict:
         eff = [{"kind": e.kind, "location": e.location, "parameters": e.parameters,
@@ -763,7 +1040,9 @@ class Diagnosis:
                "consistent_with_noise": bool(self.consistent_with_noise), "effects": eff,
                "nrmse_channels_before": self.nrmse_channels_before,
                "nrmse_channels_after": self.nrmse_channels_after,
-               "ljung_box_p": self.ljung_box_p, "first_candidates": list(self.candidates),
+               "ljung_box_p": self.ljung_box_p, "noise_test": self.noise_test,
+               "noise_test_p": self.noise_test_p, "notes": list(self.notes),
+               "first_candidates": list(self.candidates),
                "model_after": _model_dict(self.model_after)}
         if self.truth_error_before is not None:
             out["truth_error_before"] = self.truth_error_before
@@ -811,13 +1090,27 @@ def _rename_gains(std: dict[str, float], outputs: Sequence[str]) -> dict[str, fl
             for k, v in std.items()}
 
 
+def noise_f_test(d: _Data, f: Fit) -> float:
+    """p-value of "the residual is the averaging noise" (periodic records): the residual
+    variance per degree of freedom over the noise variance from the spread over periods,
+    an F(n_obs - n_params, noise_dof) ratio."""
+    dof1 = max(d.n_obs - f.n_params, 1)
+    # the noise of each channel's band, in the residual's (weighted) units
+    expected = float(np.sum(d.noise_var)) * d.y.shape[0] * (d.y.shape[1] - d.start)
+    ratio = f.sse / expected * d.n_obs / dof1
+    return float(scipy.stats.f.sf(ratio, dof1, d.noise_dof))
+
+
 def _consistent(d: _Data, f: Fit) -> tuple[bool, float, float, float]:
+    """(consistent, NRMSE, noise floor, p-value of the noise test): Ljung-Box whiteness,
+    or for periodic records the F test against the noise measured over periods (their
+    noise need not be white, and band-limiting colours it)."""
     _, overall = nrmse(d, f.residual)
     floor = noise_floor(d, f)
     floor_overall = float(np.sqrt(np.mean(floor**2)))
-    p_lb = ljung_box(f.residual * d.weight)
-    ok = p_lb > LB_ALPHA and overall <= FLOOR_RATIO * floor_overall
-    return ok, overall, floor_overall, p_lb
+    p = ljung_box(f.residual * d.weight) if d.noise_var is None else noise_f_test(d, f)
+    ok = p > LB_ALPHA and overall <= FLOOR_RATIO * floor_overall
+    return ok, overall, floor_overall, p
 
 
 def truth_error(exp: Experiment, mm: ModalModel) -> dict | None:
@@ -845,7 +1138,8 @@ def truth_error(exp: Experiment, mm: ModalModel) -> dict | None:
 
 
 def diagnose(exp: Experiment, *, order: int | None = None,
-             max_effects: int = MAX_EFFECTS) -> Diagnosis:
+             max_effects: int = MAX_EFFECTS, periodic: Periodic | None = None,
+             hold: str | None = None) -> Diagnosis:
     """Diagnose an experiment: linear model, residual, effects added while BIC allows.
 
     Parameters
@@ -853,43 +1147,120 @@ def diagnose(exp: Experiment, *, order: int | None = None,
     exp : the experiment (its truth record is read only to score the modal parameters).
     order : ERA order of the initial linear model (default twice the number of outputs).
     max_effects : at most this many effects are added.
+    periodic : for periodic excitation (a multisine): the period, the leading periods to
+        drop and the excited band. The linear model then starts from the periodic study's
+        physical modes (``harness.measured.periodic_study``, as many as are stable, not
+        one per output), the fit is to the averaged period in its steady state on the
+        band's lines, and the noise floor is the spread over periods.
+    hold : input between samples, "zoh" or "foh" (default :func:`default_hold`).
     """
     from threadpoolctl import threadpool_limits
 
+    if hold is not None and hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
     # one BLAS thread: the many small SVDs of the fits slow down 100x under contention
     with threadpool_limits(limits=1, user_api="blas"):
-        return _diagnose(exp, order, max_effects)
+        return _diagnose(exp, order, max_effects, periodic, hold)
 
 
-def _diagnose(exp: Experiment, order: int | None, max_effects: int) -> Diagnosis:
-    d = _data(exp)
-    mm0 = _initial_model(exp, order)
+#: warm-up of a periodic fit: the slowest mode decays by exp(-WARMUP_DECAYS) before scoring
+WARMUP_DECAYS = 8.0
+
+
+def _periodic_model(exp: Experiment, periodic: Periodic,
+                    order: int | None = None) -> tuple[ModalModel, tuple[str, ...]]:
+    """The periodic study's physical modes (or, with ``order``, every mode of ERA at that
+    order) as a second-order model: the corrected one when its Xi is a damping matrix
+    (positive semi-definite), else the CBSI one (diagonal Xi)."""
+    from .measured import periodic_study
+
+    p, m = len(exp.outputs), len(exp.inputs)
+    residual = np.zeros((p, m, 2)) if periodic.band_hz is not None else None
+    if order is not None:
+        mm = replace(_initial_model(exp, order, periodic), residual=residual)
+        return mm, (f"linear model: the {mm.n} strongest modes of ERA at order {order} "
+                    "(Markov parameters by the FRF route)",)
+    res = periodic_study(exp, period=periodic.period, discard_periods=periodic.discard_periods,
+                         n_periods=periodic.n_periods, band_hz=periodic.band_hz,
+                         markov_dt=periodic.markov_dt, name="diagnose")
+    cb, cm = res.cbsi, res.corrected
+    phys = (cm is not None and len(cm.omega2) == len(cb.omega2)
+            and np.linalg.eigvalsh(cm.Xi)[0] >= 0)
+    if phys:
+        mm = ModalModel(np.asarray(cm.omega2, float), np.asarray(cm.Xi, float),
+                        np.real(cm.phi_y), np.real(cm.phi_u), residual)
+    else:
+        mm = ModalModel(np.asarray(cb.omega2, float), np.diag(cb.xi), np.real(cb.phi_y),
+                        np.real(cb.phi_u), residual, xi_diagonal=len(cb.omega2) > p)
+    f_hz = np.sqrt(mm.omega2) / (2 * np.pi)
+    note = (f"linear model: {mm.n} physical modes of the periodic study "
+            f"({', '.join(f'{f:.3f}' for f in np.sort(f_hz))} Hz), "
+            + ("corrected Xi" if phys else "CBSI (diagonal) Xi: the correction was not "
+               "a damping matrix" + (", Xi held diagonal (more modes than sensors)"
+                                     if mm.xi_diagonal else ""))
+            + ("; with out-of-band residual terms (mass line, static flexibility)"
+               if residual is not None else ""))
+    return mm, (note,)
+
+
+def _diagnose(exp: Experiment, order: int | None, max_effects: int,
+              periodic: Periodic | None, hold: str | None) -> Diagnosis:
+    if periodic is None:
+        d = _data(exp, hold)
+        mm0 = _initial_model(exp, order)
+        notes: tuple[str, ...] = ()
+    else:
+        mm0, notes = _periodic_model(exp, periodic, order)
+        decay = np.diag(mm0.Xi) / 2  # zeta omega of each mode, 1/s
+        seconds = WARMUP_DECAYS / max(float(np.min(decay)), 1e-12)
+        warmup = int(np.clip(math.ceil(seconds / (periodic.period * exp.dt)), 1, 20))
+        d = _periodic_data(exp, periodic, hold, warmup)
+        notes += (f"periodic: the average of the periods after discarding "
+                  f"{periodic.discard_periods}, {warmup} warm-up period(s), scored on "
+                  + ("all lines" if d.lines is None else
+                     f"{int(d.lines.sum())} lines in {periodic.band_hz[0]:g}-"
+                     f"{periodic.band_hz[1]:g} Hz")
+                  + "; noise floor: the spread over periods; noise test: F",)
+    notes += (f"input hold between samples: {d.hold}",)
+    if periodic is not None:
+        mm0 = fit_periodic_linear(d, mm0)
     f = fit(d, mm0)
     first = f
-    n_obs = d.y.size
+    n_obs = d.n_obs
     ok, overall, floor, p_lb = _consistent(d, f)
     found: list[FoundEffect] = []
     first_candidates: tuple[dict, ...] = ()
     # an effect must remove MIN_GAIN of the residual energy; once that would take the
-    # residual below the noise floor no candidate can pass, so the (costly) search stops
+    # residual below the noise floor no candidate can pass, so the (costly) search stops.
+    # The first search always runs when the residual is not white: a broadband model
+    # error (a delayed feed-through spike of an accelerometer) inflates the floor estimate
     while (not ok and len(found) < max_effects
-           and overall**2 * (1 - MIN_GAIN) > floor**2):
+           and (not found or overall**2 * (1 - MIN_GAIN) > floor**2)):
         cands = candidates(d, f)
         if not first_candidates:
             first_candidates = tuple(
                 {"kind": c.effect.kind,
                  "location": None if c.effect.channel is None else exp.outputs[c.effect.channel],
                  "explained": c.explained} for c in cands[:6])
-        accepted = False
-        for c in cands[:2]:
-            trial = fit(d, f.model, f.effects + (c.effect,))
+        best = None
+        for i, c in enumerate(cands[:2]):
+            # the runner-up is fitted too when its score is close: a first-order score
+            # cannot separate a delay on one channel from one on all (acceleration outputs)
+            if i and (best is not None and c.explained < RUNNER_UP * cands[0].explained):
+                break
+            # a periodic record's warm-up makes one nonlinear simulation take seconds: a
+            # structural effect is fitted with frequencies and damping, the mode shapes
+            # held (all of them: ~15 min per candidate on the F-16)
+            held = d.noise_var is not None and c.effect.kind in fx.STRUCTURAL
+            trial = fit(d, f.model, f.effects + (c.effect,), linear="modal" if held else None)
             change = bic(trial, n_obs) - bic(f, n_obs)
             # BIC alone accepts tiny systematic terms on long records: ask for a visible gain
-            if change < -BIC_MARGIN and trial.sse < (1 - MIN_GAIN) * f.sse:
-                accepted = True
-                break
-        if not accepted:
+            if (change < -BIC_MARGIN and trial.sse < (1 - MIN_GAIN) * f.sse
+                    and (best is None or change < best[2])):
+                best = (c, trial, change)
+        if best is None:
             break
+        c, trial, change = best
         before = nrmse(d, f.residual)[1]
         f = trial
         after = nrmse(d, f.residual)[1]
@@ -912,10 +1283,12 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int) -> Diagnosis
         effects=tuple(final),
         nrmse_channels_before=dict(zip(exp.outputs, map(float, per0), strict=True)),
         nrmse_channels_after=dict(zip(exp.outputs, map(float, per1), strict=True)),
-        ljung_box_p=p_lb, model_before=first.model, model_after=f.model,
-        residual_before=first.residual, residual_after=f.residual,
+        ljung_box_p=p_lb if d.noise_var is None else None, model_before=first.model,
+        model_after=f.model, residual_before=first.residual, residual_after=f.residual,
         truth_error_before=truth_error(exp, first.model),
-        truth_error_after=truth_error(exp, f.model), candidates=first_candidates)
+        truth_error_after=truth_error(exp, f.model), candidates=first_candidates,
+        noise_test="ljung-box" if d.noise_var is None else "F vs the spread over periods",
+        noise_test_p=p_lb, notes=notes)
 
 
 def plot_residuals(dg: Diagnosis, outputs: Sequence[str], dt: float, path, test: int = -1):

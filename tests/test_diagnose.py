@@ -7,11 +7,13 @@ from __future__ import annotations
 import argparse
 import json
 
+import numpy as np
 import pytest
 
 import harness
 import scenes
-from harness.diagnose import diagnose
+from harness.diagnose import FittedEffect, ModalModel, diagnose, frequency_response, simulate_model
+from harness.markov import Periodic
 
 NOISE = 0.01
 AMPLITUDES = (1.0, 3.0)
@@ -100,11 +102,127 @@ def test_diagnose_verb_writes_the_pinned_json(scene, tmp_path, capsys):
 
 def test_diagnose_refuses_unusable_records(scene):
     exp = _experiment(scene)
-    bad = harness.Experiment(dt=exp.dt, inputs=exp.inputs, outputs=exp.outputs,
-                             output_quantity="acceleration", collocated=exp.collocated,
-                             tests=exp.tests)
-    with pytest.raises(ValueError, match="displacement or velocity"):
-        diagnose(bad)
+    with pytest.raises(ValueError, match="hold must be one of"):
+        diagnose(exp, hold="cubic")
+    short = harness.Experiment(dt=exp.dt, inputs=exp.inputs, outputs=exp.outputs,
+                               output_quantity="displacement", collocated=exp.collocated,
+                               tests=exp.tests[:1])
+    with pytest.raises(ValueError, match="period"):
+        diagnose(short, periodic=Periodic(period=exp.tests[0].y.shape[0]))
+
+
+def _accelerometers(scene, effects=(), seed=2):
+    return harness.simulate_experiment(scene, noise=NOISE, seed=seed, amplitudes=AMPLITUDES,
+                                       output_quantity="acceleration", method="exact",
+                                       effects=list(effects))
+
+
+def test_acceleration_outputs_clean_data_is_consistent_with_noise(scene):
+    """Accelerometers: phi_y q'' with the feed-through of the held pulse; the clean fit
+    recovers the modal truth and the residual is the 1 % noise."""
+    dg = diagnose(_accelerometers(scene))
+    assert dg.consistent_with_noise and dg.effects == ()
+    assert dg.nrmse_after == pytest.approx(NOISE, rel=0.15)
+    assert dg.truth_error_after["frequency_rel_max"] < 0.01
+
+
+def test_acceleration_delay_on_one_channel_is_not_taken_for_a_record_offset(scene):
+    """A delayed accelerometer: its feed-through spike makes the residual broadband (the
+    spectral noise floor reads 0.24 for 1 % noise) and a record-wide offset scores almost
+    as well at first order (0.35 vs 0.33); both are fitted and the one-channel delay wins."""
+    dg = diagnose(_accelerometers(scene, ["sensor_delay:q2:seconds=0.03"]))
+    _check_found(dg, "sensor_delay", "q2", "seconds", 0.03)
+    assert dg.consistent_with_noise
+
+
+def test_first_order_hold_matches_a_finely_sampled_ramp_input():
+    """FOH: the input linear between samples, checked against the ZOH response to the
+    same ramps sampled 64x finer (whose own hold error is 1/64 of the coarse one)."""
+    rng = np.random.default_rng(0)
+    mm = ModalModel(np.array([30.0, 55.0]) ** 2, np.array([[0.6, 0.2], [0.2, 1.1]]),
+                    rng.normal(size=(2, 2)), rng.normal(size=(1, 2)))
+    n, dt, fine = 400, 0.01, 64
+    u = rng.normal(size=(1, n, 1))
+    t_fine = np.arange(n * fine) * dt / fine
+    u_fine = np.interp(t_fine, np.arange(n) * dt, u[0, :, 0])[None, :, None]
+    for quantity in ("displacement", "acceleration"):
+        ref = simulate_model(mm, (), u_fine, dt / fine, quantity)[:, ::fine]
+        scale = np.abs(ref).max()
+        foh = simulate_model(mm, (), u, dt, quantity, hold="foh")
+        zoh = simulate_model(mm, (), u, dt, quantity)
+        assert np.abs(foh - ref)[:, :-1].max() < 5e-3 * scale
+        assert np.abs(zoh - ref).max() > 0.1 * scale  # the hold matters at this step
+        # the nonlinear (sub-stepped) path holds the input the same way
+        cubic = (FittedEffect("cubic_stiffness", 0, {"k3": 0.0}),)
+        np.testing.assert_allclose(simulate_model(mm, cubic, u, dt, quantity, hold="foh",
+                                                  substeps=4), foh, atol=1e-9 * scale)
+
+
+def _multisine_experiment(scene, period, periods, band_hz, dt, effects=(), noise=0.01,
+                          seed=3):
+    """Periodic random-phase multisine over ``band_hz`` (ZOH, accelerometers, exact),
+    output noise ``noise`` of each channel's RMS, output-side effects applied."""
+    from harness import effects as fx
+    from harness.experiment import Experiment, Test
+    from harness.simulate import exact_response
+
+    rng = np.random.default_rng(seed)
+    f = np.fft.rfftfreq(period, dt)
+    spec = np.where((f >= band_hz[0]) & (f <= band_hz[1]),
+                    np.exp(2j * np.pi * rng.random(f.size)), 0)
+    one = np.fft.irfft(spec, n=period)
+    one /= np.std(one)
+    u = np.tile(one, periods)[:, None]
+    y = exact_response(scene, u, dt=dt, output_quantity="acceleration")
+    t = np.arange(u.shape[0]) * dt
+    y = fx.apply_at_logging(y[None], u[None], t, scene, [fx.parse_effect(e) for e in effects],
+                            dt)[0]
+    y = y + noise * np.std(y, axis=0) * rng.standard_normal(y.shape)
+    test = Test(input=scene.input_names[0], excitation="arbitrary", t=t, u=u, y=y,
+                topic="/test/0")
+    return Experiment(dt=dt, inputs=scene.input_names, outputs=scene.output_names,
+                      output_quantity="acceleration", collocated=scene.collocated_names,
+                      tests=(test,))
+
+
+MULTISINE = dict(period=1024, periods=4, band_hz=(0.01, 2.4), dt=0.2)
+
+
+def test_periodic_multisine_clean_is_consistent_with_the_noise_over_periods(scene):
+    """A multisine test (accelerometers, 1 % noise, 3 averaged periods): the frequency-domain
+    start and the steady-state fit leave only the averaging noise, and the floor is the
+    spread over periods (1 % / sqrt(3) of the band's share of the RMS)."""
+    exp = _multisine_experiment(scene, **MULTISINE)
+    per = Periodic(period=MULTISINE["period"], discard_periods=1,
+                   band_hz=MULTISINE["band_hz"])
+    dg = diagnose(exp, periodic=per, hold="zoh", order=6)
+    assert dg.noise_test.startswith("F") and dg.ljung_box_p is None
+    assert dg.consistent_with_noise, dg.as_dict()
+    assert dg.effects == ()
+    assert dg.nrmse_after <= 1.25 * dg.noise_floor
+    assert 0.2 * NOISE / np.sqrt(3) < dg.noise_floor < 1.2 * NOISE / np.sqrt(3)
+
+
+@pytest.mark.parametrize("hold", ["zoh", "foh"])
+@pytest.mark.parametrize("quantity", ["displacement", "velocity", "acceleration"])
+def test_frequency_response_is_the_simulated_periodic_steady_state(hold, quantity):
+    """The frequency-domain start fits exactly the recursion the time-domain fit runs: the
+    DFT of the simulated steady state over one period equals H(omega_k) U_k to 1e-9
+    (residual terms included; the last period after 40 decay times)."""
+    rng = np.random.default_rng(5)
+    mm = ModalModel(np.array([2.0, 5.0]) ** 2, np.array([[0.3, 0.1], [0.1, 0.5]]),
+                    rng.normal(size=(3, 2)), rng.normal(size=(1, 2)),
+                    residual=rng.normal(size=(3, 1, 2)))
+    period, dt, reps = 256, 0.1, 12
+    one = rng.normal(size=(period, 1))
+    y = simulate_model(mm, (), np.tile(one, (reps, 1))[None], dt, quantity, hold=hold)[0]
+    last = y[-period:]
+    # the record's last two samples see one-sided differences in the residual basis
+    omega = 2 * np.pi * np.fft.rfftfreq(period, dt)
+    H = frequency_response(mm, omega, dt, quantity, hold)
+    Y_model = np.einsum("lpm,lm->lp", H, np.fft.rfft(one, axis=0))
+    y_model = np.fft.irfft(Y_model, n=period, axis=0)
+    np.testing.assert_allclose(last[:-2], y_model[:-2], atol=1e-9 * np.abs(last).max())
 
 
 @pytest.mark.slow

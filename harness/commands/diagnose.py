@@ -10,6 +10,8 @@ HELP = ("diagnose an MCAP experiment: linear-model residual, noise test, and the
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from .periodic_args import add_periodic_arguments
+
     parser.add_argument("file", help="experiment .mcap file (format v1)")
     parser.add_argument("--json", default=None, metavar="OUT",
                         help="write the diagnosis as JSON (atomically) to OUT")
@@ -19,6 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ERA order of the initial linear model (default 2 * outputs + 4)")
     parser.add_argument("--max-effects", type=int, default=3,
                         help="at most this many effects are added (default 3)")
+    parser.add_argument("--input-hold", choices=("zoh", "foh"), default=None,
+                        help="the input between samples: held (zoh) or linear (foh); default "
+                             "zoh for pulse tests and harness simulations, foh for measured "
+                             "arbitrary excitation")
+    add_periodic_arguments(parser, "periodic excitation: ")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,11 +37,17 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-effects must be >= 0, got {args.max_effects}")
     if args.order is not None and (args.order < 2 or args.order % 2):
         raise ValueError(f"--order must be a positive even number, got {args.order}")
+    from .periodic_args import periodic_from_args
+
+    periodic = periodic_from_args(args)
     exp = harness.read_experiment(args.file)
-    dg = diagnose(exp, order=args.order, max_effects=args.max_effects)
+    dg = diagnose(exp, order=args.order, max_effects=args.max_effects, periodic=periodic,
+                  hold=args.input_hold)
+    for note in dg.notes:
+        print(f"  {note}")
     print(f"NRMSE before {dg.nrmse_before:.4g}, after {dg.nrmse_after:.4g}, noise floor "
           f"{dg.noise_floor:.4g}; consistent with noise: {dg.consistent_with_noise} "
-          f"(Ljung-Box p {dg.ljung_box_p:.3g})")
+          f"({dg.noise_test} p {dg.noise_test_p:.3g})")
     for e in dg.effects:
         prm = ", ".join(f"{k}={v:.4g} +- {e.parameters_std.get(k, float('nan')):.2g}"
                         for k, v in e.parameters.items())

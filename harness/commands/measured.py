@@ -22,21 +22,15 @@ DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from .periodic_args import add_periodic_arguments
+
     parser.add_argument("study", choices=("f16", "beam", "periodic"),
                         help="which data set; periodic: an imported MCAP file (--data)")
     parser.add_argument("--data", default=None,
                         help="the data file or folder (default ../shared/data/f16-gvt/"
                              "F16Data_FullMSine_Level1.csv or ../shared/data/beam-frf; "
                              "periodic: the .mcap file, required)")
-    parser.add_argument("--period", type=int, default=None,
-                        help="periodic: samples per period of the excitation (required)")
-    parser.add_argument("--discard", type=int, default=1,
-                        help="periodic: leading periods dropped as transient (default 1)")
-    parser.add_argument("--band", default=None, metavar="LO,HI",
-                        help="periodic: excited band in Hz (default all lines)")
-    parser.add_argument("--markov-dt", type=float, default=None,
-                        help="periodic: interval of the Markov parameters, s, a multiple of "
-                             "dt dividing the period (default dt)")
+    add_periodic_arguments(parser, "periodic: ")
     parser.add_argument("--out", default=None, help="output folder (default runs/<study>)")
     parser.add_argument("--excerpt", action="store_true",
                         help="f16: the first 3 periods only (1 transient + 2 averaged), no "
@@ -173,19 +167,16 @@ def _periodic(args: argparse.Namespace, out: Path) -> dict:
     from harness import measured as ms
     from harness.cli import UserError
 
+    from .periodic_args import periodic_from_args
+
     if not args.data or args.period is None:
         raise UserError("measured periodic needs --data FILE.mcap and --period SAMPLES")
-    band = None
-    if args.band:
-        try:
-            lo, hi = (float(v) for v in args.band.split(","))
-        except ValueError:
-            raise UserError(f"--band takes LO,HI in Hz, got {args.band!r}") from None
-        band = (lo, hi)
+    periodic = periodic_from_args(args)
+    band = periodic.band_hz
     exp = harness.read_experiment(args.data)
-    result = ms.periodic_study(exp, period=args.period, discard_periods=args.discard,
-                               band_hz=band, markov_dt=args.markov_dt,
-                               name=Path(args.data).stem)
+    result = ms.periodic_study(exp, period=periodic.period,
+                               discard_periods=periodic.discard_periods, band_hz=band,
+                               markov_dt=periodic.markov_dt, name=Path(args.data).stem)
     paths = ms.write_outputs(result, out, f_max=None if band is None else band[1])
     _print_table(result)
     return paths
