@@ -59,6 +59,11 @@ MAX_EFFECTS = 3
 HOLDS = ("zoh", "foh")
 #: an added effect must also remove this fraction of the residual energy
 MIN_GAIN = 0.08
+#: residual spectral peaks tried as a missing mode, at least this far apart (relative)
+MODE_PEAKS = 3
+PEAK_SEPARATION = 0.03
+#: damping ratios tried for a missing mode's regressor
+MODE_DAMPING_GRID = (0.003, 0.01, 0.03)
 #: a runner-up candidate scoring at least this fraction of the best is fitted as well
 RUNNER_UP = 0.5
 #: candidate kinds, in the order they are tried (ties: the first wins)
@@ -460,6 +465,7 @@ class _Data:
     lines: np.ndarray | None = None  # rfft lines of the scored segment kept (None: all)
     noise_var: np.ndarray | None = None  # (p,) weighted noise variance per scored sample
     noise_dof: int = 0  # degrees of freedom of noise_var
+    noise_spectrum: np.ndarray | None = None  # (B, P // 2 + 1, p) |DFT| std of the average
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """(B, Ns, k) the scored part of a (B, N, k) signal: after ``start``, band-limited."""
@@ -547,15 +553,18 @@ def _periodic_data(exp: Experiment, periodic: Periodic, hold: str | None,
     if np.any(rms == 0):
         raise ValueError("an output channel has no response in the band; nothing to diagnose")
     # variance of the average's (band-limited) noise per sample: spread over periods / n
-    var = []
+    var, spectrum = [], []
     for b, e in enumerate(noise):
         n_used = e.shape[0]
         ep = _Data(e, e, d.dt, d.quantity, d.weight, d.amplitude, d.tied, lines=lines)
         var.append(np.sum(ep.y_scored**2, axis=(0, 1)) / (P * (n_used - 1)) / n_used
                    / rms[b, 0] ** 2)
+        E = np.fft.rfft(e, axis=1)
+        spectrum.append(np.sqrt(np.sum(np.abs(E) ** 2, axis=0) / ((n_used - 1) * n_used)))
     dof = sum(2 * int(np.sum(lines)) * (e.shape[0] - 1) if lines is not None
               else P * (e.shape[0] - 1) for e in noise) * y.shape[-1]
-    return replace(d, weight=1.0 / rms, noise_var=np.mean(var, axis=0), noise_dof=dof)
+    return replace(d, weight=1.0 / rms, noise_var=np.mean(var, axis=0), noise_dof=dof,
+                   noise_spectrum=np.stack(spectrum))
 
 
 def _initial_model(exp: Experiment, order: int | None,
@@ -719,8 +728,11 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     n_obs = res.fun.size
     s2 = 2 * res.cost / max(n_obs - len(res.x), 1)
     try:
-        cov = s2 * np.linalg.pinv(res.jac.T @ res.jac)
-        std = np.sqrt(np.clip(np.diag(cov), 0, None))
+        # in the solver's scaled coordinates: parameters differ by 1e12 in size (k3 vs a
+        # mode shape), and pinv's cut-off would otherwise drop the small ones
+        Js = res.jac * scale
+        cov = s2 * np.linalg.pinv(Js.T @ Js)
+        std = np.sqrt(np.clip(np.diag(cov), 0, None)) * scale
     except np.linalg.LinAlgError:
         std = np.full(len(res.x), np.nan)
     std_e = std[n_lin:]
@@ -964,24 +976,43 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
                                  f"the model stepped by an implicit integrator ({sub} step(s) "
                                  f"per sample) explains {100 * gain:.0f}% of the residual "
                                  "energy"))
-    # missing mode: the strongest peak of the pooled residual spectrum
-    if ("unmodeled_mode", None) not in have:
-        N = rw.shape[1]
-        P = np.sum(np.abs(np.fft.rfft(rw, axis=1)) ** 2, axis=(0, 2))
-        freqs = np.fft.rfftfreq(N, d.dt)
-        k = int(np.argmax(P[1:])) + 1
+    # missing mode: the strongest peaks of the pooled residual spectrum, each with the
+    # damping (of a small grid) that explains most; a strong nonlinear mode can top the
+    # spectrum while a missing linear mode sits next to it (the F-16: 7.28 and 6.6 Hz)
+    N = rw.shape[1]
+    P = np.sum(np.abs(np.fft.rfft(rw, axis=1)) ** 2, axis=(0, 2))
+    freqs = np.fft.rfftfreq(N, d.dt)
+    known = [e.parameters["frequency_hz"] for e in f.effects if e.kind == "unmodeled_mode"]
+    # above the structure's band the residual is taken for noise (the floor): no mode there
+    top = np.inf if d.lines is not None else _band_start(d, f.model)
+    peaks: list[int] = []
+    for k in np.argsort(-P[1:]) + 1:
+        if freqs[k] >= top:
+            continue
+        fk = freqs[k]
+        if len(peaks) == MODE_PEAKS:
+            break
+        if all(abs(fk - freqs[j]) > PEAK_SEPARATION * fk for j in peaks) and \
+                all(abs(fk - fm) > PEAK_SEPARATION * fk for fm in known):
+            peaks.append(int(k))
+    for k in peaks:
         fpk = float(freqs[k])
-        xm = oscillator_response(d.u, d.dt, fpk, 0.01, d.quantity, d.hold)
-        gains, e_sse = {}, 0.0
-        for c in range(p):
-            X = np.zeros(d.y.shape)
-            X[..., c] = xm
-            s_c, coef, _ = _score(rw, d.project(X) * w, Q)
-            gains[f"gain_{c}"] = coef
-            e_sse += s_c
+        best = None
+        for zeta in MODE_DAMPING_GRID:
+            xm = oscillator_response(d.u, d.dt, fpk, zeta, d.quantity, d.hold)
+            gains, e_sse = {}, 0.0
+            for c in range(p):
+                X = np.zeros(d.y.shape)
+                X[..., c] = xm
+                s_c, coef, _ = _score(rw, d.project(X) * w, Q)
+                gains[f"gain_{c}"] = coef
+                e_sse += s_c
+            if best is None or e_sse > best[0]:
+                best = (e_sse, zeta, gains)
+        e_sse, zeta, gains = best
         peak = P[k] / max(np.median(P[1:]), 1e-300)
         out.append(Candidate(FittedEffect("unmodeled_mode", None, {
-            "frequency_hz": fpk, "damping_ratio": 0.01, **gains}), e_sse / sse,
+            "frequency_hz": fpk, "damping_ratio": zeta, **gains}), e_sse / sse,
             math.sqrt(e_sse / sse), f"residual spectral peak at {fpk:.3g} Hz "
             f"({peak:.0f}x the median level): explains {100 * e_sse / sse:.0f}% of the "
             "residual energy"))
@@ -1029,6 +1060,10 @@ class Diagnosis:
     noise_test: str = "ljung-box"
     noise_test_p: float = float("nan")
     notes: tuple[str, ...] = ()
+    #: periodic records: (B, P // 2 + 1, p) noise std of the averaged period's DFT, and
+    #: the scored lines (the residual spectrum is plotted against it)
+    noise_spectrum: np.ndarray | None = None
+    lines: np.ndarray | None = None
 
     def as_dict(self) -> dict:
         eff = [{"kind": e.kind, "location": e.location, "parameters": e.parameters,
@@ -1243,16 +1278,19 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                  "location": None if c.effect.channel is None else exp.outputs[c.effect.channel],
                  "explained": c.explained} for c in cands[:6])
         best = None
-        for i, c in enumerate(cands[:2]):
-            # the runner-up is fitted too when its score is close: a first-order score
-            # cannot separate a delay on one channel from one on all (acceleration outputs)
+        # the runner-up (the best of another kind) is fitted too when its score is close:
+        # a first-order score cannot separate a delay on one channel from one on all
+        # (acceleration outputs), nor a missing mode from a cubic spring (the F-16)
+        other = next((c for c in cands[1:] if c.effect.kind != cands[0].effect.kind), None)
+        for i, c in enumerate([cands[0]] + ([other] if other is not None else [])):
             if i and (best is not None and c.explained < RUNNER_UP * cands[0].explained):
                 break
-            # a periodic record's warm-up makes one nonlinear simulation take seconds: a
-            # structural effect is fitted with frequencies and damping, the mode shapes
-            # held (all of them: ~15 min per candidate on the F-16)
-            held = d.noise_var is not None and c.effect.kind in fx.STRUCTURAL
-            trial = fit(d, f.model, f.effects + (c.effect,), linear="modal" if held else None)
+            # a periodic record's warm-up makes one nonlinear simulation take 2-3 s (F-16:
+            # 24 576 samples): with a structural effect in the model only the effects are
+            # fitted, the linear model held (with it, ~30 min per candidate)
+            held = d.noise_var is not None and any(
+                e.kind in fx.STRUCTURAL for e in f.effects + (c.effect,))
+            trial = fit(d, f.model, f.effects + (c.effect,), linear="none" if held else None)
             change = bic(trial, n_obs) - bic(f, n_obs)
             # BIC alone accepts tiny systematic terms on long records: ask for a visible gain
             if (change < -BIC_MARGIN and trial.sse < (1 - MIN_GAIN) * f.sse
@@ -1288,11 +1326,13 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         truth_error_before=truth_error(exp, first.model),
         truth_error_after=truth_error(exp, f.model), candidates=first_candidates,
         noise_test="ljung-box" if d.noise_var is None else "F vs the spread over periods",
-        noise_test_p=p_lb, notes=notes)
+        noise_test_p=p_lb, notes=notes, noise_spectrum=d.noise_spectrum, lines=d.lines)
 
 
 def plot_residuals(dg: Diagnosis, outputs: Sequence[str], dt: float, path, test: int = -1):
-    """PNG of one test's residual per channel before and after the effects were added."""
+    """PNG of one test's residual per channel before and after the effects were added: in
+    time, or for a periodic record as a spectrum on the scored lines against the noise
+    of the averaged period (the spread over periods)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1301,18 +1341,32 @@ def plot_residuals(dg: Diagnosis, outputs: Sequence[str], dt: float, path, test:
     from .atomic import atomic_path
 
     r0, r1 = dg.residual_before[test], dg.residual_after[test]
-    t = np.arange(r0.shape[0]) * dt
+    periodic = dg.noise_spectrum is not None
     fig, axes = plt.subplots(len(outputs), 1, figsize=(8, 1.8 * len(outputs) + 0.6),
                              sharex=True, squeeze=False)
-    for j, ax in enumerate(axes[:, 0]):
-        ax.plot(t, r0[:, j], lw=0.8, label="linear model")
-        ax.plot(t, r1[:, j], lw=0.8, label="with effects" if dg.effects else "(no effect)")
-        ax.set_ylabel(f"{outputs[j]} residual")
-    axes[0, 0].legend(loc="upper right", fontsize=8)
+    after = "with effects" if dg.effects else "(no effect)"
+    if periodic:
+        f = np.fft.rfftfreq(r0.shape[0], dt)
+        keep = np.ones(f.size, bool) if dg.lines is None else dg.lines
+        R0, R1 = np.abs(np.fft.rfft(r0, axis=0)), np.abs(np.fft.rfft(r1, axis=0))
+        for j, ax in enumerate(axes[:, 0]):
+            ax.semilogy(f[keep], R0[keep, j], lw=0.8, label="residual, linear model")
+            ax.semilogy(f[keep], R1[keep, j], lw=0.8, label=f"residual, {after}")
+            ax.semilogy(f[keep], dg.noise_spectrum[test][keep, j], lw=0.8, color="0.5",
+                        label="noise of the average (spread over periods)")
+            ax.set_ylabel(f"|DFT| {outputs[j]}")
+        axes[-1, 0].set_xlabel("frequency, Hz")
+    else:
+        t = np.arange(r0.shape[0]) * dt
+        for j, ax in enumerate(axes[:, 0]):
+            ax.plot(t, r0[:, j], lw=0.8, label="linear model")
+            ax.plot(t, r1[:, j], lw=0.8, label=after)
+            ax.set_ylabel(f"{outputs[j]} residual")
+        axes[-1, 0].set_xlabel("t, s")
+    axes[0, 0].legend(loc="upper right", fontsize=7)
     found = ", ".join(f"{e.kind}@{e.location or 'record'}" for e in dg.effects) or "none"
     axes[0, 0].set_title(f"NRMSE {dg.nrmse_before:.3g} -> {dg.nrmse_after:.3g} "
                          f"(noise floor {dg.noise_floor:.3g}); effects: {found}", fontsize=9)
-    axes[-1, 0].set_xlabel("t, s")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")

@@ -105,3 +105,28 @@ def test_f16_through_the_import_cli_and_periodic_study(tmp_path):
     freqs = np.array([m["frequency_hz"] for m in res["modes"]])
     for f_pub in (3.47, 3.96, 5.18, 7.32, 9.18):
         assert np.min(np.abs(freqs - f_pub)) < 0.01 * f_pub
+
+
+@needs_f16
+def test_f16_excerpt_diagnosis_finds_the_linear_model_short_of_the_noise(tmp_path):
+    """The closed loop on the measured record (3-period excerpt: 1 dropped, 2 averaged):
+    the five-mode linear model with out-of-band residual terms misfits the averaged period
+    far above the noise of the average (full record, measured: NRMSE 0.134 against 0.0011),
+    so the record is not consistent with a linear model plus noise."""
+    import harness
+
+    mcap = tmp_path / "f16.mcap"
+    harness.write_experiment(mcap, ms.f16_import(F16, periods=3))
+    out, png = tmp_path / "diag.json", tmp_path / "diag.png"
+    assert main(["diagnose", str(mcap), "--period", "8192", "--band", "2,15",
+                 "--markov-dt", "0.02", "--max-effects", "0", "--json", str(out),
+                 "--plot", str(png)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["noise_test"].startswith("F") and doc["ljung_box_p"] is None
+    assert not doc["consistent_with_noise"]
+    assert doc["nrmse_before"] > 10 * doc["noise_floor"]
+    freqs = np.array(doc["model_after"]["frequency_hz"])
+    for f_pub in (3.47, 3.96, 5.18, 7.32, 9.18):
+        assert np.min(np.abs(freqs - f_pub)) < 0.02 * f_pub
+    assert any("input hold between samples: foh" in n for n in doc["notes"])
+    assert png.stat().st_size > 1000
