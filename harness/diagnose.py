@@ -714,11 +714,19 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     v0 = np.concatenate([v_lin, v_eff])
     lo = np.concatenate([np.full(n_lin, -np.inf), lo_e])
     hi = np.concatenate([np.full(n_lin, np.inf), hi_e])
-    # residual terms start at zero: their scale is output over input RMS
-    ratio = float(np.sqrt(np.mean(d.y_scored**2)) / max(np.sqrt(np.mean(d.u**2)), 1e-300))
-    scale = np.concatenate([lay.scales(mm, ratio)[:n_lin],
-                            np.abs(v_eff) + 1e-3 * (np.max(np.abs(v_eff)) if v_eff.size
-                                                    else 1.0)])
+    if d.noise_var is None:
+        # pulse records: one scale from the parameters' sizes (the diagnoses measured in
+        # the README converge to their optimum from the ERA start with it; the per-group
+        # scales below stopped the 3-DOF bias + delay case at a delay 9 % short)
+        scale = np.abs(v0) + 1e-3 * (np.max(np.abs(v0)) if v0.size else 1.0)
+    else:
+        # periodic records: per-group scales (one scale let a step of the size of omega2
+        # move F-16 mode shapes of 0.03); residual terms start at zero, scaled by output
+        # over input RMS
+        ratio = float(np.sqrt(np.mean(d.y_scored**2)) / max(np.sqrt(np.mean(d.u**2)), 1e-300))
+        scale = np.concatenate([lay.scales(mm, ratio)[:n_lin],
+                                np.abs(v_eff) + 1e-3 * (np.max(np.abs(v_eff)) if v_eff.size
+                                                        else 1.0)])
     if max_nfev is None:
         max_nfev = 6 * (len(v0) + 1) if structural else 40 * max(len(v0), 1)
     res = scipy.optimize.least_squares(fun, v0, x_scale=scale, method="trf", max_nfev=max_nfev,
@@ -1010,7 +1018,8 @@ def candidates(d: _Data, f: Fit) -> list[Candidate]:
             if best is None or e_sse > best[0]:
                 best = (e_sse, zeta, gains)
         e_sse, zeta, gains = best
-        peak = P[k] / max(np.median(P[1:]), 1e-300)
+        scored = P[1:] if d.lines is None else P[d.lines]
+        peak = P[k] / max(np.median(scored), 1e-300)
         out.append(Candidate(FittedEffect("unmodeled_mode", None, {
             "frequency_hz": fpk, "damping_ratio": zeta, **gains}), e_sse / sse,
             math.sqrt(e_sse / sse), f"residual spectral peak at {fpk:.3g} Hz "
@@ -1064,6 +1073,8 @@ class Diagnosis:
     #: the scored lines (the residual spectrum is plotted against it)
     noise_spectrum: np.ndarray | None = None
     lines: np.ndarray | None = None
+    #: every candidate fitted, per round: score, SSE gain, BIC change (why it stopped)
+    trials: tuple[dict, ...] = ()
 
     def as_dict(self) -> dict:
         eff = [{"kind": e.kind, "location": e.location, "parameters": e.parameters,
@@ -1077,7 +1088,7 @@ class Diagnosis:
                "nrmse_channels_after": self.nrmse_channels_after,
                "ljung_box_p": self.ljung_box_p, "noise_test": self.noise_test,
                "noise_test_p": self.noise_test_p, "notes": list(self.notes),
-               "first_candidates": list(self.candidates),
+               "first_candidates": list(self.candidates), "trials": list(self.trials),
                "model_after": _model_dict(self.model_after)}
         if self.truth_error_before is not None:
             out["truth_error_before"] = self.truth_error_before
@@ -1264,6 +1275,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
     n_obs = d.n_obs
     ok, overall, floor, p_lb = _consistent(d, f)
     found: list[FoundEffect] = []
+    tried: list[dict] = []
     first_candidates: tuple[dict, ...] = ()
     # an effect must remove MIN_GAIN of the residual energy; once that would take the
     # residual below the noise floor no candidate can pass, so the (costly) search stops.
@@ -1292,6 +1304,12 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 e.kind in fx.STRUCTURAL for e in f.effects + (c.effect,))
             trial = fit(d, f.model, f.effects + (c.effect,), linear="none" if held else None)
             change = bic(trial, n_obs) - bic(f, n_obs)
+            tried.append({"round": len(found) + 1, "kind": c.effect.kind,
+                          "location": None if c.effect.channel is None
+                          else exp.outputs[c.effect.channel],
+                          "explained": c.explained, "sse_gain": 1 - trial.sse / f.sse,
+                          "bic_change": float(change), "linear_held": bool(held),
+                          "kept": False})
             # BIC alone accepts tiny systematic terms on long records: ask for a visible gain
             if (change < -BIC_MARGIN and trial.sse < (1 - MIN_GAIN) * f.sse
                     and (best is None or change < best[2])):
@@ -1299,6 +1317,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         if best is None:
             break
         c, trial, change = best
+        next(t for t in reversed(tried) if t["bic_change"] == float(change))["kept"] = True
         before = nrmse(d, f.residual)[1]
         f = trial
         after = nrmse(d, f.residual)[1]
@@ -1326,7 +1345,8 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         truth_error_before=truth_error(exp, first.model),
         truth_error_after=truth_error(exp, f.model), candidates=first_candidates,
         noise_test="ljung-box" if d.noise_var is None else "F vs the spread over periods",
-        noise_test_p=p_lb, notes=notes, noise_spectrum=d.noise_spectrum, lines=d.lines)
+        noise_test_p=p_lb, notes=notes, noise_spectrum=d.noise_spectrum, lines=d.lines,
+        trials=tuple(tried))
 
 
 def plot_residuals(dg: Diagnosis, outputs: Sequence[str], dt: float, path, test: int = -1):

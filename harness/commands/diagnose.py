@@ -55,6 +55,12 @@ def run(args: argparse.Namespace) -> int:
               f"{e.nrmse_after:.4g}; {e.evidence}")
     if not dg.effects:
         print("  no effect beyond noise found")
+    for t in dg.trials:
+        if not t["kept"]:
+            print(f"  round {t['round']}: {t['kind']} at {t['location'] or 'record'} not kept "
+                  f"(removes {100 * t['sse_gain']:.1f}% of the residual energy, BIC "
+                  f"{t['bic_change']:+.0f}" + ("; linear model held)" if t["linear_held"]
+                                                else ")"))
     if dg.truth_error_before is not None:
         print(f"  vs truth before: {dg.truth_error_before}")
         print(f"  vs truth after:  {dg.truth_error_after}")
