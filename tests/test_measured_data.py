@@ -130,3 +130,21 @@ def test_f16_excerpt_diagnosis_finds_the_linear_model_short_of_the_noise(tmp_pat
         assert np.min(np.abs(freqs - f_pub)) < 0.02 * f_pub
     assert any("input hold between samples: foh" in n for n in doc["notes"])
     assert png.stat().st_size > 1000
+
+
+@needs_f16
+@pytest.mark.slow
+def test_f16_full_record_diagnosis_finds_the_mode_the_stabilization_dropped():
+    """The whole record (8 averaged periods; ~15 min): the first effect is a missing mode
+    at the published 6.59 Hz, which the stabilization rule did not keep (measured: 6.613 Hz,
+    zeta 0.66 %, NRMSE 0.134 -> 0.099); the residual stays ~100x the noise of the average."""
+    from harness.diagnose import diagnose
+    from harness.markov import Periodic
+
+    dg = diagnose(ms.f16_import(F16), periodic=Periodic(period=8192, discard_periods=1,
+                                                        band_hz=(2.0, 15.0), markov_dt=0.02))
+    first = dg.effects[0]
+    assert first.kind == "unmodeled_mode"
+    assert first.parameters["frequency_hz"] == pytest.approx(6.59, rel=0.01)
+    assert first.nrmse_after < 0.8 * first.nrmse_before
+    assert not dg.consistent_with_noise and dg.nrmse_after > 10 * dg.noise_floor
