@@ -1256,6 +1256,9 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         mm0 = _initial_model(exp, order)
         notes: tuple[str, ...] = ()
     else:
+        if any(t.excitation == "pulse" for t in exp.tests):
+            raise ValueError("periodic= (--period) is for periodic excitation, but the file "
+                             "holds pulse tests: drop --period to diagnose them as pulses")
         mm0, notes = _periodic_model(exp, periodic, order)
         decay = np.diag(mm0.Xi) / 2  # zeta omega of each mode, 1/s
         seconds = WARMUP_DECAYS / max(float(np.min(decay)), 1e-12)

@@ -107,8 +107,11 @@ def test_diagnose_refuses_unusable_records(scene):
     short = harness.Experiment(dt=exp.dt, inputs=exp.inputs, outputs=exp.outputs,
                                output_quantity="displacement", collocated=exp.collocated,
                                tests=exp.tests[:1])
-    with pytest.raises(ValueError, match="period"):
+    with pytest.raises(ValueError, match="holds pulse tests: drop --period"):
         diagnose(short, periodic=Periodic(period=exp.tests[0].y.shape[0]))
+    one = _multisine_experiment(scene, period=256, periods=1, band_hz=(0.01, 2.4), dt=0.2)
+    with pytest.raises(ValueError, match="period"):
+        diagnose(one, periodic=Periodic(period=256))
 
 
 def _accelerometers(scene, effects=(), seed=2):
