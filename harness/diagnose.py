@@ -22,6 +22,12 @@ Steps (issue 5), from the experiment's tests alone (the truth record is read onl
 4. The best candidate is added and fitted together with the linear parameters (nonlinear
    modal simulation for structural effects); it is kept when BIC drops by more than
    ``BIC_MARGIN``; repeat until consistent with noise.
+
+Outputs may be displacements, velocities or accelerations (``phi_y q''`` with the input's
+feed-through); the input between samples is held (ZOH) or linear (FOH, measured forces).
+A periodic record (``periodic=``: a multisine) is fitted as its averaged period in steady
+state on the excited DFT lines, with out-of-band residual terms, and tested against the
+noise measured as the spread over its periods.
 """
 
 from __future__ import annotations
