@@ -453,6 +453,15 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
 # ------------------------------------------------------------------------------ the data
 
 
+def _keep_lines(x: np.ndarray, lines: np.ndarray | None) -> np.ndarray:
+    """(B, N, k) ``x`` with only the rfft ``lines`` along axis 1 kept (None: all)."""
+    if lines is None:
+        return x
+    X = np.fft.rfft(x, axis=1)
+    X[:, ~lines] = 0.0
+    return np.fft.irfft(X, n=x.shape[1], axis=1)
+
+
 @dataclass(frozen=True)
 class _Data:
     """What the fit sees. Periodic records: one averaged period, repeated ``warmup``
@@ -475,12 +484,13 @@ class _Data:
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """(B, Ns, k) the scored part of a (B, N, k) signal: after ``start``, band-limited."""
-        x = x[:, self.start :]
-        if self.lines is None:
-            return x
-        X = np.fft.rfft(x, axis=1)
-        X[:, ~self.lines] = 0.0
-        return np.fft.irfft(X, n=x.shape[1], axis=1)
+        return _keep_lines(x[:, self.start :], self.lines)
+
+    @property
+    def residual_scale(self) -> float:
+        """Output over input RMS: the size of a residual term (they start at zero)."""
+        return float(np.sqrt(np.mean(self.y_scored**2))
+                     / max(np.sqrt(np.mean(self.u**2)), 1e-300))
 
     @property
     def n_obs(self) -> int:
@@ -562,8 +572,7 @@ def _periodic_data(exp: Experiment, periodic: Periodic, hold: str | None,
     var, spectrum = [], []
     for b, e in enumerate(noise):
         n_used = e.shape[0]
-        ep = _Data(e, e, d.dt, d.quantity, d.weight, d.amplitude, d.tied, lines=lines)
-        var.append(np.sum(ep.y_scored**2, axis=(0, 1)) / (P * (n_used - 1)) / n_used
+        var.append(np.sum(_keep_lines(e, lines) ** 2, axis=(0, 1)) / (P * (n_used - 1)) / n_used
                    / rms[b, 0] ** 2)
         E = np.fft.rfft(e, axis=1)
         spectrum.append(np.sqrt(np.sum(np.abs(E) ** 2, axis=0) / ((n_used - 1) * n_used)))
@@ -729,8 +738,7 @@ def fit(d: _Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
         # periodic records: per-group scales (one scale let a step of the size of omega2
         # move F-16 mode shapes of 0.03); residual terms start at zero, scaled by output
         # over input RMS
-        ratio = float(np.sqrt(np.mean(d.y_scored**2)) / max(np.sqrt(np.mean(d.u**2)), 1e-300))
-        scale = np.concatenate([lay.scales(mm, ratio)[:n_lin],
+        scale = np.concatenate([lay.scales(mm, d.residual_scale)[:n_lin],
                                 np.abs(v_eff) + 1e-3 * (np.max(np.abs(v_eff)) if v_eff.size
                                                         else 1.0)])
     if max_nfev is None:
@@ -810,8 +818,7 @@ def fit_periodic_linear(d: _Data, mm: ModalModel) -> ModalModel:
         E = (Y - np.einsum("lpm,blm->blp", H, U)) * w
         return np.concatenate([E.real.ravel(), E.imag.ravel()])
 
-    ratio = float(np.sqrt(np.mean(d.y_scored**2)) / max(np.sqrt(np.mean(d.u**2)), 1e-300))
-    res = scipy.optimize.least_squares(fun, lay.pack(mm), x_scale=lay.scales(mm, ratio),
+    res = scipy.optimize.least_squares(fun, lay.pack(mm), x_scale=lay.scales(mm, d.residual_scale),
                                        method="trf", max_nfev=200 * (lay.size() + 1))
     return lay.unpack(res.x)
 
