@@ -93,7 +93,7 @@ class ModalModel:
     residual : (p, m, 2) or None: out-of-band residual terms ``y += R0 u + R2 dt^2 u''``
         (measured quantity). For a band-limited fit of accelerations, R0 is the mass line of
         the modes below the band and R2 the static flexibility of those above it (Ewins,
-        Modal Testing, sec. 4.3); without them the driving point of the F-16 misfits by 53 %.
+        Modal Testing, sec. 4.3); without them the F-16 driving point misfit by about half.
     xi_diagonal : the fits hold Xi diagonal. For more modes than sensors whose correction
         is not a damping matrix: there a full Xi fit of the F-16 drove one mode's damping
         negative and moved frequencies by 10 % for a 1 % lower residual.
