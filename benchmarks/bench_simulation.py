@@ -30,7 +30,12 @@ def bench_simulation(n_samples: int = 4000, batch: int = 4) -> dict[str, float]:
     import mujoco
 
     import scenes
-    from harness.simulate import compile_model, exact_response, mujoco_response, pulse
+    from harness.simulation.mujoco_tests import (
+        compile_model,
+        exact_response,
+        mujoco_response,
+        pulse,
+    )
 
     s = scenes.load("planar_truss_36dof")
     u1 = pulse(len(s.inputs), 0, n_samples)

@@ -15,8 +15,8 @@ import pytest
 import harness
 import scenes
 from harness import cli
-from harness import dataset as ds
-from harness.dataset import DatasetError, generate_dataset, load_dataset, sha256_file
+from harness.studies import dataset as ds
+from harness.studies.dataset import DatasetError, generate_dataset, load_dataset, sha256_file
 
 SCENES = ["spring_mass_3dof", "chain"]
 NOISE = [0.0, 0.01]
@@ -169,7 +169,7 @@ def test_scene_specs_and_bad_input():
 
 
 def test_cli_prints_progress_and_the_manifest(tmp_path, capsys):
-    from harness.commands import dataset as cmd
+    from harness.cli import dataset as cmd
 
     parser = argparse.ArgumentParser()
     cmd.add_arguments(parser)

@@ -12,8 +12,8 @@ import pytest
 
 import harness
 import scenes
-from harness.diagnose import FittedEffect, ModalModel, diagnose, frequency_response, simulate_model
-from harness.markov import Periodic
+from harness.diagnosis import FittedEffect, ModalModel, diagnose, frequency_response, simulate_model
+from harness.pipeline.markov import Periodic
 
 NOISE = 0.01
 AMPLITUDES = (1.0, 3.0)
@@ -77,7 +77,7 @@ def test_sample_offset_is_found_as_a_record_wide_delay(scene):
 
 
 def test_diagnose_verb_writes_the_pinned_json(scene, tmp_path, capsys):
-    from harness.commands import diagnose as verb
+    from harness.cli import diagnose as verb
 
     path = tmp_path / "d.mcap"
     harness.write_experiment(path, _experiment(scene, ["sensor_bias:q3:offset=0.002"]))
@@ -166,8 +166,8 @@ def _multisine_experiment(scene, period, periods, band_hz, dt, effects=(), noise
     """Periodic random-phase multisine over ``band_hz`` (ZOH, accelerometers, exact),
     output noise ``noise`` of each channel's RMS, output-side effects applied."""
     from harness import effects as fx
-    from harness.experiment import Experiment, Test
-    from harness.simulate import exact_response
+    from harness.data.experiment import Experiment, Test
+    from harness.simulation.mujoco_tests import exact_response
 
     rng = np.random.default_rng(seed)
     f = np.fft.rfftfreq(period, dt)

@@ -105,7 +105,7 @@ def test_fractional_delay_is_accurate_on_a_response_from_rest():
 
 
 def test_simulate_verb_accepts_repeated_effects(tmp_path):
-    from harness.commands import simulate
+    from harness.cli import simulate
 
     parser = argparse.ArgumentParser()
     simulate.add_arguments(parser)

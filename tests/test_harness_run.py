@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-import harness.pipeline as hr
+import harness.pipeline.run_job as hr
 from harness.cli import main
 
 
@@ -47,7 +47,7 @@ def test_identification_never_reads_the_truth(truss_run):
     import dataclasses
 
     blind = dataclasses.replace(result.experiment, truth=None)
-    from harness.identify import identify
+    from harness.pipeline.identify import identify
 
     again = identify(blind)
     assert np.allclose(again.cbsi.omega2, result.identification.cbsi.omega2)
@@ -83,7 +83,7 @@ def test_cli_rejects_bad_sensor_name(tmp_path, capsys):
 def test_table1_ordering_on_the_truss(truss_run, tmp_path):
     """Table 1: over-determined correction > CBSI > standard on the low-MPC modes; the
     under-determined 24-mode set still beats CBSI on the two most complex modes."""
-    from harness.table1 import build_table1, format_table1, write_table1
+    from harness.studies.table1 import build_table1, format_table1, write_table1
 
     result, _ = truss_run
     t = build_table1(result.identification, result.experiment.truth, "planar_truss_36dof", 0.0)

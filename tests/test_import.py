@@ -8,7 +8,7 @@ import pytest
 import harness
 import scenes
 from harness.cli import main
-from harness.lab_import import frf_to_zoh_pulse
+from harness.data.lab_import import frf_to_zoh_pulse
 
 FORCE = [0.5, -1.0, 2.0, 0.25, -0.75, 1.5]
 ACC = [[0.1, 0.2], [0.3, -0.1], [0.0, 0.5], [0.2, 0.2], [-0.4, 0.1], [0.6, -0.3]]
@@ -96,7 +96,7 @@ def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, capsys, change,
 
 def test_f16_file_header_is_read(tmp_path):
     # the F-16 CSV: quoted names, a trailing comma on every line, Fs in the first row only
-    from harness.lab_import import read_csv
+    from harness.data.lab_import import read_csv
 
     table = read_csv(_write_csv(tmp_path / "f16like.csv"))
     assert table.names == ("Force", "Acc1", "Acc2", "Fs")
@@ -194,7 +194,7 @@ def test_frf_to_zoh_pulse_matches_exact_markov():
 def test_uff_frf_import_feeds_the_harness_pipeline(tmp_path):
     import pyuff
 
-    from harness.identify import identify
+    from harness.pipeline.identify import identify
 
     scene = scenes.load("spring_mass_3dof")
     f = np.arange(0, 5.0 + 0.005, 0.01)

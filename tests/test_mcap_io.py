@@ -13,8 +13,8 @@ from mcap.writer import CompressionType, Writer
 
 import harness
 import scenes
-from harness.mcap_io import SAMPLE_SCHEMA, MCAPFormatError
-from harness.simulate import simulate_experiment
+from harness.data.mcap_io import SAMPLE_SCHEMA, MCAPFormatError
+from harness.simulation.mujoco_tests import simulate_experiment
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import measured as ms
 from harness.cli import main
+from harness.studies import measured as ms
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 F16 = DATA / "f16-gvt" / "F16Data_FullMSine_Level1.csv"
@@ -138,8 +138,8 @@ def test_f16_full_record_diagnosis_finds_the_mode_the_stabilization_dropped():
     """The whole record (8 averaged periods; ~15 min): the first effect is a missing mode
     at the published 6.59 Hz, which the stabilization rule did not keep (measured: 6.613 Hz,
     zeta 0.66 %, NRMSE 0.134 -> 0.099); the residual stays ~100x the noise of the average."""
-    from harness.diagnose import diagnose
-    from harness.markov import Periodic
+    from harness.diagnosis import diagnose
+    from harness.pipeline.markov import Periodic
 
     dg = diagnose(ms.f16_import(F16), periodic=Periodic(period=8192, discard_periods=1,
                                                         band_hz=(2.0, 15.0), markov_dt=0.02))

@@ -8,8 +8,8 @@ import pytest
 
 import identification as idn
 import scenes
-from harness.identify import identify
-from harness.simulate import simulate_experiment
+from harness.pipeline.identify import identify
+from harness.simulation.mujoco_tests import simulate_experiment
 from identification.output_quantity import to_displacement
 
 
@@ -104,8 +104,8 @@ def test_mujoco_velocity_sensors_agree_with_displacement(chain3):
 
 
 def _periodic_experiment(scene, quantity, period, periods, dt):
-    from harness.experiment import Experiment, Test
-    from harness.simulate import exact_response
+    from harness.data.experiment import Experiment, Test
+    from harness.simulation.mujoco_tests import exact_response
 
     rng = np.random.default_rng(1)
     one = rng.standard_normal((period, len(scene.inputs)))  # periodic white noise: all lines
@@ -121,7 +121,7 @@ def _periodic_experiment(scene, quantity, period, periods, dt):
 
 @pytest.mark.parametrize("quantity", ["displacement", "acceleration"])
 def test_periodic_route_gives_the_pulse_test_modes(chain3, quantity):
-    from harness.markov import Periodic, markov_estimate
+    from harness.pipeline.markov import Periodic, markov_estimate
 
     dt, period = 0.1, 1000  # 100 s periods: the slowest mode decays to ~1e-9 in one period
     exp = _periodic_experiment(chain3, quantity, period, 3, dt)

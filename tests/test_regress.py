@@ -12,7 +12,8 @@ import json
 
 import pytest
 
-from harness import cli, regress
+from harness import cli
+from harness.studies import regress
 
 
 class _Scores(dict):

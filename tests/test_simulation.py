@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 import harness
 import scenes
-from harness.simulate import (
+from harness.simulation.mujoco_tests import (
     compile_model,
     exact_response,
     mujoco_response,
@@ -225,7 +225,7 @@ def test_experiment_rejects_bad_arrays():
 
 def test_rollout_chunks_give_the_same_result(paper, monkeypatch):
     """Long batches are split to bound memory; the split does not change the numbers."""
-    import harness.simulate as hs
+    import harness.simulation.mujoco_tests as hs
 
     u = np.stack([pulse(1, 0, 200, a) for a in (1.0, 2.0, -1.0)])
     force = np.random.default_rng(0).standard_normal((3, 200, 3))

@@ -12,7 +12,7 @@ from harness.cli import UserError
 
 
 def run_verb(verb: str, argv: list[str]) -> int:
-    module = importlib.import_module(f"harness.commands.{verb}")
+    module = importlib.import_module(f"harness.cli.{verb}")
     assert isinstance(module.HELP, str) and module.HELP
     parser = argparse.ArgumentParser(prog=f"modal-harness {verb}")
     module.add_arguments(parser)

@@ -14,8 +14,8 @@ import pytest
 
 import scenes
 from harness import cli
-from harness import sweep as sw
-from harness.simulate import simulate_batch
+from harness.simulation.mujoco_tests import simulate_batch
+from harness.studies import sweep as sw
 
 SCENE = "spring_mass_3dof"
 #: an explicit order skips the order search: one ERA per trial, a fraction of a second
@@ -25,7 +25,7 @@ FAST = {"order": 6}
 @pytest.fixture(scope="module")
 def scheduler():
     """The address of a LocalCluster started by the test (worker processes, as a real
-    cluster: the workers import harness.sweep themselves)."""
+    cluster: the workers import harness.studies.sweep themselves)."""
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -145,7 +145,7 @@ def test_one_failing_trial_among_good_ones():
     def flaky(exp, **kw):
         if exp.truth.noise["seed"] == 1:
             raise ZeroDivisionError("boom")
-        from harness.identify import identify
+        from harness.pipeline.identify import identify
         return identify(exp, **kw)
 
     ok, bad = (sw.run_trial(e, 0.0, s, FAST, identify_fn=flaky)

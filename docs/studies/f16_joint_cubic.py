@@ -14,8 +14,8 @@ import json
 import time
 
 import harness
-import harness.diagnose as dz
-from harness.markov import Periodic
+import harness.diagnosis as dz
+from harness.pipeline.markov import Periodic
 
 exp = harness.read_experiment("runs/f16/f16.mcap")
 per = Periodic(period=8192, discard_periods=1, band_hz=(2.0, 15.0), markov_dt=0.02)

@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _print_table(result, file=None) -> None:
-    from harness.measured import mode_rows
+    from harness.studies.measured import mode_rows
 
     file = sys.stdout if file is None else file  # looked up at call time (pytest swaps it)
     print(f"{'mode':>4} {'f Hz':>9} {'publ.':>6} {'zeta %':>7} {'MPC':>6} {'EMAC':>5}"
@@ -70,7 +70,7 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
 
     import harness
     import identification as idn
-    from harness import measured as ms
+    from harness.studies import measured as ms
 
     csv = Path(args.data) if args.data else DATA / "f16-gvt" / "F16Data_FullMSine_Level1.csv"
     periods = 3 if args.excerpt else None
@@ -124,7 +124,7 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
 def _beam(args: argparse.Namespace, out: Path) -> dict:
     import numpy as np
 
-    from harness import measured as ms
+    from harness.studies import measured as ms
 
     folder = Path(args.data) if args.data else DATA / "beam-frf"
     f, H = ms.beam_frf(folder)
@@ -164,8 +164,8 @@ def _beam(args: argparse.Namespace, out: Path) -> dict:
 
 def _periodic(args: argparse.Namespace, out: Path) -> dict:
     import harness
-    from harness import measured as ms
     from harness.cli import UserError
+    from harness.studies import measured as ms
 
     from .periodic_args import periodic_from_args
 

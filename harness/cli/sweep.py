@@ -55,7 +55,7 @@ def _int(name: str, text: str | None, minimum: int) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     import scenes
-    from harness.sweep import DEFAULT_CHUNK, parse_noise_levels, run_sweep, summary_table
+    from harness.studies.sweep import DEFAULT_CHUNK, parse_noise_levels, run_sweep, summary_table
 
     # validate everything before a cluster starts: bad input fails at once
     levels = parse_noise_levels(args.noise)

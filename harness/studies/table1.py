@@ -16,11 +16,10 @@ import numpy as np
 
 import identification as idn
 import scenes
-
-from .atomic import write_text
-from .identify import Identification, identify
-from .scoring import exact_modes, pair_modes
-from .simulate import simulate_experiment
+from harness.data.atomic import write_text
+from harness.pipeline.identify import Identification, identify
+from harness.pipeline.scoring import exact_modes, pair_modes
+from harness.simulation.mujoco_tests import simulate_experiment
 
 COLUMNS = ("mpc", "standard", "cbsi", "overdetermined", "underdetermined", "all")
 

@@ -23,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from harness.table1 import format_table1, table1, write_table1
+    from harness.studies.table1 import format_table1, table1, write_table1
 
     if args.noise < 0:
         raise ValueError(f"--noise must be >= 0, got {args.noise}")

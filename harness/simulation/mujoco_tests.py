@@ -15,10 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 import scenes
+from harness import effects as _effects
+from harness.data.experiment import Experiment, Test, TruthRecord
 from scenes import Scene
-
-from . import effects as _effects
-from .experiment import Experiment, Test, TruthRecord
 
 _INTEGRATORS = {"RK4": "mjINT_RK4", "Euler": "mjINT_EULER", "implicit": "mjINT_IMPLICIT",
                 "implicitfast": "mjINT_IMPLICITFAST"}

@@ -236,7 +236,7 @@ def mujoco_response(scene, u: np.ndarray, effects: Sequence[Effect], *, dt: floa
     """(B, N, p) MuJoCo response of ``scene`` with its structural/integrator effects."""
     import mujoco
 
-    from . import simulate
+    from harness.simulation import mujoco_tests as simulate
 
     over = integrator_override(effects)
     if over is not None:

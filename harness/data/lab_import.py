@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .experiment import OUTPUT_QUANTITIES, Experiment, ExperimentError, Test
+from harness.data.experiment import OUTPUT_QUANTITIES, Experiment, ExperimentError, Test
 
 #: Units accepted for forces, and their factor to N.
 FORCE_UNITS = {"N": 1.0, "kN": 1e3, "mN": 1e-3, "lbf": 4.4482216152605}

@@ -16,10 +16,9 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 import identification as idn
+from harness.data.experiment import Experiment, TruthRecord
+from harness.pipeline.identify import Identification
 from scenes.truth import compute_truth
-
-from .experiment import Experiment, TruthRecord
-from .identify import Identification
 
 #: A pair needs at least this MAC ...
 PAIR_MAC_MIN = 0.5

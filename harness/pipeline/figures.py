@@ -12,8 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import identification as idn  # noqa: E402
-
-from .atomic import atomic_path  # noqa: E402
+from harness.data.atomic import atomic_path  # noqa: E402
 
 
 def _save(fig, path: Path) -> Path:

@@ -1,6 +1,6 @@
 """Regression suite: fixed scene/noise/seed cases scored against committed baselines.
 
-Each :class:`Case` runs the whole pipeline (:func:`harness.pipeline.run`, in memory) and
+Each :class:`Case` runs the whole pipeline (:func:`harness.pipeline.run_job.run`, in memory) and
 reduces its scores to a handful of scalar metrics (:data:`METRICS`). A baseline file
 ``harness/baselines/<case>.json`` holds the metric values and, per metric, the direction
 (higher or lower is better) and the tolerance. :func:`compare` judges a new run against a
@@ -23,14 +23,14 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .atomic import write_text
+from harness.data.atomic import write_text
 
 #: Where the committed baselines live (package data, see pyproject.toml).
 BASELINE_DIR = Path(__file__).parent / "baselines"
 #: Baseline file layout version (bump when the metric definitions change meaning).
 BASELINE_VERSION = 1
 #: Exact modes below this MPC count as "complex" (the identification's own threshold,
-#: :data:`harness.identify.MPC_COMPLEX`): the modes the paper's correction is about.
+#: :data:`harness.pipeline.identify.MPC_COMPLEX`): the modes the paper's correction is about.
 LOW_MPC = 0.85
 METHODS = ("standard", "cbsi", "corrected")
 
@@ -43,7 +43,7 @@ class Case:
     """One regression case: a scene (with factory keywords), a noise level and a seed.
 
     ``fast`` cases run in about a second each and form the subset ``make test`` runs;
-    ``options`` go to :func:`harness.pipeline.run` (e.g. ``{"subset": "all"}``).
+    ``options`` go to :func:`harness.pipeline.run_job.run` (e.g. ``{"subset": "all"}``).
     """
 
     name: str
@@ -248,8 +248,7 @@ def metrics_from_scores(scores: dict,
 def run_case(case: Case) -> tuple[dict, float]:
     """Run one case in memory; returns (scores dict, wall seconds)."""
     import scenes
-
-    from . import pipeline
+    from harness.pipeline import run_job as pipeline
 
     t0 = time.perf_counter()
     scene = scenes.load(case.scene, **dict(case.scene_kwargs))

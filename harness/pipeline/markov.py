@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .experiment import Experiment, ExperimentError
+from harness.data.experiment import Experiment, ExperimentError
 
 
 def pulse_amplitude(u: np.ndarray, j: int, where: str) -> float:

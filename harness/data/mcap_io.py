@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .experiment import Experiment, ExperimentError, Test, TruthRecord
+from harness.data.atomic import atomic_path
+from harness.data.experiment import Experiment, ExperimentError, Test, TruthRecord
 
 FORMAT_VERSION = "1"
 EXPERIMENT_RECORD = "modal_harness/experiment"

@@ -62,9 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args: argparse.Namespace):
-    """The :class:`harness.lab_import.ImportOptions` the command line says."""
+    """The :class:`harness.data.lab_import.ImportOptions` the command line says."""
     from harness.cli import UserError
-    from harness.lab_import import ImportOptions
+    from harness.data.lab_import import ImportOptions
 
     in_u, out_u = args.input_units, args.output_units
     if args.units:
@@ -109,8 +109,8 @@ def _cut(table, rows: str | None):
 
 def run(args: argparse.Namespace) -> int:
     import harness
-    from harness import lab_import as li
     from harness.cli import UserError
+    from harness.data import lab_import as li
 
     out = Path(args.out)
     if out.suffix != ".mcap":

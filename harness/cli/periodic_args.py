@@ -19,9 +19,9 @@ def add_periodic_arguments(parser: argparse.ArgumentParser, label: str) -> None:
 
 
 def periodic_from_args(args: argparse.Namespace):
-    """The :class:`harness.markov.Periodic` the flags describe, or None without --period."""
+    """The :class:`~harness.pipeline.markov.Periodic` the flags describe (None without it)."""
     from harness.cli import UserError
-    from harness.markov import Periodic
+    from harness.pipeline.markov import Periodic
 
     if args.period is None:
         if args.band is not None or args.markov_dt is not None:

@@ -22,10 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import identification as idn
+from harness.data.experiment import Experiment, ExperimentError
+from harness.pipeline.markov import Periodic, markov_estimate
 from identification.stabilization import StabilizationDiagram, physical_modes, stabilization
-
-from .experiment import Experiment, ExperimentError
-from .markov import Periodic, markov_estimate
 
 #: Modes below this EMAC are treated as noise (Pappa et al. 1993 use 0.5 .. 0.8).
 EMAC_MIN = 0.5

@@ -30,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import harness
-    from harness.atomic import write_text
-    from harness.diagnose import diagnose
+    from harness.data.atomic import write_text
+    from harness.diagnosis import diagnose
 
     if args.max_effects < 0:
         raise ValueError(f"--max-effects must be >= 0, got {args.max_effects}")
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         write_text(args.json, dg.to_json())
         print(f"wrote {args.json}")
     if args.plot:
-        from harness.diagnose import plot_residuals
+        from harness.diagnosis import plot_residuals
 
         plot_residuals(dg, exp.outputs, exp.dt, args.plot)
         print(f"wrote {args.plot}")

@@ -44,10 +44,9 @@ import scipy.optimize
 import scipy.stats
 
 import identification as idn
-
-from . import effects as fx
-from .experiment import Experiment
-from .markov import Periodic
+from harness import effects as fx
+from harness.data.experiment import Experiment
+from harness.pipeline.markov import Periodic
 
 #: Ljung-Box lags per series and the p-value below which the residual is "not white".
 LB_LAGS = 20
@@ -513,7 +512,7 @@ def default_hold(exp: Experiment) -> str:
 
 
 def _data(exp: Experiment, hold: str | None = None) -> _Data:
-    from .identify import collocated_indices
+    from harness.pipeline.identify import collocated_indices
 
     lengths = {t.y.shape[0] for t in exp.tests}
     if len(lengths) != 1:
@@ -533,7 +532,7 @@ def _periodic_data(exp: Experiment, periodic: Periodic, hold: str | None,
                    warmup: int) -> _Data:
     """The averaged period of every test, ``warmup`` + 1 times, scored on the last, on the
     band's lines; the noise of the average from the spread over periods."""
-    from .identify import collocated_indices
+    from harness.pipeline.identify import collocated_indices
 
     P = periodic.period
     avg_u, avg_y, noise = [], [], []
@@ -590,7 +589,7 @@ def _initial_model(exp: Experiment, order: int | None,
     (a bias is a real pole at z = 1, a drift a double one) do not crowd out a structural
     mode; the modes kept are the ``p`` with the largest pulse amplitude |c| |b|.
     """
-    from .identify import collocated_indices, identify
+    from harness.pipeline.identify import collocated_indices, identify
 
     p = len(exp.outputs)
     idf = identify(exp, order=order or 2 * p + 4, emac_min=0.0, periodic=periodic)
@@ -1208,7 +1207,7 @@ def diagnose(exp: Experiment, *, order: int | None = None,
     max_effects : at most this many effects are added.
     periodic : for periodic excitation (a multisine): the period, the leading periods to
         drop and the excited band. The linear model then starts from the periodic study's
-        physical modes (``harness.measured.periodic_study``, as many as are stable, not
+        physical modes (``harness.studies.measured.periodic_study``, as many as are stable, not
         one per output), the fit is to the averaged period in its steady state on the
         band's lines, and the noise floor is the spread over periods.
     hold : input between samples, "zoh" or "foh" (default :func:`default_hold`).
@@ -1231,7 +1230,7 @@ def _periodic_model(exp: Experiment, periodic: Periodic,
     """The periodic study's physical modes (or, with ``order``, every mode of ERA at that
     order) as a second-order model: the corrected one when its Xi is a damping matrix
     (positive semi-definite), else the CBSI one (diagonal Xi)."""
-    from .measured import periodic_study
+    from harness.studies.measured import periodic_study
 
     p, m = len(exp.outputs), len(exp.inputs)
     residual = np.zeros((p, m, 2)) if periodic.band_hz is not None else None
@@ -1374,7 +1373,7 @@ def plot_residuals(dg: Diagnosis, outputs: Sequence[str], dt: float, path, test:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import atomic_path
+    from harness.data.atomic import atomic_path
 
     r0, r1 = dg.residual_before[test], dg.residual_after[test]
     periodic = dg.noise_spectrum is not None

@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from harness import regress
+    from harness.studies import regress as regress
 
     names = args.cases.split(",") if args.cases is not None else None
     cases = regress.select_cases(names, fast=args.fast)

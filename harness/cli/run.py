@@ -53,8 +53,8 @@ def parse_subset(text: str) -> str | int:
 
 def run(args: argparse.Namespace) -> int:
     import scenes
-    from harness.pipeline import modal_table
-    from harness.pipeline import run as run_job
+    from harness.pipeline.run_job import modal_table
+    from harness.pipeline.run_job import run as run_job
 
     sc = scenes.load(args.scene)
     result = run_job(sc, noise=args.noise, seed=args.seed,

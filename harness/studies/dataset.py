@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from .atomic import write_text
+from harness.data.atomic import write_text
 
 MANIFEST_JSON = "manifest.json"
 MANIFEST_CSV = "manifest.csv"
@@ -35,7 +35,7 @@ MANIFEST_KIND = "modal_harness.dataset"
 #: Most files one task writes: bounds the work lost to an interruption.
 MAX_FILES_PER_TASK = 16
 #: Exact modes below this MPC count as complex in the truth summary (the identification's
-#: own threshold, harness.identify.MPC_COMPLEX).
+#: own threshold, harness.pipeline.identify.MPC_COMPLEX).
 COMPLEX_MPC = 0.85
 
 
@@ -131,7 +131,7 @@ class Dataset:
 
     def read(self, row: ManifestRow | int | str):
         """The :class:`harness.Experiment` of a row, via :func:`harness.read_experiment`."""
-        from .mcap_io import read_experiment
+        from harness.data.mcap_io import read_experiment
 
         return read_experiment(self.path(row))
 
@@ -303,9 +303,8 @@ def _generate_task(task: tuple) -> list[dict]:
     from threadpoolctl import threadpool_limits
 
     import scenes
-
-    from .mcap_io import FORMAT_VERSION, write_experiment
-    from .simulate import simulate_batch
+    from harness.data.mcap_io import FORMAT_VERSION, write_experiment
+    from harness.simulation.mujoco_tests import simulate_batch
 
     name, params, noise, seeds, files, out = task
     # one BLAS thread per worker process: the workers already fill the cores

@@ -1,6 +1,6 @@
 """The ``modal-harness`` console script: one entry point for the whole product.
 
-Each verb lives in its own module under :mod:`harness.commands` and exposes
+Each verb lives in its own module under :mod:`harness.cli` and exposes
 ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
 """
 
@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True
     for verb in VERBS:
-        module = importlib.import_module(f"harness.commands.{_MODULES.get(verb, verb)}")
+        module = importlib.import_module(f"harness.cli.{_MODULES.get(verb, verb)}")
         p = sub.add_parser(verb, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

@@ -2,7 +2,7 @@
 
 Both go through the FRF route (identification.frf) and a stabilization diagram
 (identification.stabilization); nothing reads a truth, there is none. The F-16 record is
-imported from its CSV through :mod:`harness.lab_import` and the MCAP format, so the study
+imported from its CSV through :mod:`harness.data.lab_import` and the MCAP format, so the study
 exercises the same path as any lab file.
 
 * F-16 (``f16_study``): full multisine, 9 periods of 8192 samples at 400 Hz, force at the
@@ -31,6 +31,8 @@ from pathlib import Path
 import numpy as np
 
 import identification as idn
+from harness.data.atomic import write_text
+from harness.data.experiment import Experiment, ExperimentError
 from identification.frf import markov_from_frf, markov_from_periodic
 from identification.stabilization import (
     PhysicalModes,
@@ -38,9 +40,6 @@ from identification.stabilization import (
     physical_modes,
     stabilization,
 )
-
-from .atomic import write_text
-from .experiment import Experiment, ExperimentError
 
 #: Frequencies of the F-16 GVT modes in the benchmark's FRF (its README), Hz.
 F16_PUBLISHED_HZ = (3.47, 3.96, 5.18, 6.59, 7.32, 9.18)
@@ -160,7 +159,7 @@ def f16_import(csv_path: str | Path, periods: int | None = None) -> Experiment:
     """
     import dataclasses
 
-    from .lab_import import ImportOptions, experiment_from_table, read_csv
+    from harness.data.lab_import import ImportOptions, experiment_from_table, read_csv
 
     table = read_csv(csv_path)
     if periods is not None:
@@ -463,7 +462,7 @@ def write_outputs(result: MeasuredResult, out: str | Path,
                   extra: dict | None = None, f_max: float | None = None) -> dict[str, Path]:
     """Figures (stabilization, MAC, modal damping matrix), ``results.json`` and
     ``report.md`` under ``out``; returns their paths by name."""
-    from . import figures
+    from harness.pipeline import figures
 
     out = Path(out)
     fig_dir = out / "figures"

@@ -40,7 +40,7 @@ def _floats(text: str, flag: str) -> list[float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from harness.dataset import MANIFEST_CSV, generate_dataset
+    from harness.studies.dataset import MANIFEST_CSV, generate_dataset
 
     scenes = [s for s in (t.strip() for t in args.scenes.split(",")) if s]
     start = time.perf_counter()

@@ -11,15 +11,14 @@ from pathlib import Path
 import numpy as np
 
 import scenes
+from harness.data.atomic import write_text
+from harness.data.experiment import Experiment
+from harness.data.mcap_io import read_experiment, write_experiment
+from harness.pipeline import figures
+from harness.pipeline.identify import Identification, identify
+from harness.pipeline.scoring import exact_modes, pair_modes, score_experiment, scores_csv
+from harness.simulation.mujoco_tests import simulate_experiment
 from scenes.scene import Scene
-
-from . import figures
-from .atomic import write_text
-from .experiment import Experiment
-from .identify import Identification, identify
-from .mcap_io import read_experiment, write_experiment
-from .scoring import exact_modes, pair_modes, score_experiment, scores_csv
-from .simulate import simulate_experiment
 
 DEFAULT_SCENE = "planar_truss_36dof"
 
@@ -61,7 +60,7 @@ def run(
     sensors : output indices the correction uses (default all).
     out : folder for ``data.mcap``, ``scores.json``, ``scores.csv``, ``report.md`` and
         ``figures/*.png``; None keeps everything in memory (the MCAP round trip is skipped).
-    order, subset : see :func:`harness.identify.identify`.
+    order, subset : see :func:`harness.pipeline.identify.identify`.
     progress : print the steps on stderr.
     """
     sc = scenes.load(scene) if isinstance(scene, str) else scene

@@ -2,8 +2,9 @@
 
 A sweep runs trials (noise, seed) with seeds ``seed0 .. seed0 + trials - 1`` at every noise
 level. Trials are batched into tasks of ``chunk`` seeds at one noise level: one
-:func:`harness.simulate.simulate_batch` per task (without process noise the structure is
-simulated once and only the measurement noise differs per seed), then identification and
+:func:`~harness.simulation.mujoco_tests.simulate_batch` per task (without process noise the
+structure is simulated once and only the measurement noise differs per seed), then
+identification and
 scoring of each seed. Dask's per-task overhead (~5 ms) is then negligible next to a task
 (seconds).
 
@@ -39,9 +40,8 @@ from pathlib import Path
 import numpy as np
 
 import scenes
+from harness.data.atomic import write_text
 from scenes import Scene
-
-from .atomic import write_text
 
 #: Identifies the chunk files of this layout; files of another format are ignored.
 CHUNK_FORMAT = "modal-harness sweep chunk v1"
@@ -199,7 +199,7 @@ def trial_metrics(ident, exp, scores: Mapping) -> tuple[dict[str, float | None],
     modes with the scorer's own pairing, so "low-MPC modes" means the same modes in the
     MAC and the Xi-block metrics.
     """
-    from .scoring import exact_modes, pair_modes
+    from harness.pipeline.scoring import exact_modes, pair_modes
 
     cb = ident.cbsi
     pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact_modes(exp.truth))
@@ -250,8 +250,8 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
     message keeps the exception type, so a systematic bug shows as a wall of identical
     failures in the report rather than disappearing.
     """
-    from .identify import identify
-    from .scoring import score_experiment
+    from harness.pipeline.identify import identify
+    from harness.pipeline.scoring import score_experiment
 
     fn = identify if identify_fn is None else identify_fn
     t0 = time.perf_counter()
@@ -282,7 +282,7 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
     """
     from threadpoolctl import threadpool_limits
 
-    from .simulate import simulate_batch
+    from harness.simulation.mujoco_tests import simulate_batch
 
     t0, c0 = time.perf_counter(), time.process_time()
     with threadpool_limits(limits=1, user_api="blas"):
@@ -323,8 +323,9 @@ def scene_fingerprint(scene: Scene) -> str:
 
 #: The code a trial's result depends on: packages and harness modules, hashed by source.
 _CODE_PACKAGES = ("identification", "scenes")
-_CODE_MODULES = ("harness.identify", "harness.scoring", "harness.simulate", "harness.markov",
-                 "harness.experiment", "harness.effects", "harness.sweep")
+_CODE_MODULES = ("harness.pipeline.identify", "harness.pipeline.scoring",
+                 "harness.simulation.mujoco_tests", "harness.pipeline.markov",
+                 "harness.data.experiment", "harness.effects", "harness.studies.sweep")
 
 
 @functools.lru_cache(maxsize=1)
@@ -653,7 +654,7 @@ def trials_csv(trials: Sequence[TrialResult]) -> str:
 
 
 def _plot(summary: Sequence[LevelSummary], scene: str, n_trials: int, path: Path) -> Path:
-    from . import figures
+    from harness.pipeline import figures
 
     x = np.array([lv.noise for lv in summary])
     series = {}
@@ -802,8 +803,8 @@ def run_sweep(
         a ``LocalCluster`` of ``n_workers`` single-threaded worker processes.
     n_workers : local workers (default one per core); ignored with ``scheduler``.
     chunk : seeds per task (one simulation each).
-    identify_kw : keyword arguments of :func:`harness.identify.identify` (e.g. rows, cols).
-    simulate_kw : keyword arguments of :func:`harness.simulate.simulate_batch`.
+    identify_kw : keyword arguments of :func:`harness.pipeline.identify.identify` (e.g. rows, cols).
+    simulate_kw : keyword arguments of :func:`harness.simulation.mujoco_tests.simulate_batch`.
     command : the command line, quoted in the report.
 
     Returns

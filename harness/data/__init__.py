@@ -1,0 +1,1 @@
+"""The data layer: experiments, the MCAP format, lab-file import, atomic writes."""

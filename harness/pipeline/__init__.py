@@ -1,0 +1,1 @@
+"""Identification from data and scoring: Markov parameters, identify, scores, report and figures."""

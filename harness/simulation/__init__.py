@@ -1,0 +1,1 @@
+"""MuJoCo impulse tests: scenes simulated, noise added, effects injected."""
