@@ -10,6 +10,10 @@ import argparse
 import importlib
 import sys
 
+from harness.errors import HarnessError, UserError
+
+__all__ = ["UserError", "build_parser", "main"]
+
 #: Verbs in the order ``modal-harness --help`` lists them.
 VERBS: tuple[str, ...] = (
     "run",
@@ -48,16 +52,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class UserError(Exception):
-    """An error caused by the user's input; printed without a traceback."""
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except (UserError, ValueError, FileNotFoundError) as exc:
+    except (HarnessError, ValueError, FileNotFoundError) as exc:
         print(f"modal-harness {args.verb}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

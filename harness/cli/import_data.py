@@ -63,8 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def options_from_args(args: argparse.Namespace):
     """The :class:`harness.data.lab_import.ImportOptions` the command line says."""
-    from harness.cli import UserError
     from harness.data.lab_import import ImportOptions
+    from harness.errors import UserError
 
     in_u, out_u = args.input_units, args.output_units
     if args.units:
@@ -96,7 +96,7 @@ def options_from_args(args: argparse.Namespace):
 def _cut(table, rows: str | None):
     import dataclasses
 
-    from harness.cli import UserError
+    from harness.errors import UserError
 
     if rows is None:
         return table
@@ -109,8 +109,8 @@ def _cut(table, rows: str | None):
 
 def run(args: argparse.Namespace) -> int:
     import harness
-    from harness.cli import UserError
     from harness.data import lab_import as li
+    from harness.errors import UserError
 
     out = Path(args.out)
     if out.suffix != ".mcap":

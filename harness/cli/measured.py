@@ -164,7 +164,7 @@ def _beam(args: argparse.Namespace, out: Path) -> dict:
 
 def _periodic(args: argparse.Namespace, out: Path) -> dict:
     import harness
-    from harness.cli import UserError
+    from harness.errors import UserError
     from harness.studies import measured as ms
 
     from .periodic_args import periodic_from_args
@@ -183,7 +183,7 @@ def _periodic(args: argparse.Namespace, out: Path) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from harness.cli import UserError
+    from harness.errors import UserError
 
     out = Path(args.out or f"runs/{args.study}")
     if out.exists() and not out.is_dir():

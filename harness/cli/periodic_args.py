@@ -20,7 +20,7 @@ def add_periodic_arguments(parser: argparse.ArgumentParser, label: str) -> None:
 
 def periodic_from_args(args: argparse.Namespace):
     """The :class:`~harness.pipeline.markov.Periodic` the flags describe (None without it)."""
-    from harness.cli import UserError
+    from harness.errors import UserError
     from harness.pipeline.markov import Periodic
 
     if args.period is None:

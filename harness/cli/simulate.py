@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import harness
     import scenes
-    from harness.cli import UserError
+    from harness.errors import UserError
 
     if args.scene not in scenes.names():
         raise UserError(f"unknown scene {args.scene!r}; choose one of {', '.join(scenes.names())}")
