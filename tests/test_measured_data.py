@@ -12,12 +12,9 @@ import pytest
 from harness.cli import main
 from harness.studies import measured as ms
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-F16 = DATA / "f16-gvt" / "F16Data_FullMSine_Level1.csv"
-BEAM = DATA / "beam-frf"
-
-needs_f16 = pytest.mark.skipif(not F16.is_file(), reason=f"no F-16 data at {F16}")
-needs_beam = pytest.mark.skipif(not BEAM.is_dir(), reason=f"no beam data at {BEAM}")
+# the copies shipped with the package: present on every clone, so nothing here skips
+F16 = ms.data_path("f16")
+BEAM = ms.data_path("beam")
 
 
 def _check_f16(out: Path) -> dict:
@@ -40,14 +37,13 @@ def _check_f16(out: Path) -> dict:
     return res
 
 
-@needs_f16
 def test_f16_excerpt_end_to_end(tmp_path):
     out = tmp_path / "f16"
-    assert main(["measured", "f16", "--excerpt", "--data", str(F16), "--out", str(out)]) == 0
+    # no --data: the default is the copy shipped in the package (a fresh clone has it)
+    assert main(["measured", "f16", "--excerpt", "--out", str(out)]) == 0
     _check_f16(out)
 
 
-@needs_f16
 @pytest.mark.slow
 def test_f16_full_record_and_split_check(tmp_path):
     out = tmp_path / "f16"
@@ -57,10 +53,9 @@ def test_f16_full_record_and_split_check(tmp_path):
     np.testing.assert_allclose(a, b, rtol=1e-3)  # the two halves agree on the frequencies
 
 
-@needs_beam
 def test_beam_six_modes(tmp_path):
     out = tmp_path / "beam"
-    assert main(["measured", "beam", "--excerpt", "--data", str(BEAM), "--out", str(out)]) == 0
+    assert main(["measured", "beam", "--excerpt", "--out", str(out)]) == 0
     res = json.loads((out / "results.json").read_text())
     freqs = np.array([m["frequency_hz"] for m in res["modes"]])
     for f_pub in ms.BEAM_PUBLISHED_HZ:  # the README's peaks are read off 1 Hz lines
@@ -69,6 +64,27 @@ def test_beam_six_modes(tmp_path):
         assert 0 < m["damping_ratio"] < 0.002  # lightly damped: below 0.2 %
     for name in ("stabilization", "mac", "damping_matrix"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 1000
+
+
+def test_shipped_data_sets_are_complete_and_carry_their_source():
+    from harness.data.lab_import import read_csv
+
+    table = read_csv(F16)  # xz-compressed: decompressed as it is read
+    assert table.names[:6] == ("Force", "Voltage", "Acceleration1", "Acceleration2",
+                               "Acceleration3", "Fs")
+    assert table.columns["Force"].size == ms.F16_PERIODS * ms.F16_PERIOD
+    assert table.columns["Fs"][0] == ms.F16_FS
+    assert np.isfinite(table.columns["Acceleration3"]).all()
+    f, H = ms.beam_frf(BEAM)
+    assert H.shape == (1001, 1, 3) and f[-1] == 1000.0
+    for folder, words in ((F16.parent, ("Noël", "licence")), (BEAM, ("pyuff", "LGPL"))):
+        text = (folder / "README.md").read_text(encoding="utf-8")
+        assert all(w in text for w in words)
+
+
+def test_unknown_data_set_is_named():
+    with pytest.raises(ValueError, match="one of"):
+        ms.data_path("f15")
 
 
 def test_window_study_era_is_unbiased_half_power_is_not():
@@ -91,7 +107,6 @@ def test_correct_with_fallback_reports_refusals():
     assert cm is not None and sub == (0, 1, 2) and failed == ()
 
 
-@needs_f16
 def test_f16_through_the_import_cli_and_periodic_study(tmp_path):
     mcap = tmp_path / "f16.mcap"
     assert main(["import", "csv", str(F16), "--inputs", "Force", "--outputs",
@@ -107,7 +122,6 @@ def test_f16_through_the_import_cli_and_periodic_study(tmp_path):
         assert np.min(np.abs(freqs - f_pub)) < 0.01 * f_pub
 
 
-@needs_f16
 def test_f16_excerpt_diagnosis_finds_the_linear_model_short_of_the_noise(tmp_path):
     """The closed loop on the measured record (3-period excerpt: 1 dropped, 2 averaged):
     the five-mode linear model with out-of-band residual terms misfits the averaged period
@@ -132,7 +146,6 @@ def test_f16_excerpt_diagnosis_finds_the_linear_model_short_of_the_noise(tmp_pat
     assert png.stat().st_size > 1000
 
 
-@needs_f16
 @pytest.mark.slow
 def test_f16_full_record_diagnosis_finds_the_mode_the_stabilization_dropped():
     """The whole record (8 averaged periods; ~15 min): the first effect is a missing mode

@@ -18,17 +18,15 @@ from pathlib import Path
 
 HELP = "measured-data studies: the F-16 GVT (FRF route, CBSI, correction) or the beam FRFs"
 
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from .periodic_args import add_periodic_arguments
 
     parser.add_argument("study", choices=("f16", "beam", "periodic"),
                         help="which data set; periodic: an imported MCAP file (--data)")
     parser.add_argument("--data", default=None,
-                        help="the data file or folder (default ../shared/data/f16-gvt/"
-                             "F16Data_FullMSine_Level1.csv or ../shared/data/beam-frf; "
+                        help="the data file or folder (default the copies shipped in "
+                             "harness/studies/measured_data/: f16-gvt/"
+                             "F16Data_FullMSine_Level1.csv.xz, beam-frf/; "
                              "periodic: the .mcap file, required)")
     add_periodic_arguments(parser, "periodic: ")
     parser.add_argument("--out", default=None, help="output folder (default runs/<study>)")
@@ -72,7 +70,7 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
     import identification as idn
     from harness.studies import measured as ms
 
-    csv = Path(args.data) if args.data else DATA / "f16-gvt" / "F16Data_FullMSine_Level1.csv"
+    csv = Path(args.data) if args.data else ms.data_path("f16")
     periods = 3 if args.excerpt else None
     exp = ms.f16_import(csv, periods=periods)
     mcap = harness.write_experiment(out / "f16.mcap", exp)
@@ -126,7 +124,7 @@ def _beam(args: argparse.Namespace, out: Path) -> dict:
 
     from harness.studies import measured as ms
 
-    folder = Path(args.data) if args.data else DATA / "beam-frf"
+    folder = Path(args.data) if args.data else ms.data_path("beam")
     f, H = ms.beam_frf(folder)
     result = ms.beam_study(f, H)
     noise = ms.fit_residual(result)

@@ -17,6 +17,8 @@ become the equivalent *pulse test*: the ZOH pulse response from the inverse FFT 
 from __future__ import annotations
 
 import csv
+import gzip
+import lzma
 import math
 import os
 from collections.abc import Sequence
@@ -111,7 +113,7 @@ def read_csv(path: str | os.PathLike, delimiter: str | None = None) -> Table:
 
     Parameters
     ----------
-    path : the file.
+    path : the file; a name ending in ``.xz`` or ``.gz`` is decompressed as it is read.
     delimiter : field separator; default sniffed from the header among ``,;<tab>``.
 
     Returns
@@ -123,7 +125,9 @@ def read_csv(path: str | os.PathLike, delimiter: str | None = None) -> Table:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such file: {path}")
-    with open(path, newline="", encoding="utf-8-sig") as f:
+    # a compressed table (the F-16 record ships as .csv.xz) is read as the text it holds
+    opener = {".xz": lzma.open, ".gz": gzip.open}.get(path.suffix, open)
+    with opener(path, "rt", newline="", encoding="utf-8-sig") as f:
         head = f.readline()
         if delimiter is None:
             counts = {d: head.count(d) for d in (",", ";", "\t")}

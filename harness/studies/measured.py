@@ -49,6 +49,25 @@ BEAM_PUBLISHED_HZ = (52.0, 142.0, 279.0, 460.0, 687.0, 959.0)
 F16_PERIOD, F16_PERIODS, F16_FS = 8192, 9, 400.0
 
 
+def data_path(name: str) -> Path:
+    """Where the measured data set ``name`` ships inside the package.
+
+    Parameters
+    ----------
+    name : "f16" (the xz-compressed F-16 CSV) or "beam" (the folder of beam FRFs).
+
+    Each data set's folder holds its README with the source and the licence.
+    """
+    from importlib.resources import files
+
+    root = Path(str(files("harness.studies"))) / "measured_data"
+    paths = {"f16": root / "f16-gvt" / "F16Data_FullMSine_Level1.csv.xz",
+             "beam": root / "beam-frf"}
+    if name not in paths:
+        raise ValueError(f"no measured data set {name!r}: one of {sorted(paths)}")
+    return paths[name]
+
+
 @dataclass(frozen=True)
 class MeasuredResult:
     """What a measured-data study found.
