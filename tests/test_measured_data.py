@@ -161,3 +161,56 @@ def test_f16_full_record_diagnosis_finds_the_mode_the_stabilization_dropped():
     assert first.parameters["frequency_hz"] == pytest.approx(6.59, rel=0.01)
     assert first.nrmse_after < 0.8 * first.nrmse_before
     assert not dg.consistent_with_noise and dg.nrmse_after > 10 * dg.noise_floor
+
+
+def test_one_periodic_route_for_identify_measured_and_diagnosis():
+    """identify(exp, periodic=...) without an order, measured's periodic_study and the
+    diagnosis' route are one function: the same modes, CBSI and corrected Xi on the F-16
+    excerpt (3 periods: 1 dropped, 2 averaged)."""
+    from harness.pipeline.identify import identify
+    from harness.pipeline.markov import Periodic
+    from harness.pipeline.periodic import identify_periodic
+
+    exp = ms.f16_import(F16, periods=3)
+    per = Periodic(period=ms.F16_PERIOD, discard_periods=1, band_hz=(2.0, 15.0),
+                   markov_dt=0.02)
+    route = identify_periodic(exp, per)
+    study = ms.f16_study(exp)
+    idf = identify(exp, periodic=per)
+    assert route.physical.frequency.size >= 5
+    for other in (study, idf):
+        np.testing.assert_array_equal(other.cbsi.omega2, route.cbsi.omega2)
+        np.testing.assert_array_equal(other.cbsi.xi, route.cbsi.xi)
+        assert other.subset == route.subset
+        if route.corrected is None:
+            assert other.corrected is None
+        else:
+            np.testing.assert_array_equal(other.corrected.Xi, route.corrected.Xi)
+    np.testing.assert_array_equal(idf.frequencies_hz,
+                                  route.modes.natural_frequency / (2 * np.pi))
+    # the stages identify reports are the route's: physical indices into the chosen order
+    np.testing.assert_array_equal(idf.all_modes.lam[idf.physical], route.physical.modes.lam)
+    # an explicit subset is corrected as given, not by the fallback; a refusal is reported
+    pair = identify(exp, periodic=per, subset=[0, 2])
+    assert pair.subset == (0, 2) and pair.corrected is not None
+    off = pair.corrected.Xi - np.diag(np.diag(pair.corrected.Xi))
+    assert np.flatnonzero(off).tolist() == [2, 10]  # only Xi[0, 2] and Xi[2, 0] coupled
+    refused = identify(exp, periodic=per, subset=[0, 1])  # Mh indefinite on this excerpt
+    assert refused.corrected is None and "Eq. 28" in refused.correction_error
+
+
+def test_periodic_route_refuses_pulse_tests_and_missing_collocation():
+    import dataclasses
+
+    from harness.data.experiment import ExperimentError
+    from harness.pipeline.markov import Periodic
+    from harness.pipeline.periodic import identify_periodic
+
+    exp = ms.f16_import(F16, periods=2)
+    per = Periodic(period=ms.F16_PERIOD)
+    with pytest.raises(ExperimentError, match="collocated"):
+        identify_periodic(dataclasses.replace(exp, collocated={}), per)
+    pulse = dataclasses.replace(exp, tests=(dataclasses.replace(exp.tests[0],
+                                                                excitation="pulse"),))
+    with pytest.raises(ExperimentError, match="pulse"):
+        identify_periodic(pulse, per)

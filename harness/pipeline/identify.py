@@ -211,11 +211,18 @@ def identify(
     emac_min : EMAC bound for physical modes when ``order`` is given.
     periodic : for tests marked "arbitrary" with periodic excitation, the period and band:
         Markov parameters through the FRF route (at ``periodic.markov_dt``) instead of OKID.
+        Without ``order``, the one periodic route (:func:`harness.pipeline.periodic.
+        identify_periodic`, the one ``measured`` and the diagnosis use): its stability rule
+        (``PERIODIC_RULE``, not ``STABLE_ORDERS``; ``emac_min`` is not read), ERA on the first
+        half of the period unless ``n_markov`` is given, and with ``subset="auto"`` the
+        correction of all modes, else of the lowest-MPC subsets that converge.
 
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
     """
     colloc = collocated_indices(exp)
+    if periodic is not None and order is None:
+        return _identify_periodic(exp, periodic, sensors, subset, n_markov)
     est = markov_estimate(exp, n_markov, periodic)
     markov, dt = est.markov, est.dt
     notes: list[str] = []
@@ -299,3 +306,31 @@ def identify(
         notes=tuple(notes),
         stabilization=diagram,
     )
+
+
+def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] | None,
+                       subset: str | int | list[int], n_markov: int | None) -> Identification:
+    """:func:`identify` through the periodic route, its stages in :class:`Identification`."""
+    from harness.pipeline.periodic import identify_periodic
+
+    chosen = None
+    if isinstance(subset, (list, tuple, np.ndarray)):
+        chosen = [int(i) for i in subset]
+    elif subset != "auto":
+        # the physical modes decide what "all" or a count means: identify once, then pick
+        # among them exactly as the pulse/OKID route does
+        probe = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors)
+        chosen = subset_modes(probe.physical.mpc, probe.physical.emac, len(probe.sensors),
+                              subset).tolist()
+    res = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, subset=chosen)
+    pm, diagram = res.physical, res.diagram
+    level = diagram.at(pm.order)
+    r = idn.era(res.markov, dt=res.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)
+    err = None if res.corrected is not None else "; ".join(
+        f"modes {list(sub)}: {e}" for sub, e in res.attempts)
+    notes = (f"Markov parameters from the FRF route at dt {res.dt:g} s", *res.notes)
+    return Identification(
+        markov=res.markov, era=r, all_modes=level.modes, emac=level.emac, mpc=level.mpc,
+        physical=pm.indices, modes=res.modes, cbsi=res.cbsi, corrected=res.corrected,
+        subset=res.subset, standard=idn.standard_real_mode(res.modes.c), sensors=res.sensors,
+        correction_error=err, notes=notes, stabilization=diagram)

@@ -1,9 +1,10 @@
 """Measured-data studies: the F-16 ground-vibration test and the beam accelerance FRFs.
 
-Both go through the FRF route (identification.frf) and a stabilization diagram
-(identification.stabilization); nothing reads a truth, there is none. The F-16 record is
-imported from its CSV through :mod:`harness.data.lab_import` and the MCAP format, so the study
-exercises the same path as any lab file.
+Both go through the FRF route (identification.frf) and the stability rule of the one periodic
+route, :mod:`harness.pipeline.periodic` (the F-16 through all of it, the beam through its
+stabilization diagram with its own tolerances); nothing reads a truth, there is none. The F-16
+record is imported from its CSV through :mod:`harness.data.lab_import` and the MCAP format, so
+the study exercises the same path as any lab file.
 
 * F-16 (``f16_study``): full multisine, 9 periods of 8192 samples at 400 Hz, force at the
   shaker and three accelerations (Acceleration1 at the shaker: collocated). H1 over the
@@ -33,13 +34,17 @@ import numpy as np
 import identification as idn
 from harness.data.atomic import write_text
 from harness.data.experiment import Experiment, ExperimentError
-from identification.frf import markov_from_frf, markov_from_periodic
-from identification.stabilization import (
-    PhysicalModes,
-    StabilizationDiagram,
-    physical_modes,
-    stabilization,
+from harness.pipeline.markov import Periodic
+from harness.pipeline.periodic import (
+    PERIODIC_RULE,
+    StabilityRule,
+    chain_damping_range,
+    identify_periodic,
+    physical_from_markov,
 )
+from harness.pipeline.periodic import correct_with_fallback as correct_with_fallback
+from identification.frf import markov_from_frf
+from identification.stabilization import PhysicalModes, StabilizationDiagram
 
 #: Frequencies of the F-16 GVT modes in the benchmark's FRF (its README), Hz.
 F16_PUBLISHED_HZ = (3.47, 3.96, 5.18, 6.59, 7.32, 9.18)
@@ -116,58 +121,6 @@ class MeasuredResult:
         return self.physical.mpc
 
 
-def chain_damping_range(diagram: StabilizationDiagram, pm: PhysicalModes) -> np.ndarray:
-    """(n, 2) min and max damping ratio of each physical pole over its stable chain."""
-    level = diagram.orders.index(pm.order)
-    out = np.zeros((pm.indices.size, 2))
-    for row, (k, count) in enumerate(zip(pm.indices, pm.count, strict=True)):
-        zs, lv, j = [], level, int(k)
-        for _ in range(int(count) + 1):
-            if lv < 0 or j < 0:
-                break
-            zs.append(diagram.levels[lv].damping[j])
-            j = int(diagram.levels[lv].previous[j])
-            lv -= 1
-        out[row] = (min(zs), max(zs))
-    return out
-
-
-def _in_band(pm: PhysicalModes, band_hz: tuple[float, float] | None) -> PhysicalModes:
-    """The physical modes inside the excited band (band-limiting makes poles at its edges)."""
-    if band_hz is None:
-        return pm
-    keep = np.flatnonzero((pm.frequency >= band_hz[0]) & (pm.frequency <= band_hz[1]))
-    md = pm.modes
-    return PhysicalModes(
-        order=pm.order, indices=pm.indices[keep],
-        modes=idn.ComplexModes(lam=md.lam[keep], b=md.b[keep], c=md.c[:, keep], d=md.d,
-                               excluded=md.excluded),
-        frequency=pm.frequency[keep], damping=pm.damping[keep], mpc=pm.mpc[keep],
-        emac=pm.emac[keep], count=pm.count[keep])
-
-
-def correct_with_fallback(
-    cb: idn.CbsiModel, sensors: Sequence[int], mpc: np.ndarray
-) -> tuple[idn.CorrectedModel | None, tuple[int, ...], tuple[tuple[tuple[int, ...], str], ...]]:
-    """The damping correction of all modes, else of the lowest-MPC subsets that converge.
-
-    Tried in turn: all modes (under-determined when there are more modes than sensors), then
-    the ``k`` lowest-MPC modes for ``k = len(sensors), ..., 2``. Returns the first that works,
-    its subset and the (subset, error) of those that did not.
-    """
-    n = cb.omega2.size
-    tries = [tuple(range(n))]
-    for k in range(min(len(sensors), n - 1), 1, -1):
-        tries.append(tuple(int(i) for i in np.sort(np.argsort(mpc, kind="stable")[:k])))
-    failed = []
-    for sub in tries:
-        try:
-            return idn.correct(cb, sensors=list(sensors), modes=list(sub)), sub, tuple(failed)
-        except idn.IdentificationError as exc:
-            failed.append((sub, str(exc)))
-    return None, (), tuple(failed)
-
-
 # --------------------------------------------------------------------------- F-16
 
 
@@ -202,14 +155,15 @@ def periodic_study(
     first_period: int = 0,
     band_hz: tuple[float, float] | None = None,
     markov_dt: float | None = None,
-    orders: Sequence[int] = tuple(range(2, 81, 2)),
-    min_count: int = 5,
-    emac_min: float = 0.5,
+    orders: Sequence[int] = PERIODIC_RULE.orders,
+    min_count: int = PERIODIC_RULE.min_count,
+    emac_min: float = PERIODIC_RULE.emac_min,
     name: str = "periodic",
     published_hz: tuple[float, ...] = (),
 ) -> MeasuredResult:
-    """Modes, CBSI, corrected normal modes and full modal damping of a periodic-excitation
-    experiment (any output quantity; one test per input for MIMO, see ``h1_estimate``).
+    """The periodic route (:func:`harness.pipeline.periodic.identify_periodic`) as a
+    :class:`MeasuredResult` for the report: modes, CBSI, corrected normal modes and full modal
+    damping of a periodic-excitation experiment.
 
     Parameters
     ----------
@@ -219,57 +173,20 @@ def periodic_study(
     first_period : periods skipped before the discarded ones (for split-record checks).
     band_hz : excited band, Hz (modes outside are dropped); markov_dt : interval of the
         Markov parameters, s (default the experiment's dt).
-    orders, min_count, emac_min : the stabilization diagram and the physical-mode rule.
+    orders, min_count, emac_min : the stabilization diagram and the physical-mode rule
+        (default :data:`harness.pipeline.periodic.PERIODIC_RULE`).
     name, published_hz : labels for the report.
     """
-    if not exp.collocated:
-        raise ExperimentError("the experiment declares no collocated pair: CBSI needs one "
-                              "(import with --collocated IN=OUT)")
-    start = first_period * period
-    records = [(t.u[start:], t.y[start:]) for t in exp.tests]
-    fm = markov_from_periodic(records, period=period, discard_periods=discard_periods,
-                              n_periods=n_periods, dt=exp.dt, band_hz=band_hz,
-                              markov_dt=markov_dt)
-    # the second half of the periodic pulse response is mostly the band-pass filter's tail
-    # and the wrap-around: ERA sees the first half
-    markov = fm.markov[: fm.period // 2]
-    diagram = stabilization(markov, fm.dt, list(orders))
-    pm = _in_band(physical_modes(diagram, min_count=min_count, emac_min=emac_min), band_hz)
-    if pm.indices.size == 0:
-        raise ExperimentError("no physical mode in the band: the record is too short or noisy")
-    colloc = {exp.inputs.index(i): exp.outputs.index(o) for i, o in exp.collocated.items()}
-    modes = idn.to_displacement(pm.modes, exp.output_quantity)
-    cb = idn.cbsi(modes, collocated=colloc)
-    sensors = list(range(len(exp.outputs)))
-    corrected, sub, attempts = correct_with_fallback(cb, sensors, pm.mpc)
-    est = fm.estimate
-    physical_xi = []
-    if corrected is not None:
-        # the SQP converging does not make Xi a damping matrix: it must be semi-definite
-        eig = np.linalg.eigvalsh(corrected.Xi)
-        if eig[0] < -1e-9 * max(abs(eig[-1]), 1e-300):
-            physical_xi.append(
-                f"the corrected Xi is INDEFINITE (eigenvalues {np.round(eig, 3).tolist()} rad/s): "
-                "not a physical damping matrix; the CBSI diagonal 2 zeta omega is the "
-                "defensible damping estimate")
-    band = "all" if band_hz is None else f"{band_hz[0]:g}-{band_hz[1]:g} Hz"
-    notes = (
-        f"H1 over {est.n_averages} period(s) of {period} samples after discarding "
-        f"{discard_periods}; input/output non-periodicity {est.input_nonperiodicity:.2%} / "
-        f"{est.output_nonperiodicity:.2%}",
-        f"lines {band}, Markov parameters at {1 / fm.dt:g} Hz "
-        f"(P = {fm.period}), ERA on the first {markov.shape[0]}",
-        f"stabilization orders {diagram.orders[0]}..{diagram.orders[-1]}; physical: stable "
-        f"over {min_count} orders, EMAC >= {emac_min}; chosen order {pm.order}",
-        f"correction: {len(sensors)} sensors, {len(sub)} of {pm.indices.size} modes coupled"
-        + ("" if not attempts else f" ({len(attempts)} larger subset(s) refused)"),
-        *physical_xi,
-    )
+    periodic = Periodic(period=period, discard_periods=discard_periods, band_hz=band_hz,
+                        markov_dt=markov_dt, n_periods=n_periods)
+    rule = StabilityRule(orders=tuple(orders), min_count=min_count, emac_min=emac_min)
+    res = identify_periodic(exp, periodic, rule=rule, first_period=first_period)
     return MeasuredResult(
-        name=name, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
-        damping_range=chain_damping_range(diagram, pm), published_hz=tuple(published_hz),
-        inputs=exp.inputs, outputs=exp.outputs, cbsi=cb, corrected=corrected, subset=sub,
-        attempts=attempts, notes=notes)
+        name=name, markov=res.markov, dt=res.dt, period=res.period, diagram=res.diagram,
+        physical=res.physical, damping_range=res.damping_range,
+        published_hz=tuple(published_hz), inputs=exp.inputs, outputs=exp.outputs,
+        cbsi=res.cbsi, corrected=res.corrected, subset=res.subset, attempts=res.attempts,
+        notes=res.notes)
 
 
 def f16_study(exp: Experiment, **kw) -> MeasuredResult:
@@ -338,8 +255,9 @@ def beam_study(
     """
     fm = markov_from_frf(freqs_hz, H)
     markov = fm.markov[:n_markov]
-    diagram = stabilization(markov, fm.dt, list(orders), freq_tol=freq_tol, damp_tol=damp_tol)
-    pm = physical_modes(diagram, min_count=min_count, emac_min=emac_min)
+    rule = StabilityRule(orders=tuple(orders), min_count=min_count, emac_min=emac_min,
+                         freq_tol=freq_tol, damp_tol=damp_tol)
+    diagram, pm = physical_from_markov(markov, fm.dt, rule)
     notes = (
         f"inverse FFT of {freqs_hz.size} lines (df {freqs_hz[1] - freqs_hz[0]:g} Hz) at dt "
         f"{fm.dt * 1e3:g} ms: P = {fm.period} samples = {fm.period * fm.dt:g} s record",

@@ -1,0 +1,272 @@
+"""One identification route for periodic excitation (a multisine) and for measured FRFs.
+
+Used by ``measured f16`` / ``measured periodic`` (through
+:func:`harness.studies.measured.periodic_study`), by ``identify(exp, periodic=...)`` when the
+order is chosen from the data, and by the diagnosis for its linear model; ``measured beam`` uses
+its stability rule (:func:`physical_from_markov`) on the Markov parameters of its FRFs.
+
+The route, every choice from the data (nothing reads a truth record):
+
+1. H1 over the periods after the transient ones, lines outside the excited band zeroed, inverse
+   FFT to the periodic pulse response at ``Periodic.markov_dt``
+   (:func:`identification.frf.markov_from_periodic`). ERA sees the first half of the period:
+   the second half is mostly the band-pass filter's tail and the wrap-around.
+2. A stabilization diagram over :attr:`StabilityRule.orders`; physical modes are the poles
+   stable over ``min_count`` consecutive orders with EMAC >= ``emac_min``, at the order where
+   most of them stand, and inside the excited band (band-limiting makes poles at its edges).
+3. Acceleration/velocity shapes -> displacement shapes, CBSI at the collocated pair(s)
+   (docs/method.md, Eqs. 8-15), and the damping correction (Eqs. 16-29; with fewer sensors than
+   modes the under-determined case, Eqs. 30-33) of all modes, else of the lowest-MPC subsets
+   that converge (:func:`correct_with_fallback`).
+
+Why these rules and not those of the pulse/OKID route (``STABLE_ORDERS`` = 8 over orders up to
+the suggested one plus a margin, no EMAC floor, frequency clusters, in
+:mod:`harness.pipeline.identify`): they are the rules the documented F-16 results were measured
+with (docs/measured-data.md), and the other rule loses most of them. Measured on the full F-16
+record (band 2-15 Hz, Markov parameters at 50 Hz) with the pulse/OKID route's rules before they
+were unified: 2 modes (3.963, 9.168 Hz), against the 5 of this rule (3.474, 3.963, 5.187,
+7.321, 9.167 Hz; published 3.47, 3.96, 5.18, 7.32, 9.18).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import identification as idn
+from harness.data.experiment import Experiment, ExperimentError
+from harness.pipeline.markov import Periodic
+from identification.frf import FrfMarkov, markov_from_periodic
+from identification.stabilization import (
+    PhysicalModes,
+    StabilizationDiagram,
+    physical_modes,
+    stabilization,
+)
+
+
+@dataclass(frozen=True)
+class StabilityRule:
+    """When a pole of the stabilization diagram is physical.
+
+    Attributes
+    ----------
+    orders : the ERA orders of the diagram (steps of 2: a mode persists from one to the next).
+    min_count : consecutive orders over which a pole must be stable.
+    emac_min : smallest EMAC of a physical pole (Pappa et al. 1993 use 0.5 .. 0.8).
+    freq_tol, damp_tol : stability in frequency (relative change) and damping (relative
+        change) between consecutive orders (see :func:`identification.stabilization`).
+    """
+
+    orders: tuple[int, ...] = tuple(range(2, 81, 2))
+    min_count: int = 5
+    emac_min: float = 0.5
+    freq_tol: float = 0.01
+    damp_tol: float = 0.05
+
+
+#: The rule of the periodic route (the F-16 results of docs/measured-data.md were measured
+#: with it: orders 2..80, stable over 5 orders, EMAC >= 0.5).
+PERIODIC_RULE = StabilityRule()
+
+
+def chain_damping_range(diagram: StabilizationDiagram, pm: PhysicalModes) -> np.ndarray:
+    """(n, 2) min and max damping ratio of each physical pole over its stable chain."""
+    level = diagram.orders.index(pm.order)
+    out = np.zeros((pm.indices.size, 2))
+    for row, (k, count) in enumerate(zip(pm.indices, pm.count, strict=True)):
+        zs, lv, j = [], level, int(k)
+        for _ in range(int(count) + 1):
+            if lv < 0 or j < 0:
+                break
+            zs.append(diagram.levels[lv].damping[j])
+            j = int(diagram.levels[lv].previous[j])
+            lv -= 1
+        out[row] = (min(zs), max(zs))
+    return out
+
+
+def in_band(pm: PhysicalModes, band_hz: tuple[float, float] | None) -> PhysicalModes:
+    """The physical modes inside the excited band (band-limiting makes poles at its edges)."""
+    if band_hz is None:
+        return pm
+    keep = np.flatnonzero((pm.frequency >= band_hz[0]) & (pm.frequency <= band_hz[1]))
+    md = pm.modes
+    return PhysicalModes(
+        order=pm.order, indices=pm.indices[keep],
+        modes=idn.ComplexModes(lam=md.lam[keep], b=md.b[keep], c=md.c[:, keep], d=md.d,
+                               excluded=md.excluded),
+        frequency=pm.frequency[keep], damping=pm.damping[keep], mpc=pm.mpc[keep],
+        emac=pm.emac[keep], count=pm.count[keep])
+
+
+def physical_from_markov(
+    markov: np.ndarray, dt: float, rule: StabilityRule = PERIODIC_RULE,
+    band_hz: tuple[float, float] | None = None,
+) -> tuple[StabilizationDiagram, PhysicalModes]:
+    """The stabilization diagram of ``markov`` and its physical modes under ``rule``.
+
+    Parameters
+    ----------
+    markov : (N, p, m) Markov parameters (any measured quantity).
+    dt : their sampling interval, s.
+    rule : the stability rule; band_hz : modes outside ``(lo, hi)`` Hz are dropped.
+    """
+    diagram = stabilization(markov, dt, list(rule.orders), freq_tol=rule.freq_tol,
+                            damp_tol=rule.damp_tol)
+    pm = physical_modes(diagram, min_count=rule.min_count, emac_min=rule.emac_min)
+    return diagram, in_band(pm, band_hz)
+
+
+def correct_with_fallback(
+    cb: idn.CbsiModel, sensors: Sequence[int], mpc: np.ndarray,
+    subset: Sequence[int] | None = None,
+) -> tuple[idn.CorrectedModel | None, tuple[int, ...], tuple[tuple[tuple[int, ...], str], ...]]:
+    """The damping correction of all modes, else of the lowest-MPC subsets that converge.
+
+    Tried in turn: all modes (under-determined when there are more modes than sensors,
+    docs/method.md Eqs. 30-33), then the ``k`` lowest-MPC modes for ``k = len(sensors), ...,
+    2``; with an explicit ``subset``, that subset only. Returns the first that works, its
+    subset and the (subset, error) of those that did not.
+    """
+    n = cb.omega2.size
+    if subset is not None:
+        tries = [tuple(int(i) for i in subset)]
+    else:
+        tries = [tuple(range(n))]
+        for k in range(min(len(sensors), n - 1), 1, -1):
+            tries.append(tuple(int(i) for i in np.sort(np.argsort(mpc, kind="stable")[:k])))
+    failed = []
+    for sub in tries:
+        try:
+            return idn.correct(cb, sensors=list(sensors), modes=list(sub)), sub, tuple(failed)
+        except idn.IdentificationError as exc:
+            failed.append((sub, str(exc)))
+    return None, (), tuple(failed)
+
+
+@dataclass(frozen=True)
+class PeriodicIdentification:
+    """What :func:`identify_periodic` found.
+
+    Attributes
+    ----------
+    frf : the FRF route's result (H1 estimate, lines, the whole periodic pulse response).
+    markov : (N, p, m) the Markov parameters ERA saw (measured quantity); ``dt`` their
+        interval, s; ``period`` the IFFT length (wrap-around), samples.
+    diagram : the stabilization diagram; ``physical`` its physical modes (measured quantity).
+    damping_range : (n, 2) smallest and largest damping ratio along each mode's stable chain.
+    modes : the physical modes with displacement output shapes; ``cbsi`` their CBSI model.
+    corrected : the corrected model, or None when every subset was refused.
+    subset : modes coupled by the correction; ``attempts`` (subset, error) of those refused.
+    sensors : the outputs used by the correction.
+    notes : what was done, in words.
+    """
+
+    frf: FrfMarkov
+    markov: np.ndarray
+    dt: float
+    period: int
+    diagram: StabilizationDiagram
+    physical: PhysicalModes
+    damping_range: np.ndarray
+    modes: idn.ComplexModes
+    cbsi: idn.CbsiModel
+    corrected: idn.CorrectedModel | None
+    subset: tuple[int, ...]
+    attempts: tuple[tuple[tuple[int, ...], str], ...]
+    sensors: tuple[int, ...]
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def identify_periodic(
+    exp: Experiment,
+    periodic: Periodic,
+    *,
+    rule: StabilityRule = PERIODIC_RULE,
+    first_period: int = 0,
+    n_markov: int | None = None,
+    sensors: Sequence[int] | None = None,
+    subset: Sequence[int] | None = None,
+) -> PeriodicIdentification:
+    """Modes, CBSI, corrected normal modes and full modal damping of a periodic-excitation
+    experiment (any output quantity; one test per input for MIMO, see ``h1_estimate``).
+
+    Parameters
+    ----------
+    exp : the experiment (arbitrary-excitation tests, at least one collocated pair).
+    periodic : the excitation's period (samples), transient periods, periods used, band (Hz)
+        and the interval of the Markov parameters (s).
+    rule : the stability rule of the physical modes.
+    first_period : periods skipped before the discarded ones (for split-record checks).
+    n_markov : Markov parameters ERA sees (default the first half of the period).
+    sensors : outputs used by the correction (default all).
+    subset : modes (indices into the physical modes) the correction couples; default all,
+        else the lowest-MPC subsets that converge (:func:`correct_with_fallback`).
+
+    Raises
+    ------
+    ExperimentError
+        No collocated pair, pulse tests, no physical mode in the band.
+    """
+    if not exp.collocated:
+        raise ExperimentError("the experiment declares no collocated input/output pair: CBSI "
+                              "needs one to mass-normalize the modes (set 'collocated' in the "
+                              "experiment record, or at import)")
+    if any(t.excitation == "pulse" for t in exp.tests):
+        raise ExperimentError("the periodic route is for tests marked 'arbitrary' with a "
+                              "periodic excitation, but the experiment holds pulse tests")
+    period, band_hz = periodic.period, periodic.band_hz
+    start = first_period * period
+    records = [(t.u[start:], t.y[start:]) for t in exp.tests]
+    fm = markov_from_periodic(records, period=period, discard_periods=periodic.discard_periods,
+                              n_periods=periodic.n_periods, dt=exp.dt, band_hz=band_hz,
+                              markov_dt=periodic.markov_dt)
+    markov = fm.markov[: fm.period // 2 if n_markov is None else int(n_markov)]
+    diagram, pm = physical_from_markov(markov, fm.dt, rule, band_hz)
+    if pm.indices.size == 0:
+        raise ExperimentError("no physical mode in the band: the record is too short or noisy")
+    colloc = {exp.inputs.index(i): exp.outputs.index(o) for i, o in exp.collocated.items()}
+    try:
+        modes = idn.to_displacement(pm.modes, exp.output_quantity)
+        cb = idn.cbsi(modes, collocated=colloc)
+    except idn.IdentificationError as exc:
+        raise ExperimentError(str(exc)) from exc
+    sens = tuple(range(len(exp.outputs))) if sensors is None else tuple(int(s) for s in sensors)
+    corrected, sub, attempts = correct_with_fallback(cb, sens, pm.mpc, subset)
+    notes = _notes(fm, markov, diagram, pm, rule, periodic, sens, sub, attempts, corrected)
+    return PeriodicIdentification(
+        frf=fm, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
+        damping_range=chain_damping_range(diagram, pm), modes=modes, cbsi=cb,
+        corrected=corrected, subset=sub, attempts=attempts, sensors=sens, notes=notes)
+
+
+def _notes(fm: FrfMarkov, markov: np.ndarray, diagram: StabilizationDiagram,
+           pm: PhysicalModes, rule: StabilityRule, periodic: Periodic,
+           sensors: tuple[int, ...], sub: tuple[int, ...],
+           attempts: tuple, corrected: idn.CorrectedModel | None) -> tuple[str, ...]:
+    est = fm.estimate
+    band = periodic.band_hz
+    physical_xi = []
+    if corrected is not None:
+        # the SQP converging does not make Xi a damping matrix: it must be semi-definite
+        eig = np.linalg.eigvalsh(corrected.Xi)
+        if eig[0] < -1e-9 * max(abs(eig[-1]), 1e-300):
+            physical_xi.append(
+                f"the corrected Xi is INDEFINITE (eigenvalues {np.round(eig, 3).tolist()} rad/s): "
+                "not a physical damping matrix; the CBSI diagonal 2 zeta omega is the "
+                "defensible damping estimate")
+    return (
+        f"H1 over {est.n_averages} period(s) of {periodic.period} samples after discarding "
+        f"{periodic.discard_periods}; input/output non-periodicity "
+        f"{est.input_nonperiodicity:.2%} / {est.output_nonperiodicity:.2%}",
+        f"lines {'all' if band is None else f'{band[0]:g}-{band[1]:g} Hz'}, Markov parameters "
+        f"at {1 / fm.dt:g} Hz (P = {fm.period}), ERA on the first {markov.shape[0]}",
+        f"stabilization orders {diagram.orders[0]}..{diagram.orders[-1]}; physical: stable "
+        f"over {rule.min_count} orders, EMAC >= {rule.emac_min}; chosen order {pm.order}",
+        f"correction: {len(sensors)} sensors, {len(sub)} of {pm.indices.size} modes coupled"
+        + ("" if not attempts else f" ({len(attempts)} larger subset(s) refused)"),
+        *physical_xi,
+    )
