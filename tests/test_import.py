@@ -94,6 +94,57 @@ def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, capsys, change,
     assert list(tmp_path.iterdir()) == [src]  # nothing (not even a temporary file) written
 
 
+_BASE = {"inputs": ("Force",), "outputs": ("Acc1", "Acc2"), "quantity": "acceleration",
+         "input_units": "N", "output_units": "SI", "collocated": {"Force": "Acc1"},
+         "fs": 400.0}
+
+
+@pytest.mark.parametrize(("change", "fields", "flag"), [
+    ({"fs": None}, ("dt", "fs", "time_column"), "--fs HZ"),
+    ({"dt": 0.01}, ("dt", "fs", "time_column"), "--dt SECONDS"),
+    ({"quantity": "strain"}, ("quantity",), "--quantity"),
+    ({"output_scale": (1.0, 2.0, 3.0)}, ("output_scale",), "--output-scale"),
+    ({"input_scale": (0.0,)}, ("input_scale",), "--input-scale"),
+    ({"collocated": {"Acc1": "Force"}}, ("collocated",), "--collocated IN=OUT"),
+    ({"inputs": ()}, ("inputs", "outputs"), "--inputs"),
+])
+def test_library_errors_name_fields_and_the_cli_adds_the_flag(tmp_path, change, fields, flag):
+    """The library names the ImportOptions field, never a flag; the CLI's message adds it."""
+    from harness.cli.import_data import flag_error
+    from harness.data.lab_import import (
+        ImportOptionError,
+        ImportOptions,
+        experiment_from_table,
+        read_csv,
+    )
+
+    table = read_csv(_write_csv(tmp_path / "lab.csv"))
+    with pytest.raises(ImportOptionError) as info:
+        experiment_from_table(table, ImportOptions(**{**_BASE, **change}))
+    assert info.value.fields == fields
+    assert "--" not in str(info.value)
+    assert all(f in str(info.value) for f in fields)
+    said = str(flag_error(info.value))
+    assert said.startswith(str(info.value)) and flag in said
+
+
+def test_compressed_csv_is_read_as_its_text(tmp_path):
+    import gzip
+    import lzma
+
+    from harness.data.lab_import import read_csv
+
+    plain = read_csv(_write_csv(tmp_path / "lab.csv"))
+    text = (tmp_path / "lab.csv").read_bytes()
+    for suffix, compress in ((".xz", lzma.compress), (".gz", gzip.compress)):
+        path = tmp_path / f"lab.csv{suffix}"
+        path.write_bytes(compress(text))
+        table = read_csv(path)
+        assert table.names == plain.names
+        for name in plain.names:
+            np.testing.assert_array_equal(table.columns[name], plain.columns[name])
+
+
 def test_f16_file_header_is_read(tmp_path):
     # the F-16 CSV: quoted names, a trailing comma on every line, Fs in the first row only
     from harness.data.lab_import import read_csv

@@ -93,6 +93,25 @@ def options_from_args(args: argparse.Namespace):
         description=args.description)
 
 
+#: The flag of each ImportOptions field (and of import_uff's ``frf``) the library may name.
+FLAGS = {"dt": "--dt SECONDS", "fs": "--fs HZ", "time_column": "--time COLUMN",
+         "quantity": "--quantity", "inputs": "--inputs", "outputs": "--outputs",
+         "input_scale": "--input-scale", "output_scale": "--output-scale",
+         "collocated": "--collocated IN=OUT", "frf": "--frf"}
+
+
+def flag_error(exc) -> Exception:
+    """A library :class:`~harness.data.lab_import.ImportOptionError` as the CLI says it: the
+    message, then the flags of the fields it names."""
+    from harness.errors import UserError
+
+    flags = [FLAGS.get(f, f) for f in exc.fields]
+    if not flags:
+        return UserError(str(exc))
+    said = flags[0] if len(flags) == 1 else ", ".join(flags[:-1]) + " or " + flags[-1]
+    return UserError(f"{exc} [command line: {said}]")
+
+
 def _cut(table, rows: str | None):
     import dataclasses
 
@@ -107,17 +126,11 @@ def _cut(table, rows: str | None):
     return dataclasses.replace(table, columns={k: v[start:stop] for k, v in table.columns.items()})
 
 
-def run(args: argparse.Namespace) -> int:
-    import harness
+def _import(args: argparse.Namespace, opts):
+    """The experiment the lab file and the command line describe."""
     from harness.data import lab_import as li
     from harness.errors import UserError
 
-    out = Path(args.out)
-    if out.suffix != ".mcap":
-        raise UserError(f"--out must name a .mcap file, got {args.out!r}")
-    if not out.parent.exists():
-        raise UserError(f"the directory of --out ({out.parent}) does not exist")
-    opts = options_from_args(args)
     if args.format == "csv":
         if args.frf:
             raise UserError("--frf is for UFF files; a CSV holds time records")
@@ -135,6 +148,24 @@ def run(args: argparse.Namespace) -> int:
                                 "--outputs DOFS (e.g. 1+Z)")
             exp = li.experiment_from_table(_cut(li.uff_time_table(sets, args.file), args.rows),
                                            opts)
+    return exp
+
+
+def run(args: argparse.Namespace) -> int:
+    import harness
+    from harness.data import lab_import as li
+    from harness.errors import UserError
+
+    out = Path(args.out)
+    if out.suffix != ".mcap":
+        raise UserError(f"--out must name a .mcap file, got {args.out!r}")
+    if not out.parent.exists():
+        raise UserError(f"the directory of --out ({out.parent}) does not exist")
+    opts = options_from_args(args)
+    try:
+        exp = _import(args, opts)
+    except li.ImportOptionError as exc:
+        raise flag_error(exc) from exc
     harness.write_experiment(out, exp)
     n = sum(t.y.shape[0] for t in exp.tests)
     print(f"wrote {out}: {len(exp.tests)} test(s), {n} samples, inputs {list(exp.inputs)}, "

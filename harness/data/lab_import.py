@@ -43,6 +43,19 @@ OUTPUT_UNITS = {
 _UNIFORM_TOL = 1e-6
 
 
+class ImportOptionError(ExperimentError):
+    """An :class:`ImportOptions` value is missing, conflicting or wrong for the file.
+
+    ``fields`` names the :class:`ImportOptions` fields (or the ``frf`` argument of
+    :func:`import_uff`) the fix is in, so a front end can name its own spelling of them (the
+    CLI adds its flags); the message names them as fields.
+    """
+
+    def __init__(self, message: str, fields: Sequence[str] = ()):
+        super().__init__(message)
+        self.fields = tuple(fields)
+
+
 @dataclass(frozen=True)
 class Table:
     """Named columns of equal length read from a lab file.
@@ -213,8 +226,9 @@ def uff_time_table(sets: Sequence[dict], source: str) -> Table:
     time_sets = [s for s in sets if int(s.get("func_type", 0)) == 1]
     if not time_sets:
         kinds = sorted({int(s.get("func_type", 0)) for s in sets})
-        raise ExperimentError(f"{source}: no time-response record (UFF 58 function type 1); "
-                              f"function types present: {kinds} (4 = FRF: use --frf)")
+        raise ImportOptionError(f"{source}: no time-response record (UFF 58 function type 1); "
+                                f"function types present: {kinds} (4 = FRF: import the FRF "
+                                "records, frf=True)", fields=("frf",))
     names, cols, incs = [], {}, []
     for s in time_sets:
         name = _dof_name(s["rsp_node"], s["rsp_dir"])
@@ -229,7 +243,8 @@ def uff_time_table(sets: Sequence[dict], source: str) -> Table:
     inc = incs[0]
     if not inc > 0 or any(abs(i - inc) > _UNIFORM_TOL * inc for i in incs):
         raise ExperimentError(f"{source}: the records' abscissa increments {sorted(set(incs))} "
-                              "are not one positive sampling interval: pass --dt")
+                              "are not one positive sampling interval: repair the records' "
+                              "abscissa increments")
     return Table(tuple(names), cols, source, dt=inc)
 
 
@@ -252,9 +267,11 @@ def _scales(values: Sequence[float], n: int, option: str) -> np.ndarray:
     if v.size == 1:
         v = np.full(n, float(v[0]))
     if v.size != n:
-        raise ExperimentError(f"{option} needs one factor or one per column ({n}), got {v.size}")
+        raise ImportOptionError(f"{option} needs one factor or one per column ({n}), got "
+                                f"{v.size}", fields=(option,))
     if not np.all(np.isfinite(v)) or np.any(v == 0):
-        raise ExperimentError(f"{option} factors must be finite and non-zero, got {v.tolist()}")
+        raise ImportOptionError(f"{option} factors must be finite and non-zero, got "
+                                f"{v.tolist()}", fields=(option,))
     return v
 
 
@@ -276,7 +293,8 @@ def _sampling(table: Table, opts: ImportOptions) -> tuple[float, np.ndarray | No
     """The sampling interval and the time stamps (None: t = k dt)."""
     given = [x for x in (opts.dt, opts.fs, opts.time_column) if x is not None]
     if len(given) > 1:
-        raise ExperimentError("give only one of --dt, --fs and --time")
+        raise ImportOptionError("the sampling is given more than once: set only one of dt, fs "
+                                "and time_column", fields=("dt", "fs", "time_column"))
     if opts.time_column is not None:
         t = table.columns[_column(table, opts.time_column)]
         if np.isnan(t).any():
@@ -307,11 +325,11 @@ def _sampling(table: Table, opts: ImportOptions) -> tuple[float, np.ndarray | No
             if name.lower() in ("fs", "rate", "sampling", "sample_rate", "dt"):
                 first = table.columns[name][0]
                 hint = (f" (column {name!r} holds {first:g} in its first row: if that is the "
-                        f"rate in Hz, pass --fs {first:g})")
+                        f"rate in Hz, set fs = {first:g})")
                 break
-        raise ExperimentError(
-            f"{table.source} does not state the sampling unambiguously: pass --dt SECONDS, "
-            f"--fs HZ or --time COLUMN{hint}"
+        raise ImportOptionError(
+            f"{table.source} does not state the sampling unambiguously: set dt (s), fs (Hz) or "
+            f"time_column (a column of times in s){hint}", fields=("dt", "fs", "time_column")
         )
     if not (math.isfinite(dt) and dt > 0):
         raise ExperimentError(f"the sampling interval must be positive, got dt = {dt!r}")
@@ -331,10 +349,11 @@ def experiment_from_table(table: Table, opts: ImportOptions) -> Experiment:
         (with the first row), non-uniform or missing sampling, bad collocation.
     """
     if opts.quantity not in OUTPUT_QUANTITIES:
-        raise ExperimentError(f"--quantity must be one of {OUTPUT_QUANTITIES}, got "
-                              f"{opts.quantity!r}")
+        raise ImportOptionError(f"quantity must be one of {OUTPUT_QUANTITIES}, got "
+                                f"{opts.quantity!r}", fields=("quantity",))
     if not opts.inputs or not opts.outputs:
-        raise ExperimentError("name at least one input (--inputs) and one output (--outputs)")
+        raise ImportOptionError("name at least one input and one output column (inputs, "
+                                "outputs)", fields=("inputs", "outputs"))
     ins = [_column(table, c) for c in opts.inputs]
     outs = [_column(table, c) for c in opts.outputs]
     used = ins + outs + ([_column(table, opts.time_column)] if opts.time_column else [])
@@ -343,8 +362,8 @@ def experiment_from_table(table: Table, opts: ImportOptions) -> Experiment:
         raise ExperimentError(f"column(s) {dup} selected more than once")
     f_in = unit_factor(opts.input_units, "force")
     f_out = unit_factor(opts.output_units, opts.quantity)
-    s_in = _scales(opts.input_scale, len(ins), "--input-scale") * f_in
-    s_out = _scales(opts.output_scale, len(outs), "--output-scale") * f_out
+    s_in = _scales(opts.input_scale, len(ins), "input_scale") * f_in
+    s_out = _scales(opts.output_scale, len(outs), "output_scale") * f_out
     u = np.column_stack([table.columns[c] for c in ins]) * s_in
     y = np.column_stack([table.columns[c] for c in outs]) * s_out
     for label, arr, names in (("input", u, ins), ("output", y, outs)):
@@ -362,8 +381,8 @@ def experiment_from_table(table: Table, opts: ImportOptions) -> Experiment:
     for i, o in opts.collocated.items():
         ci, co = _column(table, i), _column(table, o)
         if ci not in ins or co not in outs:
-            raise ExperimentError(f"--collocated {i}={o}: {ci!r} must be an input and {co!r} an "
-                                  "output")
+            raise ImportOptionError(f"collocated pair {i}={o}: {ci!r} must be an input and "
+                                    f"{co!r} an output", fields=("collocated",))
         colloc[ci] = co
     desc = opts.description or (
         f"imported from {Path(table.source).name}: inputs {ins} in {opts.input_units} x "
@@ -403,8 +422,9 @@ def uff_frf_table(sets: Sequence[dict], source: str) -> FrfTable:
     frf_sets = [s for s in sets if int(s.get("func_type", 0)) == 4]
     if not frf_sets:
         kinds = sorted({int(s.get("func_type", 0)) for s in sets})
-        raise ExperimentError(f"{source}: no FRF record (UFF 58 function type 4); function "
-                              f"types present: {kinds} (1 = time response: drop --frf)")
+        raise ImportOptionError(f"{source}: no FRF record (UFF 58 function type 4); function "
+                                f"types present: {kinds} (1 = time response: import the time "
+                                "records, frf=False)", fields=("frf",))
     ins, outs, cells = [], [], {}
     for s in frf_sets:
         i, o = _dof_name(s["ref_node"], s["ref_dir"]), _dof_name(s["rsp_node"], s["rsp_dir"])
@@ -455,12 +475,12 @@ def frf_to_zoh_pulse(freqs_hz: np.ndarray, frf: np.ndarray, dt: float | None = N
 def experiment_from_frf(tab: FrfTable, opts: ImportOptions) -> Experiment:
     """Pulse tests (one per reference) equivalent to an FRF matrix, in SI units.
 
-    Column selection uses the DOF names of the records (``--inputs``/``--outputs`` may be
+    Column selection uses the DOF names of the records (``opts.inputs``/``opts.outputs`` may be
     empty to take all); the sampling interval is ``opts.dt`` or ``1 / (2 f_max)``.
     """
     if opts.quantity not in OUTPUT_QUANTITIES:
-        raise ExperimentError(f"--quantity must be one of {OUTPUT_QUANTITIES}, got "
-                              f"{opts.quantity!r}")
+        raise ImportOptionError(f"quantity must be one of {OUTPUT_QUANTITIES}, got "
+                                f"{opts.quantity!r}", fields=("quantity",))
     pick_in = list(tab.inputs) if not opts.inputs else list(opts.inputs)
     pick_out = list(tab.outputs) if not opts.outputs else list(opts.outputs)
     for names, have, what in ((pick_in, tab.inputs, "reference"),
@@ -471,9 +491,9 @@ def experiment_from_frf(tab: FrfTable, opts: ImportOptions) -> Experiment:
                                   f"{list(have)}")
     H = tab.frf[:, [tab.outputs.index(o) for o in pick_out]][:, :, [tab.inputs.index(i)
                                                                       for i in pick_in]]
-    s_in = _scales(opts.input_scale, len(pick_in), "--input-scale") * unit_factor(
+    s_in = _scales(opts.input_scale, len(pick_in), "input_scale") * unit_factor(
         opts.input_units, "force")
-    s_out = _scales(opts.output_scale, len(pick_out), "--output-scale") * unit_factor(
+    s_out = _scales(opts.output_scale, len(pick_out), "output_scale") * unit_factor(
         opts.output_units, opts.quantity)
     H = H * s_out[None, :, None] / s_in[None, None, :]
     if not np.all(np.isfinite(H)):
@@ -490,8 +510,8 @@ def experiment_from_frf(tab: FrfTable, opts: ImportOptions) -> Experiment:
     colloc = dict(opts.collocated)
     for i, o in colloc.items():
         if i not in pick_in or o not in pick_out:
-            raise ExperimentError(f"--collocated {i}={o}: {i!r} must be a reference and {o!r} "
-                                  "a response DOF")
+            raise ImportOptionError(f"collocated pair {i}={o}: {i!r} must be a reference and "
+                                    f"{o!r} a response DOF", fields=("collocated",))
     desc = opts.description or (
         f"imported from {Path(tab.source).name}: FRF records as equivalent ZOH pulse tests "
         f"(inverse FFT, dt {fm.dt:g} s, periodic with the record length {fm.period * fm.dt:g} s:"
