@@ -1,4 +1,4 @@
-"""Common-basis structural identification (CBSI), the paper's Eqs. 8-15 (NOTES.md section 2).
+"""Common-basis structural identification (CBSI), the paper's Eqs. 8-15 (docs/method.md, section 2).
 
 Each complex mode (``lam = sigma + j omega``, input row ``b``, output column ``c``) is
 turned into a real modal displacement/velocity pair ``eta = v z + conj(v z)`` with a complex

@@ -10,7 +10,7 @@ and the displacement consistency criterion of Eq. 29, ``Vd + Vd^T - Vd Xi Vd^T =
 * l >= n sensors (well- or over-determined): ``Vd`` is the least-squares solution of
   ``phi_y Vd = H2`` (Sec. IV.B).
 * l < n (under-determined): ``Vd = Vp + Q Sn^T`` (Eq. 30-31) with ``Sn`` found by the
-  Appendix's two-stage SQP so that Eq. 32 holds (NOTES.md section 4, including the minus
+  Appendix's two-stage SQP so that Eq. 32 holds (docs/method.md section 5, including the minus
   sign of ``Sn0``).
 
 Then the generalized matrices of Eq. 28, the eigenproblem of Eq. 23 with ``T^T Mh T = I``,
@@ -307,7 +307,7 @@ def correct(
     tol : convergence bound of the under-determined iteration, relative.
     form : "state" (default): Om2, T and Xi from the lower partitions of the transformed
         state matrix, as Eqs. 23 and 25 state; "eq28": from the generalized matrices of
-        Eq. 28 (``Kh T = Mh T Om2``, ``Xi = T^T Dh T``, NOTES.md section 3). The two agree
+        Eq. 28 (``Kh T = Mh T Om2``, ``Xi = T^T Dh T``, docs/method.md sections 3-4). The two agree
         where Eq. 29 holds; off it (over-determined, noisy data) "state" is the robust one.
 
     Returns

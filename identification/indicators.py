@@ -70,7 +70,7 @@ def mpc(psi: np.ndarray) -> np.ndarray | float:
 
 
 def standard_real_mode(psi: np.ndarray, reference: int | None = None) -> np.ndarray:
-    """The paper's "standard technique": real mode from a complex one (NOTES.md section 5).
+    """The paper's "standard technique": real mode from a complex one (docs/method.md, section 7).
 
     Each component keeps its magnitude; its sign comes from rounding its phase, relative
     to the reference component (default: the largest), to 0 or pi.

@@ -1,6 +1,6 @@
 """The paper's 3-DOF example (Eqs. 34-42) through era -> cbsi -> correct, every printed digit.
 
-Reference values are the paper's, with the signs NOTES.md restores; mode signs are free, so
+Reference values are the paper's, with the signs docs/method.md restores; mode signs are free, so
 each mode's column is compared after aligning its sign.
 """
 
@@ -112,7 +112,7 @@ def test_eq39_eq40_q2_sensor_only(cb):
 def test_eq41_eq42_modes_1_2_subset(cb):
     cm = idn.correct(cb, sensors=[1], modes=[0, 1])
     s = _signs(cb.phi_y, EQ37_PHI_Y)
-    # NOTES.md: a faithful implementation lands within about 1e-4 of these rounded values.
+    # docs/method.md section 5: a faithful implementation lands within ~1e-4 of these values.
     # Measured here: Om2 and phi_y within 0.6e-4, Vd within 1e-4, Xi within 2.0e-4.
     tol = 2.5e-4
     assert np.abs(_similar(cm.Vd, s) - EQ41_VD).max() < tol
