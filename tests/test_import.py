@@ -266,3 +266,26 @@ def test_uff_frf_import_feeds_the_harness_pipeline(tmp_path):
     np.testing.assert_allclose(got.cbsi.omega2, ref.cbsi.omega2, rtol=1e-3)
     np.testing.assert_allclose(got.cbsi.xi, ref.cbsi.xi, rtol=2e-2)
     assert got.corrected is not None
+
+
+def test_every_option_error_field_has_a_flag():
+    """Whatever fields a library error names, the CLI names a flag for each (and no field
+    falls through as its bare name)."""
+    from hypothesis import given
+    from hypothesis import strategies as st
+
+    from harness.cli.import_data import FLAGS, flag_error
+    from harness.data.lab_import import ImportOptionError, ImportOptions
+
+    fields = [f for f in ImportOptions.__dataclass_fields__ if f in FLAGS] + ["frf"]
+    # every flag translates a real ImportOptions field (or import_uff's frf): a renamed
+    # field would otherwise reach the user under its bare name
+    assert set(FLAGS) <= set(fields)
+
+    @given(st.lists(st.sampled_from(fields), min_size=1, max_size=4, unique=True))
+    def check(named):
+        said = str(flag_error(ImportOptionError("bad option", fields=named)))
+        assert said.startswith("bad option [command line: ")
+        assert all(FLAGS[f] in said for f in named)
+
+    check()
