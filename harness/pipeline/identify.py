@@ -13,6 +13,9 @@ Every choice here is made from the data, never from a truth record:
   two thirds of the sensors (the paper's Table 1 used 12 of 18), so the solve is
   over-determined. Coupling nearly real modes as well only lets the least squares absorb
   the phase of modes outside the subset into spurious Vd entries (measured on the truss).
+
+Periodic excitation (``periodic=``) without an explicit order takes the one periodic route,
+:func:`harness.pipeline.periodic.identify_periodic`, with its own rules (see there).
 """
 
 from __future__ import annotations
