@@ -6,7 +6,13 @@ MuJoCo or files.
 """
 
 from .cbsi import CbsiModel, cbsi
-from .correction import CorrectedModel, consistency_residual, correct, generalized_matrices
+from .correction import (
+    CorrectedModel,
+    CorrectionWeights,
+    consistency_residual,
+    correct,
+    generalized_matrices,
+)
 from .era import EraResult, block_hankel, era, leading_svd, suggest_order
 from .errors import IdentificationError
 from .frf import markov_from_frf, markov_from_periodic
@@ -39,6 +45,7 @@ __all__ = [
     "ComplexModes",
     "ContinuousRealization",
     "CorrectedModel",
+    "CorrectionWeights",
     "DiscreteRealization",
     "EraResult",
     "IdentificationError",

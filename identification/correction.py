@@ -56,6 +56,59 @@ class Definiteness:
 
 
 @dataclass(frozen=True)
+class CorrectionWeights:
+    """Confidence in the CBSI components the over-determined solve of Eq. 22 reads.
+
+    Attributes
+    ----------
+    h2_var : (p, n) variance of each CBSI ``H2`` entry (output units x s)^2, e.g. the
+        bootstrap's :attr:`identification.uncertainty.ModalIntervals.h2_var`.
+    phi_y_var : (p, n) variance of each CBSI ``phi_y`` entry, or None (treated as exact).
+
+    Equation ``phi_y[s] Vd[:, j] = H2[s, j]`` of Eq. 22 gets the weight
+    ``1 / (h2_var[s, j] + sum_k Vd[k, j]^2 phi_y_var[s, k])``: the variance of its residual
+    to first order (errors in both sides, Vd from the unweighted solve). Equal variances
+    give the unweighted solution.
+    """
+
+    h2_var: np.ndarray
+    phi_y_var: np.ndarray | None = None
+
+
+def weighted_vd(phi_y: np.ndarray, h2: np.ndarray, h2_var: np.ndarray,
+                phi_y_var: np.ndarray | None = None) -> np.ndarray:
+    """``Vd`` (n, n) of ``phi_y Vd = H2`` (l >= n) by inverse-variance weighted least squares.
+
+    Parameters
+    ----------
+    phi_y, h2 : (l, n) CBSI shapes at the sensors and modes used.
+    h2_var, phi_y_var : (l, n) their variances (see :class:`CorrectionWeights`).
+
+    Each column of ``Vd`` is its own least-squares problem (column j reads only H2[:, j]),
+    so each gets its own weights. The variances are floored at 1e-12 of their largest value
+    so an entry estimated as exact cannot take all the weight.
+    """
+    vd0 = np.linalg.lstsq(phi_y, h2, rcond=None)[0]
+    var = np.array(h2_var, dtype=float, copy=True)
+    if phi_y_var is not None:
+        var = var + np.asarray(phi_y_var, dtype=float) @ (vd0**2)
+    if not np.all(np.isfinite(var)):
+        raise IdentificationError(
+            "the correction weights have non-finite variances: re-estimate them (e.g. more "
+            "bootstrap replicates) or correct without weights"
+        )
+    top = float(np.max(var)) if var.size else 0.0
+    if top <= 0.0:
+        return vd0
+    var = np.maximum(var, 1e-12 * top)
+    out = np.empty_like(vd0)
+    for j in range(h2.shape[1]):
+        w = 1.0 / np.sqrt(var[:, j])
+        out[:, j] = np.linalg.lstsq(phi_y * w[:, None], h2[:, j] * w, rcond=None)[0]
+    return out
+
+
+@dataclass(frozen=True)
 class CorrectedModel:
     """Normal modes and the full modal damping matrix after the correction (Eqs. 24-25).
 
@@ -292,6 +345,7 @@ def correct(
     modes: list[int] | list[list[int]] | None = None,
     tol: float = 1e-12,
     form: str = "state",
+    weights: CorrectionWeights | None = None,
 ) -> CorrectedModel:
     """Correct the CBSI pseudo-normal modes for non-proportional damping.
 
@@ -309,6 +363,9 @@ def correct(
         state matrix, as Eqs. 23 and 25 state; "eq28": from the generalized matrices of
         Eq. 28 (``Kh T = Mh T Om2``, ``Xi = T^T Dh T``, NOTES.md section 3). The two agree
         where Eq. 29 holds; off it (over-determined, noisy data) "state" is the robust one.
+    weights : variances of the CBSI components (:class:`CorrectionWeights`, all outputs and
+        CBSI modes); the well- and over-determined solves of Eq. 22 are then weighted by
+        their inverse (:func:`weighted_vd`). None: unweighted, as in the paper.
 
     Returns
     -------
@@ -335,6 +392,13 @@ def correct(
     p, n = cb.phi_y.shape
     sens = np.arange(p) if sensors is None else index_list(sensors, "sensors", p, "output")
     groups = _mode_groups(modes, n)
+    if weights is not None:
+        for name, arr in (("h2_var", weights.h2_var), ("phi_y_var", weights.phi_y_var)):
+            if arr is not None and np.shape(arr) != (p, n):
+                raise IdentificationError(
+                    f"correction weights: {name} has shape {np.shape(arr)}, the CBSI model "
+                    f"needs ({p}, {n}) (outputs x modes)"
+                )
     sub = np.sort(np.concatenate(groups))
     Vd = np.zeros((n, n))
     cases, reports = [], []
@@ -342,7 +406,11 @@ def correct(
         py_g = cb.phi_y[np.ix_(sens, g)]
         h2_g = cb.h2[np.ix_(sens, g)]
         if np.linalg.matrix_rank(py_g) >= g.size:
-            Vd[np.ix_(g, g)] = np.linalg.lstsq(py_g, h2_g, rcond=None)[0]
+            if weights is None:
+                Vd[np.ix_(g, g)] = np.linalg.lstsq(py_g, h2_g, rcond=None)[0]
+            else:
+                pv = None if weights.phi_y_var is None else weights.phi_y_var[np.ix_(sens, g)]
+                Vd[np.ix_(g, g)] = weighted_vd(py_g, h2_g, weights.h2_var[np.ix_(sens, g)], pv)
             cases.append("well-determined" if len(sens) == g.size else "over-determined")
         else:
             Vd[np.ix_(g, g)], rep = underdetermined_vd(py_g, h2_g, cb.xi[g], tol=tol)

@@ -1,0 +1,371 @@
+"""90 % intervals of the identified modal quantities by a parametric bootstrap.
+
+Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
+
+1. Nominal identification at a fixed order: ERA -> complex modes -> CBSI -> correction.
+2. Noise level from the data alone: the residual ``markov - markov(ERA realization)`` per
+   (output, input) channel. ERA at order n fits n (p + m) numbers to N p m, so the residual
+   is the measurement noise, shrunk by the fraction of it the realization absorbed; its
+   standard deviation is scaled back by ``sqrt(N p m / (N p m - n (p + m)))``.
+3. ``n_boot`` replicates: the nominal realization's Markov parameters plus white Gaussian
+   noise of that level, re-identified at the same order and block sizes; each replicate's
+   modes are paired to the nominal ones by eigenvalue distance and MAC (an assignment
+   problem), so a noise mode cannot stand in for a physical one.
+4. Interval per quantity from the replicates' spread. ``kind="normal"`` (default):
+   ``q0 - bias +- t s`` with ``s`` the replicates' standard deviation (outliers beyond five
+   robust sigmas, e.g. a mis-paired mode, left out), ``bias`` their mean minus the nominal
+   value ``q0`` (the replicates are identified from the nominal model, so their offset from
+   it estimates the estimator's bias) and ``t`` the Student quantile for ``B - 1`` degrees
+   of freedom. With B = 50 the 5 % and 95 % sample quantiles are the 3rd and 48th order
+   statistics: too noisy for a 90 % interval (measured on the 3-DOF at 1 %: coverage
+   0.77 with the quantile intervals, while the replicates' standard deviation matched the
+   Monte Carlo one within 5 %). ``kind="basic"`` reflects the quantiles about the nominal
+   value, ``[2 q0 - q_hi, 2 q0 - q_lo]`` (Davison & Hinkley 1997, Eq. 5.6);
+   ``kind="percentile"`` gives ``[q_lo, q_hi]``; both want B of several hundred.
+
+Everything is a pure function of its arguments and the seed.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.stats import t as student_t
+
+from .cbsi import CbsiModel, cbsi
+from .correction import CorrectedModel, CorrectionWeights, correct
+from .era import era
+from .errors import IdentificationError
+from .indicators import mac, mpc
+from .modal import ComplexModes, complex_modes_discrete
+from .realization import DiscreteRealization, markov_parameters
+
+KINDS = ("normal", "basic", "percentile")
+
+
+@dataclass(frozen=True)
+class ModalIntervals:
+    """Lower/upper bounds (``level`` two-sided) of every reported quantity, nominal order.
+
+    Shapes: n nominal (CBSI) modes in increasing Om2, p outputs, m inputs. Entries where
+    too few replicates paired (``n_valid < min_valid``) are NaN.
+
+    Attributes
+    ----------
+    freq_hz_lo, freq_hz_hi : (n,) natural frequency |lam| / 2 pi, Hz.
+    zeta_lo, zeta_hi : (n,) damping ratio -Re(lam) / |lam|.
+    mpc_lo, mpc_hi : (n,) modal phase collinearity of the complex shapes.
+    phi_y_lo, phi_y_hi : (p, n) CBSI output shapes (the CBSI sign convention).
+    xi_cbsi_lo, xi_cbsi_hi : (n,) CBSI diagonal damping 2 zeta omega, rad/s.
+    xi_lo, xi_hi : (n, n) corrected full Xi, rad/s, in the corrected mode order; NaN when
+        no correction was asked for or it failed on the nominal data.
+    phi_c_lo, phi_c_hi : (p, n) corrected shapes (NaN like ``xi_lo``).
+    h2_var, phi_y_var : (p, n) replicate variances of the CBSI H2 and phi_y, the inverse
+        weights of the correction (:class:`identification.CorrectionWeights`).
+    noise_std : (p, m) noise standard deviation estimated from the data, output units.
+    n_valid : (n,) replicates in which the mode paired; ``n_corrected`` replicates in which
+        the correction succeeded.
+    """
+
+    level: float
+    kind: str
+    n_boot: int
+    freq_hz_lo: np.ndarray
+    freq_hz_hi: np.ndarray
+    zeta_lo: np.ndarray
+    zeta_hi: np.ndarray
+    mpc_lo: np.ndarray
+    mpc_hi: np.ndarray
+    phi_y_lo: np.ndarray
+    phi_y_hi: np.ndarray
+    xi_cbsi_lo: np.ndarray
+    xi_cbsi_hi: np.ndarray
+    xi_lo: np.ndarray
+    xi_hi: np.ndarray
+    phi_c_lo: np.ndarray
+    phi_c_hi: np.ndarray
+    h2_var: np.ndarray
+    phi_y_var: np.ndarray
+    noise_std: np.ndarray
+    n_valid: np.ndarray
+    n_corrected: int
+
+    def weights(self) -> CorrectionWeights:
+        """Inverse-variance weights for :func:`identification.correct`."""
+        return CorrectionWeights(h2_var=self.h2_var, phi_y_var=self.phi_y_var)
+
+
+@dataclass(frozen=True)
+class Nominal:
+    """The nominal identification the intervals are about."""
+
+    realization: DiscreteRealization
+    modes: ComplexModes
+    cbsi: CbsiModel
+    corrected: CorrectedModel | None
+    correction_error: str | None
+
+
+def noise_level(markov: np.ndarray, realization: DiscreteRealization) -> np.ndarray:
+    """(p, m) standard deviation of the Markov-parameter noise, from the ERA residual.
+
+    The residual ``markov[1:] - C A^(k-1) B`` is the noise minus the part of it the
+    realization of order n absorbed (n (p + m) parameters of N p m numbers); the variance is
+    scaled back by that ratio of degrees of freedom.
+    """
+    n_mk, p, m = markov.shape
+    fit = markov_parameters(realization, n_mk)
+    res = markov[1:] - fit[1:]
+    dof = (n_mk - 1) * p * m
+    used = realization.A.shape[0] * (p + m)
+    scale = np.sqrt(dof / max(dof - used, 1))
+    return np.sqrt(np.mean(res**2, axis=0)) * scale
+
+
+def _subset_modes(modes: ComplexModes, idx: np.ndarray) -> ComplexModes:
+    return ComplexModes(lam=modes.lam[idx], b=modes.b[idx], c=modes.c[:, idx], d=modes.d,
+                        excluded=modes.excluded)
+
+
+def pair_to_nominal(lam: np.ndarray, c: np.ndarray, lam0: np.ndarray, c0: np.ndarray,
+                    freq_tol: float = 0.2, mac_min: float = 0.5) -> np.ndarray:
+    """For each nominal mode, the index of the replicate mode that matches it, or -1.
+
+    Cost: relative eigenvalue distance plus (1 - MAC) of the complex shapes, minimized by
+    the Hungarian method; a pair further than ``freq_tol`` in |lam| or below ``mac_min``
+    in MAC is refused.
+    """
+    out = np.full(lam0.size, -1, dtype=int)
+    if lam.size == 0:
+        return out
+    m = np.atleast_2d(mac(c0, c))
+    rel = np.abs(lam[None, :] - lam0[:, None]) / np.abs(lam0)[:, None]
+    rows, cols = linear_sum_assignment(rel + (1.0 - m))
+    for i, j in zip(rows, cols, strict=True):
+        if rel[i, j] <= freq_tol and m[i, j] >= mac_min:
+            out[i] = j
+    return out
+
+
+def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated: dict[int, int],
+                           *, rows: int | None = None, cols: int | None = None,
+                           modes: np.ndarray | None = None, sensors: list[int] | None = None,
+                           groups: list[list[int]] | None = None,
+                           weights: CorrectionWeights | None = None,
+                           seed: int = 0) -> Nominal:
+    """ERA at ``order`` -> the complex modes ``modes`` (indices, default all) -> CBSI ->
+    the correction of ``groups`` (CBSI mode indices; None: no correction)."""
+    r = era(markov, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
+    cm = complex_modes_discrete(r)
+    if modes is not None:
+        cm = _subset_modes(cm, np.asarray(modes, dtype=int))
+    cb = cbsi(cm, collocated=collocated)
+    corrected, err = None, None
+    if groups:
+        try:
+            corrected = correct(cb, sensors=sensors, modes=groups, weights=weights)
+        except IdentificationError as exc:
+            err = str(exc)
+    return Nominal(r, cm, cb, corrected, err)
+
+
+def _interval(samples: np.ndarray, nominal: np.ndarray, level: float, kind: str,
+              min_valid: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds over axis 0 of ``samples`` (NaN = replicate missing)."""
+    a = (1.0 - level) / 2.0
+    valid = np.sum(np.isfinite(samples), axis=0)
+    with np.errstate(all="ignore"):
+        if samples.shape[0] == 0:
+            q = np.full((2,) + samples.shape[1:], np.nan)
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                q = np.nanquantile(samples, [a, 1.0 - a], axis=0)
+    lo, hi = q[0], q[1]
+    if kind == "normal":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(samples, axis=0)
+            mad = 1.4826 * np.nanmedian(np.abs(samples - med), axis=0)
+            keep = np.abs(samples - med) <= 5 * mad + 1e-300
+            clean = np.where(keep, samples, np.nan)
+            mean = np.nanmean(clean, axis=0)
+            sd = np.nanstd(clean, axis=0, ddof=1)
+            kept = np.sum(np.isfinite(clean), axis=0)
+        t = student_t.ppf(1.0 - a, np.maximum(kept - 1, 1))
+        centre = 2 * nominal - mean
+        lo, hi = centre - t * sd, centre + t * sd
+    if kind == "basic":
+        lo, hi = 2 * nominal - hi, 2 * nominal - lo
+    bad = valid < min_valid
+    lo = np.where(bad, np.nan, lo)
+    hi = np.where(bad, np.nan, hi)
+    return lo, hi
+
+
+def _nanvar(samples: np.ndarray) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanvar(samples, axis=0, ddof=1)
+
+
+def modal_intervals(
+    markov: np.ndarray,
+    dt: float,
+    order: int,
+    collocated: dict[int, int],
+    *,
+    rows: int | None = None,
+    cols: int | None = None,
+    modes: np.ndarray | None = None,
+    sensors: list[int] | None = None,
+    groups: list[list[int]] | None = None,
+    weights: CorrectionWeights | None = None,
+    n_boot: int = 60,
+    seed: int = 0,
+    level: float = 0.9,
+    kind: str = "normal",
+    min_valid: int | None = None,
+) -> ModalIntervals:
+    """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
+
+    Parameters
+    ----------
+    markov : (N, p, m) measured Markov parameters (displacement outputs), output units per
+        input unit.
+    dt : sampling interval, s.
+    order : ERA state dimension (the nominal identification's).
+    collocated : {input index: output index} for CBSI.
+    rows, cols : ERA block sizes (default ERA's); the replicates use the nominal ones.
+    modes : indices of the complex modes of the nominal ERA to report (default all).
+    sensors, groups : the correction's sensors and mode groups (CBSI indices); groups None
+        or empty: no correction, the corrected bounds are NaN.
+    weights : correction weights used in the nominal and in every replicate.
+    n_boot : bootstrap replicates (50-100 give the 5 % / 95 % quantiles to a few percent).
+    seed : seed of the replicate noise.
+    level : two-sided coverage of the intervals, in (0, 1).
+    kind : "normal" (bias-corrected mean +- t sd, default), "basic" or "percentile".
+    min_valid : replicates a mode must pair in for its bounds (default half of ``n_boot``).
+
+    Returns
+    -------
+    ModalIntervals; bounds of every quantity in the nominal mode order.
+
+    Raises
+    ------
+    IdentificationError for a bad ``level``, ``kind`` or ``n_boot``, and whatever the nominal
+    identification raises.
+    """
+    if kind not in KINDS:
+        raise IdentificationError(f"kind must be one of {KINDS}, got {kind!r}")
+    if not 0.0 < float(level) < 1.0:
+        raise IdentificationError(f"level must be in (0, 1), got {level!r}")
+    if int(n_boot) < 2:
+        raise IdentificationError(f"n_boot must be at least 2, got {n_boot!r}")
+    n_boot = int(n_boot)
+    min_valid = n_boot // 2 if min_valid is None else int(min_valid)
+    markov = np.asarray(markov, dtype=float)
+    nom = nominal_identification(markov, dt, order, collocated, rows=rows, cols=cols,
+                                 modes=modes, sensors=sensors, groups=groups, weights=weights)
+    r0 = nom.realization
+    sigma = noise_level(markov, r0)
+    clean = markov_parameters(r0, markov.shape[0])
+    cb0, cm0, co0 = nom.cbsi, nom.modes, nom.corrected
+    n = cb0.n_modes
+    p = cb0.phi_y.shape[0]
+    rng = np.random.default_rng(seed)
+    nan = np.nan
+    f = np.full((n_boot, n), nan)
+    z = np.full((n_boot, n), nan)
+    mp = np.full((n_boot, n), nan)
+    xc = np.full((n_boot, n), nan)
+    py = np.full((n_boot, p, n), nan)
+    h2 = np.full((n_boot, p, n), nan)
+    xi = np.full((n_boot, n, n), nan)
+    pc = np.full((n_boot, p, n), nan)
+    n_corr = 0
+    # the CBSI mode each nominal corrected mode comes from (T mixes only within groups)
+    owner0 = np.argmax(np.abs(co0.T), axis=0) if co0 is not None else np.zeros(0, dtype=int)
+    for b in range(n_boot):
+        noisy = clean + sigma[None] * rng.standard_normal(clean.shape)
+        noisy[0] = markov[0]
+        try:
+            rb = era(noisy, dt=dt, order=order, rows=r0.rows, cols=r0.cols, seed=seed + b + 1)
+            cm = complex_modes_discrete(rb)
+        except IdentificationError:
+            continue
+        match = pair_to_nominal(cm.lam, cm.c, cm0.lam, cm0.c)
+        ok = match >= 0
+        if not np.any(ok):
+            continue
+        lam = cm.lam[match[ok]]
+        f[b, ok] = np.abs(lam) / (2 * np.pi)
+        z[b, ok] = -lam.real / np.abs(lam)
+        mp[b, ok] = np.atleast_1d(mpc(cm.c[:, match[ok]]))
+        # Unpaired modes take the nominal's modal data so CBSI (per mode) and a correction
+        # of groups that do not contain them still run; their own entries stay NaN.
+        lam_b = cm0.lam.copy()
+        b_b = cm0.b.copy()
+        c_b = cm0.c.copy()
+        lam_b[ok] = lam
+        b_b[ok] = cm.b[match[ok]]
+        c_b[:, ok] = cm.c[:, match[ok]]
+        try:
+            cb = cbsi(ComplexModes(lam=lam_b, b=b_b, c=c_b, d=cm.d), collocated=collocated)
+        except IdentificationError:
+            continue
+        cb_ok = ok
+        xc[b, cb_ok] = cb.xi[cb_ok]
+        py[b][:, cb_ok] = cb.phi_y[:, cb_ok]
+        h2[b][:, cb_ok] = cb.h2[:, cb_ok]
+        coupled = [i for g in (groups or []) for i in g]
+        if co0 is None or not np.all(cb_ok[coupled]):
+            continue
+        try:
+            co = correct(cb, sensors=sensors, modes=groups, weights=weights)
+        except IdentificationError:
+            continue
+        pm = pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
+                             np.sqrt(co0.omega2).astype(complex), co0.phi_y)
+        if np.any(pm < 0):
+            continue
+        s = np.sign(np.sum(co.phi_y[:, pm] * co0.phi_y, axis=0))
+        s = np.where(s == 0, 1.0, s)
+        # a corrected mode whose CBSI mode did not pair is the nominal's copy: left out
+        real_c = cb_ok[owner0]
+        pc[b][:, real_c] = (co.phi_y[:, pm] * s)[:, real_c]
+        xi_b = co.Xi[np.ix_(pm, pm)] * np.outer(s, s)
+        both = real_c[:, None] & real_c[None, :]
+        xi[b][both] = xi_b[both]
+        n_corr += 1
+    f0 = np.abs(cm0.lam) / (2 * np.pi)
+    z0 = -cm0.lam.real / np.abs(cm0.lam)
+    m0 = np.atleast_1d(mpc(cm0.c))
+    iv = {}
+    for key, samples, nominal in (("freq_hz", f, f0), ("zeta", z, z0), ("mpc", mp, m0),
+                                  ("phi_y", py, cb0.phi_y), ("xi_cbsi", xc, cb0.xi)):
+        iv[key] = _interval(samples, nominal, level, kind, min_valid)
+    if co0 is not None:
+        iv["xi"] = _interval(xi, co0.Xi, level, kind, min_valid)
+        iv["phi_c"] = _interval(pc, co0.phi_y, level, kind, min_valid)
+    else:
+        iv["xi"] = (np.full((n, n), nan),) * 2
+        iv["phi_c"] = (np.full((p, n), nan),) * 2
+    if kind != "percentile":
+        # MPC lives in [0, 1]; reflection can push a bound past 1 for a nearly real mode.
+        iv["mpc"] = (np.clip(iv["mpc"][0], 0.0, 1.0), np.clip(iv["mpc"][1], 0.0, 1.0))
+    return ModalIntervals(
+        level=float(level), kind=kind, n_boot=n_boot,
+        freq_hz_lo=iv["freq_hz"][0], freq_hz_hi=iv["freq_hz"][1],
+        zeta_lo=iv["zeta"][0], zeta_hi=iv["zeta"][1],
+        mpc_lo=iv["mpc"][0], mpc_hi=iv["mpc"][1],
+        phi_y_lo=iv["phi_y"][0], phi_y_hi=iv["phi_y"][1],
+        xi_cbsi_lo=iv["xi_cbsi"][0], xi_cbsi_hi=iv["xi_cbsi"][1],
+        xi_lo=iv["xi"][0], xi_hi=iv["xi"][1],
+        phi_c_lo=iv["phi_c"][0], phi_c_hi=iv["phi_c"][1],
+        h2_var=_nanvar(h2), phi_y_var=_nanvar(py),
+        noise_std=sigma, n_valid=np.sum(np.isfinite(f), axis=0), n_corrected=n_corr,
+    )

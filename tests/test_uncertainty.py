@@ -1,0 +1,126 @@
+"""Bootstrap intervals (identification.uncertainty) and inverse-variance weighting of the
+correction (identification.correction.weighted_vd)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from systems import paper_system
+
+import identification as idn
+from identification.uncertainty import modal_intervals, noise_level, nominal_identification
+
+DT = 0.1
+N_MARKOV = 200
+KW = dict(rows=40, cols=120)
+
+
+def _exact():
+    return paper_system().markov(DT, N_MARKOV)
+
+
+def _noisy(mk: np.ndarray, frac: float, seed: int) -> np.ndarray:
+    # the harness's measurement noise: a fraction of each channel's RMS
+    rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
+    out = mk + frac * rms * np.random.default_rng(seed).standard_normal(mk.shape)
+    out[0] = mk[0]
+    return out
+
+
+def test_noise_level_recovers_the_added_noise():
+    mk = _exact()
+    rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0))
+    noisy = _noisy(mk, 0.01, 3)
+    r = idn.era(noisy, dt=DT, order=6, **KW)
+    ratio = noise_level(noisy, r) / (0.01 * rms)
+    assert np.all(np.abs(ratio - 1.0) < 0.1)
+
+
+def test_coverage_on_the_paper_system_at_one_percent():
+    """90 % intervals contain the exact frequency, damping ratio and CBSI Xi in 75-99 % of
+    trials (12 trials x 3 modes x 3 quantities; the full study, docs/studies/coverage.py,
+    gives 0.83-0.89 with 30 trials)."""
+    sysm = paper_system()
+    mk = _exact()
+    lam = np.linalg.eigvals(sysm.continuous().A)
+    lam = np.sort_complex(lam[lam.imag > 0])
+    lam = lam[np.argsort(np.abs(lam))]
+    hits = []
+    for t in range(12):
+        iv = modal_intervals(_noisy(mk, 0.01, t), DT, 6, {0: 1}, n_boot=30, seed=100 + t, **KW)
+        for lo, hi, x in ((iv.freq_hz_lo, iv.freq_hz_hi, np.abs(lam) / 2 / np.pi),
+                          (iv.zeta_lo, iv.zeta_hi, -lam.real / np.abs(lam)),
+                          (iv.xi_cbsi_lo, iv.xi_cbsi_hi, -2 * lam.real)):
+            hits += ((lo <= x) & (x <= hi)).tolist()
+    assert len(hits) == 108
+    assert 0.75 <= np.mean(hits) <= 0.99
+
+
+def test_intervals_scale_with_the_noise_and_contain_the_nominal():
+    mk = _exact()
+    widths = []
+    for frac in (0.005, 0.02):
+        noisy = _noisy(mk, frac, 1)
+        iv = modal_intervals(noisy, DT, 6, {0: 1}, groups=[[0, 1, 2]], n_boot=30, seed=0, **KW)
+        nom = nominal_identification(noisy, DT, 6, {0: 1}, groups=[[0, 1, 2]], **KW)
+        f0 = np.abs(nom.modes.lam) / 2 / np.pi
+        assert np.all((iv.freq_hz_lo < f0) & (f0 < iv.freq_hz_hi))
+        assert np.all(iv.xi_lo <= iv.xi_hi)
+        assert iv.xi_lo.shape == (3, 3) and iv.phi_y_lo.shape == (3, 3)
+        widths.append(np.median(iv.freq_hz_hi - iv.freq_hz_lo))
+    assert 2.0 < widths[1] / widths[0] < 8.0  # 4x the noise
+
+
+def test_intervals_are_reproducible_for_a_seed():
+    noisy = _noisy(_exact(), 0.01, 2)
+    a = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=10, seed=5, **KW)
+    b = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=10, seed=5, **KW)
+    assert np.array_equal(a.zeta_lo, b.zeta_lo, equal_nan=True)
+
+
+@pytest.mark.parametrize("kw, word", [({"kind": "bayes"}, "kind"), ({"level": 1.5}, "level"),
+                                      ({"n_boot": 1}, "n_boot")])
+def test_bad_settings_are_named(kw, word):
+    with pytest.raises(idn.IdentificationError, match=word):
+        modal_intervals(_exact(), DT, 6, {0: 1}, **KW, **kw)
+
+
+@settings(max_examples=25, deadline=None)
+@given(var=st.floats(1e-8, 1e3), pvar=st.floats(0.0, 1e3), seed=st.integers(0, 1000))
+def test_equal_variances_give_the_unweighted_vd(var, pvar, seed):
+    rng = np.random.default_rng(seed)
+    py = rng.standard_normal((7, 4))
+    h2 = rng.standard_normal((7, 4))
+    ref = np.linalg.lstsq(py, h2, rcond=None)[0]
+    got = idn.correction.weighted_vd(py, h2, np.full((7, 4), var), np.full((7, 4), pvar))
+    assert np.max(np.abs(got - ref)) <= 1e-12 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_weights_favour_the_confident_sensor():
+    """One sensor's H2 is corrupted; a large variance on it removes its influence."""
+    rng = np.random.default_rng(0)
+    py = rng.standard_normal((6, 2))
+    vd = rng.standard_normal((2, 2))
+    h2 = py @ vd
+    h2[0] += 5.0
+    var = np.ones((6, 2))
+    var[0] = 1e6
+    got = idn.correction.weighted_vd(py, h2, var)
+    plain = np.linalg.lstsq(py, h2, rcond=None)[0]
+    assert np.max(np.abs(got - vd)) < 1e-2 < np.max(np.abs(plain - vd))
+
+
+def test_correct_with_equal_weights_matches_unweighted():
+    cb = idn.cbsi(idn.era(_noisy(_exact(), 0.01, 4), dt=DT, order=6, **KW), collocated={0: 1})
+    w = idn.CorrectionWeights(h2_var=np.full((3, 3), 2.0), phi_y_var=np.full((3, 3), 0.5))
+    a = idn.correct(cb)
+    b = idn.correct(cb, weights=w)
+    assert np.max(np.abs(a.Xi - b.Xi)) <= 1e-12 * np.max(np.abs(a.Xi))
+
+
+def test_correct_rejects_weights_of_the_wrong_shape():
+    cb = idn.cbsi(idn.era(_exact(), dt=DT, order=6, **KW), collocated={0: 1})
+    with pytest.raises(idn.IdentificationError, match="h2_var"):
+        idn.correct(cb, weights=idn.CorrectionWeights(h2_var=np.ones((2, 3))))
