@@ -30,8 +30,11 @@ from .correction import CorrectedModel
 #: correction of issue 11 has 1.0.
 EQ22_TOL = 0.5
 #: Relative Eq. 29 residual of a least-squares Vd above which it is refused. Exact data
-#: give round-off; the chain's lone-mode correction of issue 11 has 2.0.
-EQ29_TOL = 0.5
+#: give round-off; the chain's lone-mode correction of issue 11 has 2.0. Noise enters the
+#: symmetric part of Vd, which Eq. 29 ties to the second-order term, so the relative
+#: residual of good corrections is large too (measured on the truss at 1 % noise: 0.64 and
+#: 1.34 for coupled-block Xi errors of 0.03 and 0.13): a coarse gate.
+EQ29_TOL = 1.5
 #: Relative Eq. 29 residual an under-determined Vd must reach (it is solved for Eq. 29;
 #: the Appendix's iteration stops at 1e-12 of |R0|).
 EQ29_TOL_UNDER = 1e-6
@@ -92,6 +95,7 @@ def gate_correction(
     eq29_tol: float = EQ29_TOL,
     eq29_tol_under: float = EQ29_TOL_UNDER,
     xi_psd_tol: float = XI_PSD_TOL,
+    xi_psd_abs: float = 0.0,
 ) -> CorrectionGate:
     """Gate a correction (the model :func:`identification.correct` returned, or its error).
 
@@ -104,6 +108,12 @@ def gate_correction(
         "fallback" and "failed" for a rejected correction.
     eq22_tol, eq29_tol, eq29_tol_under, xi_psd_tol : the gates' tolerances (module
         constants by default; relative, see the module docstring).
+    xi_psd_abs : extra allowance, rad/s, for a negative eigenvalue of Xi that noise can
+        explain, e.g. the largest half-width of the Xi intervals
+        (:class:`identification.uncertainty.ModalIntervals`); the caller then reports
+        :func:`psd_projection` of Xi. 0: exact positive semidefiniteness (to round-off).
+        Measured: the chain at 1 % noise, all 6 modes coupled, Xi error 0.09 against CBSI's
+        0.69, has a smallest eigenvalue of -2.2 rad/s of a largest 39.9.
 
     Returns
     -------
@@ -134,7 +144,7 @@ def gate_correction(
         failed.append("mass")
         why.append(f"generalized mass not positive definite (min eigenvalue {mh_min:.3g})")
     scale = float(np.max(np.abs(xi_eig))) if xi_eig.size else 0.0
-    if not xi_min >= -xi_psd_tol * scale:
+    if not xi_min >= -(xi_psd_tol * scale + max(float(xi_psd_abs), 0.0)):
         failed.append("xi_psd")
         why.append(f"corrected Xi not positive semidefinite (min eigenvalue {xi_min:.3g} "
                    f"rad/s, largest {scale:.3g})")

@@ -4,8 +4,8 @@ the modes at all: pure functions of what the data gave (MPC, EMAC, intervals, ga
 * :func:`auto_subset` replaces ``harness.pipeline.identify.subset_modes`` +
   ``frequency_clusters`` for ``subset="auto"``:
 
-  - with at least as many sensors as modes and a complex mode among them, every trusted
-    mode is coupled in one group: the well-determined case (Eq. 38, exact on exact data;
+  - with at least as many sensors as modes and a complex mode among them, every mode is
+    coupled in one group: the well-determined case (Eq. 38, exact on exact data;
     the 3-DOF paper example) or an over-determined one with nothing outside the subset
     whose phase could leak in;
   - otherwise the complex modes (MPC below ``mpc_complex`` and, given intervals, an upper
@@ -116,17 +116,16 @@ def auto_subset(
     if not np.any(trusted):
         trusted = np.ones(n, dtype=bool)
     complex_ = trusted & ~real & (m < mpc_complex)
+    if n <= n_sensors and np.any(~real & (m < mpc_complex)):
+        # Well- or over-determined with every mode in the subset: nothing outside it can
+        # leak phase into Vd, and on exact data Vd is exact (the paper's Eq. 38). EMAC is
+        # not asked here: on the chain at 1 % noise it is 0 for 5 of 6 modes whose MAC
+        # against the truth exceeds 0.997 (issue 11), and the modes already passed the
+        # stabilization diagram.
+        return [list(range(n))] if n >= 2 else []
     if not np.any(complex_):
         return []
     cand = np.flatnonzero(complex_)
-    if n <= n_sensors:
-        if np.all(trusted):
-            # Well- or over-determined with every mode in the subset: nothing outside it
-            # can leak phase into Vd, and on exact data Vd is exact (the paper's Eq. 38).
-            return [list(range(n))] if n >= 2 else []
-        # One joint solve of the complex modes (the chain: Xi error of its two complex
-        # modes 0.013 jointly, 0.53 split); never a lone mode.
-        return [cand.tolist()] if cand.size >= 2 else []
     cap = max(2, (2 * n_sensors) // 3)
     if cand.size > cap:
         cand = np.sort(cand[np.argsort(m[cand], kind="stable")[:cap]])

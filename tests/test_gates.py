@@ -90,11 +90,15 @@ def test_paper_case_uses_the_well_determined_correction():
 
 
 def test_a_lone_real_mode_is_never_coupled():
-    """The chain of issue 11: one trusted mode, real (MPC 1.000); EMAC 0 for the others."""
+    """The chain of issue 11: one trusted mode, real (MPC 1.000), EMAC 0 for the others.
+    With as many sensors as modes every mode is coupled jointly; with fewer sensors the
+    lone trusted real mode is not coupled at all."""
     mpc = np.array([1.0, 0.999, 0.6, 0.99, 1.0, 0.98])
     emac = np.array([1.0, 0, 0, 0, 0, 0])
     w = np.arange(1.0, 7.0)
-    assert auto_subset(mpc, emac, w, np.full(6, 0.02), 6) == []
+    assert auto_subset(mpc, emac, w, np.full(6, 0.02), 6) == [[0, 1, 2, 3, 4, 5]]
+    assert auto_subset(mpc, emac, w, np.full(6, 0.02), 4) == []
+    assert auto_subset(np.ones(6), np.ones(6), w, np.full(6, 0.02), 6) == []
 
 
 @settings(max_examples=60, deadline=None)
@@ -142,3 +146,10 @@ def test_verdicts():
     hi = f31 + np.where(np.arange(31) < 3, 0.01, 0.5)
     v = data_verdict(f31, lo, hi, np.full(31, 0.02))
     assert v.verdict == "too_noisy" and len(v.supported) <= 3
+
+
+def test_noise_allowance_on_xi_definiteness():
+    co = dataclasses.replace(_paper_corrected(), Xi=np.diag([1.0, -0.05, 2.0]))
+    assert not gate_correction(co).accepted
+    assert gate_correction(co, xi_psd_abs=0.1).accepted
+    assert not gate_correction(co, xi_psd_abs=0.01).accepted

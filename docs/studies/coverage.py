@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -48,10 +49,6 @@ def _exact(scene, setup):
                                  cols=setup["cols"], groups=groups)
     tr = scene.truth()
     return mk, nom, groups, tr
-
-
-import warnings
-warnings.simplefilter("ignore", RuntimeWarning)
 
 
 def _covered(lo, hi, x):
@@ -130,6 +127,7 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="*", default=list(SETUP))
     ap.add_argument("--noise", nargs="*", type=float, default=[0.01, 0.05])
     a = ap.parse_args()
+    warnings.simplefilter("ignore", RuntimeWarning)  # nan-medians of modes without bounds
     keys = ("freq", "zeta", "mpc", "xi_cbsi", "phi_cbsi", "xi_corrected")
     print("| scene | noise | trials | " + " | ".join(keys) + " | failed | no interval | s |")
     print("|---" * (len(keys) + 6) + "|")
