@@ -64,6 +64,8 @@ class CorrectionWeights:
     h2_var : (p, n) variance of each CBSI ``H2`` entry (output units x s)^2, e.g. the
         bootstrap's :attr:`identification.uncertainty.ModalIntervals.h2_var`.
     phi_y_var : (p, n) variance of each CBSI ``phi_y`` entry, or None (treated as exact).
+    vd_var : (n, n) variance of each Vd entry (the bootstrap's ``ModalIntervals.vd_var``),
+        or None; given, every solved Vd entry is shrunk by :func:`shrink_vd`.
 
     Equation ``phi_y[s] Vd[:, j] = H2[s, j]`` of Eq. 22 gets the weight
     ``1 / (h2_var[s, j] + sum_k Vd[k, j]^2 phi_y_var[s, k])``: the variance of its residual
@@ -73,6 +75,17 @@ class CorrectionWeights:
 
     h2_var: np.ndarray
     phi_y_var: np.ndarray | None = None
+    vd_var: np.ndarray | None = None
+
+
+def shrink_vd(vd: np.ndarray, vd_var: np.ndarray) -> np.ndarray:
+    """Each Vd entry scaled by its confidence ``vd^2 / (vd^2 + var)`` (the Wiener / James-Stein
+    factor: the mean-square-optimal scaling of an estimate with that variance); an entry
+    the noise cannot tell from zero goes to zero, a confident one is kept. Entries with a
+    NaN variance are kept as they are."""
+    v = np.where(np.isfinite(vd_var), np.maximum(vd_var, 0.0), 0.0)
+    den = vd**2 + v
+    return np.where(den > 0, vd * vd**2 / np.where(den > 0, den, 1.0), vd)
 
 
 def weighted_vd(phi_y: np.ndarray, h2: np.ndarray, h2_var: np.ndarray,
@@ -393,11 +406,13 @@ def correct(
     sens = np.arange(p) if sensors is None else index_list(sensors, "sensors", p, "output")
     groups = _mode_groups(modes, n)
     if weights is not None:
-        for name, arr in (("h2_var", weights.h2_var), ("phi_y_var", weights.phi_y_var)):
-            if arr is not None and np.shape(arr) != (p, n):
+        for name, arr, shape in (("h2_var", weights.h2_var, (p, n)),
+                                 ("phi_y_var", weights.phi_y_var, (p, n)),
+                                 ("vd_var", weights.vd_var, (n, n))):
+            if arr is not None and np.shape(arr) != shape:
                 raise IdentificationError(
                     f"correction weights: {name} has shape {np.shape(arr)}, the CBSI model "
-                    f"needs ({p}, {n}) (outputs x modes)"
+                    f"needs {shape}"
                 )
     sub = np.sort(np.concatenate(groups))
     Vd = np.zeros((n, n))
@@ -416,6 +431,8 @@ def correct(
             Vd[np.ix_(g, g)], rep = underdetermined_vd(py_g, h2_g, cb.xi[g], tol=tol)
             reports.append(rep)
             cases.append("under-determined")
+        if weights is not None and weights.vd_var is not None:
+            Vd[np.ix_(g, g)] = shrink_vd(Vd[np.ix_(g, g)], np.asarray(weights.vd_var)[np.ix_(g, g)])
     case = "under-determined" if "under-determined" in cases else (
         "over-determined" if "over-determined" in cases else "well-determined")
     sqp = None

@@ -68,6 +68,8 @@ class ModalIntervals:
     noise_std : (p, m) noise standard deviation estimated from the data, output units.
     n_valid : (n,) replicates in which the mode paired; ``n_corrected`` replicates in which
         the correction succeeded.
+    vd_var : (n, n) replicate variance of the correction's Vd (CBSI index), None without
+        a correction.
     """
 
     level: float
@@ -92,10 +94,13 @@ class ModalIntervals:
     noise_std: np.ndarray
     n_valid: np.ndarray
     n_corrected: int
+    vd_var: np.ndarray | None = None
 
-    def weights(self) -> CorrectionWeights:
-        """Inverse-variance weights for :func:`identification.correct`."""
-        return CorrectionWeights(h2_var=self.h2_var, phi_y_var=self.phi_y_var)
+    def weights(self, shrink: bool = False) -> CorrectionWeights:
+        """Inverse-variance weights for :func:`identification.correct`; ``shrink`` adds the
+        Vd variances (each Vd entry then scaled by its confidence)."""
+        return CorrectionWeights(h2_var=self.h2_var, phi_y_var=self.phi_y_var,
+                                 vd_var=self.vd_var if shrink else None)
 
 
 @dataclass(frozen=True)
@@ -286,6 +291,7 @@ def modal_intervals(
     h2 = np.full((n_boot, p, n), nan)
     xi = np.full((n_boot, n, n), nan)
     pc = np.full((n_boot, p, n), nan)
+    vd = np.full((n_boot, n, n), nan)
     n_corr = 0
     # the CBSI mode each nominal corrected mode comes from (T mixes only within groups)
     owner0 = np.argmax(np.abs(co0.T), axis=0) if co0 is not None else np.zeros(0, dtype=int)
@@ -340,6 +346,8 @@ def modal_intervals(
         xi_b = co.Xi[np.ix_(pm, pm)] * np.outer(s, s)
         both = real_c[:, None] & real_c[None, :]
         xi[b][both] = xi_b[both]
+        both_cb = cb_ok[:, None] & cb_ok[None, :]
+        vd[b][both_cb] = co.Vd[both_cb]
         n_corr += 1
     f0 = np.abs(cm0.lam) / (2 * np.pi)
     z0 = -cm0.lam.real / np.abs(cm0.lam)
@@ -368,4 +376,5 @@ def modal_intervals(
         phi_c_lo=iv["phi_c"][0], phi_c_hi=iv["phi_c"][1],
         h2_var=_nanvar(h2), phi_y_var=_nanvar(py),
         noise_std=sigma, n_valid=np.sum(np.isfinite(f), axis=0), n_corrected=n_corr,
+        vd_var=_nanvar(vd) if co0 is not None else None,
     )

@@ -124,3 +124,15 @@ def test_correct_rejects_weights_of_the_wrong_shape():
     cb = idn.cbsi(idn.era(_exact(), dt=DT, order=6, **KW), collocated={0: 1})
     with pytest.raises(idn.IdentificationError, match="h2_var"):
         idn.correct(cb, weights=idn.CorrectionWeights(h2_var=np.ones((2, 3))))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 1000))
+def test_shrink_vd_keeps_confident_entries_and_zeroes_uncertain_ones(seed):
+    rng = np.random.default_rng(seed)
+    vd = rng.standard_normal((3, 3))
+    assert np.allclose(idn.correction.shrink_vd(vd, np.zeros((3, 3))), vd, rtol=1e-14, atol=0)
+    out = idn.correction.shrink_vd(vd, np.full((3, 3), 1e12))
+    assert np.max(np.abs(out)) < 1e-9 * max(1.0, np.max(np.abs(vd)))
+    mid = idn.correction.shrink_vd(vd, np.ones((3, 3)))
+    assert np.all(np.abs(mid) <= np.abs(vd)) and np.all(mid * vd >= 0)
