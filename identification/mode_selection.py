@@ -16,7 +16,8 @@ the modes at all: pure functions of what the data gave (MPC, EMAC, intervals, ga
     modes is ever formed, so a lone real mode is never coupled (issue 11, the chain).
 
 * :func:`mode_methods`: "standard" for a real mode (its MPC interval reaches
-  ``real_mpc``), "corrected" for a mode the accepted correction coupled, else "cbsi".
+  ``real_mpc``) or one whose CBSI shape is too uncertain, "corrected" for a mode the
+  accepted correction coupled, else "cbsi".
 * :func:`data_verdict`: "too_noisy" when no mode is resolved, else "ok", with the modes
   the data support (frequency intervals narrower than the spacing to the neighbours,
   damping interval above zero).
@@ -36,6 +37,9 @@ MPC_COMPLEX = 0.85
 REAL_MPC = 0.995
 #: EMAC below which a mode's phase is not trusted for the correction.
 EMAC_MIN = 0.5
+#: Relative CBSI-shape uncertainty (interval half-width norm / shape norm) above which the
+#: standard technique's shape is reported instead.
+MAX_SHAPE_UNCERTAINTY = 0.1
 #: Relative frequency gap below which complex modes are corrected together.
 CLUSTER_GAP = 0.1
 
@@ -139,6 +143,8 @@ def mode_methods(
     mpc_hi: np.ndarray | None = None,
     accepted: bool = True,
     real_mpc: float = REAL_MPC,
+    cbsi_shape_uncertainty: np.ndarray | None = None,
+    max_shape_uncertainty: float = MAX_SHAPE_UNCERTAINTY,
 ) -> tuple[str, ...]:
     """The method whose shape is reported, per CBSI mode.
 
@@ -147,6 +153,11 @@ def mode_methods(
     mpc : (n,) MPC per mode; ``mpc_hi`` its upper bounds, if known.
     corrected_modes : CBSI indices the correction coupled.
     accepted : whether the correction passed its gates (:class:`CorrectionGate`).
+    cbsi_shape_uncertainty : (n,) relative uncertainty of each CBSI shape
+        (:func:`shape_uncertainty`), or None. A mode whose CBSI shape is more uncertain
+        than ``max_shape_uncertainty`` is reported with the standard technique: CBSI's gauge
+        comes from the collocated pair, and a mode with little amplitude there gets a noisy
+        gauge (issue 11: truss mode 35 at 1 %, CBSI MAC 0.725, standard 0.995).
 
     Returns
     -------
@@ -154,11 +165,22 @@ def mode_methods(
     by an accepted correction and not real) or "cbsi".
     """
     real = is_real(mpc, mpc_hi, real_mpc)
+    if cbsi_shape_uncertainty is not None:
+        u = _vec(cbsi_shape_uncertainty, "cbsi_shape_uncertainty", real.size)
+        real = real | ~(u <= max_shape_uncertainty)  # NaN (no interval): not trusted either
     coupled = set(int(i) for i in corrected_modes) if accepted else set()
     out = []
     for i, r in enumerate(real):
         out.append("standard" if r else ("corrected" if i in coupled else "cbsi"))
     return tuple(out)
+
+
+def shape_uncertainty(phi: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n,) relative uncertainty of shapes (p, n): ``||(hi - lo) / 2|| / ||phi||`` per
+    column; NaN where a bound is missing."""
+    phi, lo, hi = (np.asarray(a, dtype=float) for a in (phi, lo, hi))
+    half = np.linalg.norm((hi - lo) / 2.0, axis=0)
+    return half / np.maximum(np.linalg.norm(phi, axis=0), 1e-300)
 
 
 @dataclass(frozen=True)

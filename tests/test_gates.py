@@ -153,3 +153,14 @@ def test_noise_allowance_on_xi_definiteness():
     assert not gate_correction(co).accepted
     assert gate_correction(co, xi_psd_abs=0.1).accepted
     assert not gate_correction(co, xi_psd_abs=0.01).accepted
+
+
+def test_an_uncertain_cbsi_shape_falls_back_to_the_standard_technique():
+    from identification.mode_selection import shape_uncertainty
+    phi = np.array([[1.0, 1.0], [2.0, 2.0]])
+    u = shape_uncertainty(phi, phi - np.array([[0.01, 0.5]]), phi + np.array([[0.01, 0.5]]))
+    assert u[0] < 0.1 < u[1]
+    assert mode_methods(np.array([0.6, 0.6]), (), cbsi_shape_uncertainty=u) == (
+        "cbsi", "standard")
+    assert mode_methods(np.array([0.6]), (), cbsi_shape_uncertainty=np.array([np.nan])) == (
+        "standard",)
