@@ -237,7 +237,11 @@ def underdetermined_vd(
 
     Returns
     -------
-    Vd (n, n) satisfying Eq. 22 at the sensors and Eq. 29, and the iteration report.
+    Vd (n, n) satisfying Eq. 22 at the sensors and Eq. 32 (``||R||`` below the bound), and
+    the iteration report. Eq. 32 is the null-space part of Eq. 29; the full Eq. 29 follows
+    on consistent (e.g. exact) data, not in general: on the F-16 record the iteration
+    converges and Eq. 29's relative residual is 1.65. Check it with
+    :func:`identification.gates.gate_correction`.
 
     Raises
     ------
