@@ -56,6 +56,72 @@ class Definiteness:
 
 
 @dataclass(frozen=True)
+class CorrectionWeights:
+    """Confidence in the CBSI components the over-determined solve of Eq. 22 reads.
+
+    Attributes
+    ----------
+    h2_var : (p, n) variance of each CBSI ``H2`` entry (output units x s)^2, e.g. the
+        bootstrap's :attr:`identification.uncertainty.ModalIntervals.h2_var`.
+    phi_y_var : (p, n) variance of each CBSI ``phi_y`` entry, or None (treated as exact).
+    vd_var : (n, n) variance of each Vd entry (the bootstrap's ``ModalIntervals.vd_var``),
+        or None; given, every solved Vd entry is shrunk by :func:`shrink_vd`.
+
+    Equation ``phi_y[s] Vd[:, j] = H2[s, j]`` of Eq. 22 gets the weight
+    ``1 / (h2_var[s, j] + sum_k Vd[k, j]^2 phi_y_var[s, k])``: the variance of its residual
+    to first order (errors in both sides, Vd from the unweighted solve). Equal variances
+    give the unweighted solution.
+    """
+
+    h2_var: np.ndarray
+    phi_y_var: np.ndarray | None = None
+    vd_var: np.ndarray | None = None
+
+
+def shrink_vd(vd: np.ndarray, vd_var: np.ndarray) -> np.ndarray:
+    """Each Vd entry scaled by its confidence ``vd^2 / (vd^2 + var)`` (the Wiener / James-Stein
+    factor: the mean-square-optimal scaling of an estimate with that variance); an entry
+    the noise cannot tell from zero goes to zero, a confident one is kept. Entries with a
+    NaN variance are kept as they are."""
+    v = np.where(np.isfinite(vd_var), np.maximum(vd_var, 0.0), 0.0)
+    den = vd**2 + v
+    return np.where(den > 0, vd * vd**2 / np.where(den > 0, den, 1.0), vd)
+
+
+def weighted_vd(phi_y: np.ndarray, h2: np.ndarray, h2_var: np.ndarray,
+                phi_y_var: np.ndarray | None = None) -> np.ndarray:
+    """``Vd`` (n, n) of ``phi_y Vd = H2`` (l >= n) by inverse-variance weighted least squares.
+
+    Parameters
+    ----------
+    phi_y, h2 : (l, n) CBSI shapes at the sensors and modes used.
+    h2_var, phi_y_var : (l, n) their variances (see :class:`CorrectionWeights`).
+
+    Each column of ``Vd`` is its own least-squares problem (column j reads only H2[:, j]),
+    so each gets its own weights. The variances are floored at 1e-12 of their largest value
+    so an entry estimated as exact cannot take all the weight.
+    """
+    vd0 = np.linalg.lstsq(phi_y, h2, rcond=None)[0]
+    var = np.array(h2_var, dtype=float, copy=True)
+    if phi_y_var is not None:
+        var = var + np.asarray(phi_y_var, dtype=float) @ (vd0**2)
+    if not np.all(np.isfinite(var)):
+        raise IdentificationError(
+            "the correction weights have non-finite variances: re-estimate them (e.g. more "
+            "bootstrap replicates) or correct without weights"
+        )
+    top = float(np.max(var)) if var.size else 0.0
+    if top <= 0.0:
+        return vd0
+    var = np.maximum(var, 1e-12 * top)
+    out = np.empty_like(vd0)
+    for j in range(h2.shape[1]):
+        w = 1.0 / np.sqrt(var[:, j])
+        out[:, j] = np.linalg.lstsq(phi_y * w[:, None], h2[:, j] * w, rcond=None)[0]
+    return out
+
+
+@dataclass(frozen=True)
 class CorrectedModel:
     """Normal modes and the full modal damping matrix after the correction (Eqs. 24-25).
 
@@ -171,7 +237,11 @@ def underdetermined_vd(
 
     Returns
     -------
-    Vd (n, n) satisfying Eq. 22 at the sensors and Eq. 29, and the iteration report.
+    Vd (n, n) satisfying Eq. 22 at the sensors and Eq. 32 (``||R||`` below the bound), and
+    the iteration report. Eq. 32 is the null-space part of Eq. 29; the full Eq. 29 follows
+    on consistent (e.g. exact) data, not in general: on the F-16 record the iteration
+    converges and Eq. 29's relative residual is 1.65. Check it with
+    :func:`identification.gates.gate_correction`.
 
     Raises
     ------
@@ -292,6 +362,7 @@ def correct(
     modes: list[int] | list[list[int]] | None = None,
     tol: float = 1e-12,
     form: str = "state",
+    weights: CorrectionWeights | None = None,
 ) -> CorrectedModel:
     """Correct the CBSI pseudo-normal modes for non-proportional damping.
 
@@ -309,6 +380,9 @@ def correct(
         state matrix, as Eqs. 23 and 25 state; "eq28": from the generalized matrices of
         Eq. 28 (``Kh T = Mh T Om2``, ``Xi = T^T Dh T``, docs/method.md sections 3-4). The two agree
         where Eq. 29 holds; off it (over-determined, noisy data) "state" is the robust one.
+    weights : variances of the CBSI components (:class:`CorrectionWeights`, all outputs and
+        CBSI modes); the well- and over-determined solves of Eq. 22 are then weighted by
+        their inverse (:func:`weighted_vd`). None: unweighted, as in the paper.
 
     Returns
     -------
@@ -335,6 +409,15 @@ def correct(
     p, n = cb.phi_y.shape
     sens = np.arange(p) if sensors is None else index_list(sensors, "sensors", p, "output")
     groups = _mode_groups(modes, n)
+    if weights is not None:
+        for name, arr, shape in (("h2_var", weights.h2_var, (p, n)),
+                                 ("phi_y_var", weights.phi_y_var, (p, n)),
+                                 ("vd_var", weights.vd_var, (n, n))):
+            if arr is not None and np.shape(arr) != shape:
+                raise IdentificationError(
+                    f"correction weights: {name} has shape {np.shape(arr)}, the CBSI model "
+                    f"needs {shape}"
+                )
     sub = np.sort(np.concatenate(groups))
     Vd = np.zeros((n, n))
     cases, reports = [], []
@@ -342,12 +425,18 @@ def correct(
         py_g = cb.phi_y[np.ix_(sens, g)]
         h2_g = cb.h2[np.ix_(sens, g)]
         if np.linalg.matrix_rank(py_g) >= g.size:
-            Vd[np.ix_(g, g)] = np.linalg.lstsq(py_g, h2_g, rcond=None)[0]
+            if weights is None:
+                Vd[np.ix_(g, g)] = np.linalg.lstsq(py_g, h2_g, rcond=None)[0]
+            else:
+                pv = None if weights.phi_y_var is None else weights.phi_y_var[np.ix_(sens, g)]
+                Vd[np.ix_(g, g)] = weighted_vd(py_g, h2_g, weights.h2_var[np.ix_(sens, g)], pv)
             cases.append("well-determined" if len(sens) == g.size else "over-determined")
         else:
             Vd[np.ix_(g, g)], rep = underdetermined_vd(py_g, h2_g, cb.xi[g], tol=tol)
             reports.append(rep)
             cases.append("under-determined")
+        if weights is not None and weights.vd_var is not None:
+            Vd[np.ix_(g, g)] = shrink_vd(Vd[np.ix_(g, g)], np.asarray(weights.vd_var)[np.ix_(g, g)])
     case = "under-determined" if "under-determined" in cases else (
         "over-determined" if "over-determined" in cases else "well-determined")
     sqp = None
