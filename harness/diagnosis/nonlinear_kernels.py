@@ -39,12 +39,15 @@ Why numba: the recursion is sequential in time and nonlinear, so it cannot be ve
 over samples; its per-step work (a 2n x 2n product and a few scalar forces) is far too
 small for numpy calls to amortize their overhead. ``benchmarks/bench_diagnosis.py`` measures
 the kernel against the Python loop in one run.
+
+Over 500 lines because the kernel is written as scalar loops (numba's fast form), which the
+sensitivity columns double; it is one function so that numba compiles (and caches) one thing.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 
 import numpy as np
@@ -460,5 +463,73 @@ def simulate_with_sensitivity(mm: ModalModel, effects: Sequence[FittedEffect], u
     return y, dy
 
 
+# ------------------------------------------------------------------------------ fitting
+
+
+def effect_residual_jacobian(d, mm: ModalModel, effects: Sequence[FittedEffect]):
+    """Weighted residual of a record and its Jacobian with respect to the structural
+    effects' parameters, in the fit's form (``r = ((y - project(y_model)) * weight).ravel()``).
+
+    ``d``: the fit's data (``harness.diagnosis._Data``: u, y_scored, project, weight). Returns
+    r (M,) and J = dr/dtheta (M, E), columns as in :func:`simulate_with_sensitivity`; one
+    simulation instead of 1 + E for a finite-difference Jacobian.
+    """
+    y, dy = simulate_with_sensitivity(mm, effects, d.u, d.dt, d.quantity, hold=d.hold)
+    r = ((d.y_scored - d.project(y)) * d.weight).ravel()
+    B, N, p, E = dy.shape
+    dyp = d.project(dy.reshape(B, N, p * E)).reshape(B, -1, p, E)
+    return r, -(dyp * d.weight[..., None]).reshape(-1, E)
+
+
+def fit_effects_held(d, mm: ModalModel, effects: Sequence[FittedEffect], *,
+                     jac: str = "analytic", max_nfev: int | None = None):
+    """Least-squares fit of the structural effects' parameters with the linear model held.
+
+    ``jac``: "analytic" (the sensitivities, one simulation per Jacobian) or "2-point"
+    (scipy's finite differences, as :func:`harness.diagnosis.fit` does). Parameters start at
+    their given values, bounded as the fit bounds them (friction force and c2 >= 0), scaled
+    by their start. Returns the fitted effects and scipy's result (``nfev``, ``njev``,
+    ``cost``; ``x`` in the scaled coordinates).
+    """
+    import scipy.optimize
+
+    structural = [i for i, e in enumerate(effects) if e.kind in KERNEL_KINDS]
+    names = [KERNEL_KINDS[effects[i].kind][1] for i in structural]
+    v0 = np.array([effects[i].parameters[k] for i, k in zip(structural, names, strict=True)])
+    lo = np.array([0.0 if k in ("force", "c2") else -np.inf for k in names])
+    v0 = np.maximum(v0, lo + 1e-12 * np.abs(v0))
+
+    def with_(v):
+        out = list(effects)
+        for i, k, x in zip(structural, names, v, strict=True):
+            out[i] = replace(effects[i], parameters={**effects[i].parameters, k: float(x)})
+        return out
+
+    def guard(a):  # an unstable trial step: a large finite residual sends the solver back
+        return np.where(np.isfinite(a), a, 1e6)
+
+    # the solver works on z = theta / scale: scipy's gtol test reads the gradient unscaled
+    # by x_scale, and dr/dk3 ~ 1e-10 (k3 ~ 1e9) stopped the fit at its start ("gtol
+    # termination" after one evaluation; harness.diagnosis.fit(linear="none") does so)
+    scale = np.abs(v0) + 1e-3 * (np.max(np.abs(v0)) if v0.size else 1.0)
+
+    def fun(z):
+        with np.errstate(all="ignore"):
+            yp = simulate_model_compiled(mm, with_(z * scale), d.u, d.dt, d.quantity,
+                                         hold=d.hold)
+            return guard(((d.y_scored - d.project(yp)) * d.weight).ravel())
+
+    def jacobian(z):
+        with np.errstate(all="ignore"):
+            return guard(effect_residual_jacobian(d, mm, with_(z * scale))[1] * scale)
+
+    res = scipy.optimize.least_squares(fun, v0 / scale,
+                                       jac=jacobian if jac == "analytic" else jac,
+                                       method="trf", bounds=(lo / scale, np.inf),
+                                       max_nfev=max_nfev or 40 * max(len(v0), 1))
+    return tuple(with_(res.x * scale)), res
+
+
 __all__ = ["EFFECT_PARAMS", "KERNEL_KINDS", "KERNEL_STRUCTURAL", "KernelError", "RelativeEffect",
-           "numba_available", "simulate_model_compiled", "simulate_with_sensitivity"]
+           "effect_residual_jacobian", "fit_effects_held", "numba_available",
+           "simulate_model_compiled", "simulate_with_sensitivity"]

@@ -1,0 +1,223 @@
+"""Nonlinear simulation of the diagnosis model: the Python loop against the numba kernel.
+
+Both in one run, BLAS pinned to one thread (threadpoolctl), on the records of issue 14:
+
+(a) a two-test pulse record of the 4-DOF chain (``harness.simulate_experiment``, amplitudes
+    1 and 3, 1 % noise) with a cubic spring at q2, its linear model fitted as ``diagnose``
+    fits it;
+(b) a 40,600-sample record of a one-DOF oscillator (10 Hz, 2 %) under white random force
+    (first-order hold, as a measured force) with a cubic spring;
+(c) an F-16-sized periodic record: 6 modes (5-33 Hz), 3 outputs, one shaker input, a
+    random-phase multisine of 8192-sample periods at 400 Hz, 3 warm-up periods before the
+    scored one (32,768 samples), a cubic spring (the Python loop's kind) and a relative
+    cubic spring between two outputs (the kernel only).
+
+For each: one simulation (best of repeats) and one simulation with the effect-parameter
+sensitivities; the kernel's compile time is stated apart (a compile without the on-disk
+cache, and the first call of the cached kernel in this process). On (a), whole fits of one
+cubic candidate: the joint fit (``harness.diagnosis.fit``, linear parameters free, finite
+differences) with the Python loop and with the kernel swapped in, and the held fit (linear
+model fixed) with finite differences against the analytic sensitivities.
+
+Run: ``python -m benchmarks.bench_diagnosis [--quick]`` (quick: fewer repeats, the joint
+fit with the Python loop capped at 40 evaluations and timed per evaluation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from unittest import mock
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from harness import diagnosis as dg
+from harness.diagnosis import nonlinear_kernels as nk
+
+
+def _best(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _strength(mm: dg.ModalModel, u: np.ndarray, dt: float, channel: int, hold: str,
+              ratio: float = 0.1, rows: tuple[int, ...] | None = None) -> float:
+    """k3 whose cubic force at the RMS displacement is ``ratio`` of the lowest mode's
+    linear one (a clear, stable nonlinearity)."""
+    y = dg.simulate_model(mm, (), u, dt, hold=hold)
+    d = y[..., channel] if rows is None else y[..., rows[0]] - y[..., rows[1]]
+    return float(ratio * np.min(mm.omega2) / np.mean(d**2))
+
+
+def case_a(seed: int = 1):
+    """(data, linear model, cubic effect) of the chain record, as ``diagnose`` sees them;
+    k3 makes the cubic force at q2's peak displacement 20 % of the lowest mode's linear one
+    (unit masses; modal and physical stiffness agree in this gauge)."""
+    import harness
+    import scenes
+
+    s = scenes.load("chain", n=4)
+    clean = harness.simulate_experiment(s, noise=0.01, seed=seed, amplitudes=(1.0, 3.0))
+    lin0 = dg.fit(dg._data(clean), dg._initial_model(clean, None)).model
+    peak = max(float(np.max(np.abs(t.y[:, 1]))) for t in clean.tests)
+    k3 = float(f"{0.2 * np.min(lin0.omega2) / peak**2:.2g}")
+    exp = harness.simulate_experiment(s, noise=0.01, seed=seed, amplitudes=(1.0, 3.0),
+                                      effects=[f"cubic_stiffness:q2:k3={k3!r}"])
+    d = dg._data(exp)
+    lin = dg.fit(d, dg._initial_model(exp, None))
+    return d, lin.model, (dg.FittedEffect("cubic_stiffness", 1, {"k3": 0.5 * k3}),), k3
+
+
+def case_b(n_samples: int = 40_600, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    w = 2 * np.pi * 10.0
+    mm = dg.ModalModel(np.array([w * w]), np.array([[2 * 0.02 * w]]), np.ones((1, 1)),
+                       np.ones((1, 1)))
+    dt = 0.002
+    u = rng.normal(size=(1, n_samples, 1))
+    k3 = _strength(mm, u, dt, 0, "foh")
+    return mm, u, dt, "foh", (dg.FittedEffect("cubic_stiffness", 0, {"k3": k3}),)
+
+
+def case_c(period: int = 8192, warmup: int = 3, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    f_hz = np.array([5.2, 6.9, 8.0, 16.0, 19.2, 33.0])
+    w = 2 * np.pi * f_hz
+    Xi = np.diag(2 * np.array([0.01, 0.012, 0.02, 0.015, 0.02, 0.03]) * w)
+    phi_y = rng.normal(size=(3, 6))
+    mm = dg.ModalModel(w**2, Xi, phi_y, phi_y[:1].copy())  # input collocated with output 0
+    dt = 1 / 400
+    lines = np.arange(int(2 * period * dt), int(60 * period * dt))  # 2-60 Hz excited
+    U = np.zeros(period // 2 + 1, complex)
+    U[lines] = np.exp(2j * np.pi * rng.random(len(lines)))
+    one = np.fft.irfft(U, period)
+    u = np.tile(one / np.std(one), warmup + 1)[None, :, None]
+    k3 = _strength(mm, u, dt, 1, "zoh")
+    k3r = _strength(mm, u, dt, 1, "zoh", rows=(1, 2))
+    return (mm, u, dt, "zoh", (dg.FittedEffect("cubic_stiffness", 1, {"k3": k3}),),
+            (nk.RelativeEffect("relative_cubic_stiffness", 1, {"k3": k3r}, other=2),))
+
+
+def compile_times() -> dict[str, float]:
+    """Seconds to compile the kernel without the disk cache, and the first call of the
+    cached one in this process (a load from the cache once it exists)."""
+    import numba
+
+    mm, u, dt, hold, eff = case_b(64)
+    fresh = numba.njit(cache=False)(nk._kernel)
+    t0 = time.perf_counter()
+    nk._simulate(mm, eff, u, dt, "displacement", None, hold, False, fresh)
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    nk.simulate_model_compiled(mm, eff, u, dt, hold=hold)
+    return {"compile_no_cache_s": t_compile, "first_call_cached_s": time.perf_counter() - t0}
+
+
+def bench_simulation(name, mm, u, dt, hold, quantity, effects, repeat_py, repeat_k,
+                     python=True) -> dict:
+    def run_py():
+        return dg.simulate_model(mm, effects, u, dt, quantity, hold=hold)
+
+    def run_k():
+        return nk.simulate_model_compiled(mm, effects, u, dt, quantity, hold=hold)
+
+    out = {"case": name, "samples": u.shape[0] * u.shape[1]}
+    yk = run_k()
+    out["kernel_s"] = _best(run_k, repeat_k)
+    out["kernel_sens_s"] = _best(lambda: nk.simulate_with_sensitivity(
+        mm, effects, u, dt, quantity, hold=hold), repeat_k)
+    if python:
+        yp = run_py()
+        out["python_s"] = _best(run_py, repeat_py)
+        out["ratio"] = out["python_s"] / out["kernel_s"]
+        out["max_rel_diff"] = float(np.max(np.abs(yp - yk)) / np.max(np.abs(yp)))
+    return out
+
+
+def _counting(fn):
+    """``fn`` that counts its calls in ``wrapped.calls``."""
+    def wrapped(*a, **k):
+        wrapped.calls += 1
+        return fn(*a, **k)
+
+    wrapped.calls = 0
+    return wrapped
+
+
+def bench_fits(d, mm, effects, quick: bool) -> dict:
+    """Seconds of one cubic candidate's fits on case (a), Python loop vs kernel."""
+    out = {}
+    for name, sim, cap in (("kernel", nk.simulate_model_compiled, None),
+                           ("python", dg.simulate_model, 40 if quick else None)):
+        counted = _counting(sim)
+        t0 = time.perf_counter()
+        with mock.patch.object(dg, "simulate_model", counted):
+            f = dg.fit(d, mm, effects, max_nfev=cap)
+        out[f"joint_{name}_s"] = time.perf_counter() - t0
+        out[f"joint_{name}_simulations"] = counted.calls
+        out[f"joint_{name}_k3"] = f.effects[0].parameters["k3"]
+    per = {k: out[f"joint_{k}_s"] / out[f"joint_{k}_simulations"] for k in ("kernel", "python")}
+    out["joint_ratio_per_simulation"] = per["python"] / per["kernel"]
+    # the whole Python fit, from its cost per simulation (measured above) and the
+    # kernel fit's count (the same when uncapped: the two agree to rounding)
+    out["joint_python_whole_fit_s"] = per["python"] * out["joint_kernel_simulations"]
+    # held: the linear model fixed (as the CLI's candidate search fits), FD vs sensitivities
+    for jac in ("2-point", "analytic"):
+        t0 = time.perf_counter()
+        e2, res = nk.fit_effects_held(d, mm, effects, jac=jac)
+        out[f"held_{jac}_s"] = time.perf_counter() - t0
+        out[f"held_{jac}_nfev_njev"] = (res.nfev, res.njev)
+        out[f"held_{jac}_k3"] = e2[0].parameters["k3"]
+    counted = _counting(dg.simulate_model)
+    t0 = time.perf_counter()
+    with mock.patch.object(dg, "simulate_model", counted):
+        fh = dg.fit(d, mm, effects, linear="none")
+    out["held_python_fd_s"] = time.perf_counter() - t0
+    out["held_python_fd_simulations"] = counted.calls
+    out["held_python_fd_k3"] = fh.effects[0].parameters["k3"]
+    return out
+
+
+def _print(row: dict) -> None:
+    print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in row.items()), flush=True)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    rp, rk = (1, 3) if args.quick else (2, 7)
+    if not nk.numba_available():
+        print("numba is not importable: nothing to compare")
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        print("compile:")
+        _print(compile_times())
+        print("one simulation (s):")
+        d, mm, eff, k3a = case_a()
+        print(f"  (a) injected k3 = {k3a:.3g} at q2; the fits start at half of it")
+        _print(bench_simulation("a chain 4-DOF 2 pulses cubic", mm, d.u, d.dt, d.hold,
+                                d.quantity, eff, rp + 2, rk))
+        mmb, ub, dtb, hb, effb = case_b()
+        _print(bench_simulation("b 1-DOF 40600 random cubic", mmb, ub, dtb, hb,
+                                "displacement", effb, rp, rk))
+        fric = (dg.FittedEffect("coulomb_friction", 0, {"force": 0.2 * float(np.std(ub))}),)
+        _print(bench_simulation("b' same, dry friction", mmb, ub, dtb, hb, "displacement",
+                                fric, rp, rk))
+        mmc, uc, dtc, hc, effc, relc = case_c()
+        _print(bench_simulation("c F-16-sized 6 modes 3 out 4x8192 cubic", mmc, uc, dtc, hc,
+                                "acceleration", effc, rp, rk))
+        _print(bench_simulation("c' same, relative cubic 1-2", mmc, uc, dtc, hc,
+                                "acceleration", relc, rp, rk, python=False))
+        print("one cubic candidate fit on (a) (s):")
+        _print(bench_fits(d, mm, eff, args.quick))
+
+
+if __name__ == "__main__":
+    main()
