@@ -104,18 +104,18 @@ def case_c(period: int = 8192, warmup: int = 3, seed: int = 0):
 
 
 def compile_times() -> dict[str, float]:
-    """Seconds to compile the kernel without the disk cache, and the first call of the
-    cached one in this process (a load from the cache once it exists)."""
+    """Seconds of the first call of the cached kernel in this process (a load from the disk
+    cache once it exists, else a compile that writes it), and of a compile without cache."""
     import numba
 
     mm, u, dt, hold, eff = case_b(64)
+    t0 = time.perf_counter()
+    nk.simulate_model_compiled(mm, eff, u, dt, hold=hold)
+    t_first = time.perf_counter() - t0
     fresh = numba.njit(cache=False)(nk._kernel)
     t0 = time.perf_counter()
     nk._simulate(mm, eff, u, dt, "displacement", None, hold, False, fresh)
-    t_compile = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    nk.simulate_model_compiled(mm, eff, u, dt, hold=hold)
-    return {"compile_no_cache_s": t_compile, "first_call_cached_s": time.perf_counter() - t0}
+    return {"first_call_cached_s": t_first, "compile_no_cache_s": time.perf_counter() - t0}
 
 
 def bench_simulation(name, mm, u, dt, hold, quantity, effects, repeat_py, repeat_k,
