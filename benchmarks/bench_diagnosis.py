@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 from unittest import mock
 
 import numpy as np
@@ -183,6 +184,37 @@ def bench_fits(d, mm, effects, quick: bool) -> dict:
     return out
 
 
+def bench_periodic_fit(mm, u, dt, effects, period: int, python_per_simulation: float,
+                       seed: int = 0, max_nfev: int | None = None) -> dict:
+    """The joint fit (linear parameters free, finite differences) of a cubic candidate on
+    case (c) as the diagnosis sets up a periodic record (warm-up periods, the last scored on
+    the excited lines, per-group scales), with the kernel, ``max_nfev`` capped (the fit's
+    default is 6 (k + 1) for k parameters); the Python loop's cost is its measured time per
+    simulation times the kernel fit's count (a run would take hours)."""
+    rng = np.random.default_rng(seed)
+    y = nk.simulate_model_compiled(mm, effects, u, dt, "acceleration")
+    y = y + 0.01 * np.std(y[:, -period:], axis=1, keepdims=True) * rng.normal(size=y.shape)
+    f = np.fft.rfftfreq(period, dt)
+    lines = (f >= 2.0) & (f < 60.0)
+    d0 = dg._Data(u, y, dt, "acceleration", np.ones((1, 1, y.shape[-1])),
+                  np.max(np.abs(u), axis=(1, 2)), {0: 0}, "zoh",
+                  start=u.shape[1] - period, lines=lines)
+    rms = np.sqrt(np.mean(d0.y_scored**2, axis=1, keepdims=True))
+    d = replace(d0, weight=1.0 / rms, noise_var=np.full(y.shape[-1], 1e-4))
+    start = replace(mm, omega2=mm.omega2 * 1.005)
+    guess = tuple(replace(e, parameters={"k3": 0.5 * e.parameters["k3"]}) for e in effects)
+    counted = _counting(nk.simulate_model_compiled)
+    t0 = time.perf_counter()
+    with mock.patch.object(dg, "simulate_model", counted):
+        fit = dg.fit(d, start, guess, max_nfev=max_nfev)
+    t = time.perf_counter() - t0
+    k = len(dg._layout(d, start).pack(start)) + 1
+    return {"joint_kernel_s": t, "parameters": k, "max_nfev": max_nfev or 6 * (k + 1),
+            "simulations": counted.calls, "per_simulation_s": t / counted.calls,
+            "k3_fitted_over_true": fit.effects[0].parameters["k3"] / effects[0].parameters["k3"],
+            "joint_python_estimate_s": counted.calls * python_per_simulation}
+
+
 def _print(row: dict) -> None:
     print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
@@ -211,12 +243,16 @@ def main(argv: list[str] | None = None) -> None:
         _print(bench_simulation("b' same, dry friction", mmb, ub, dtb, hb, "displacement",
                                 fric, rp, rk))
         mmc, uc, dtc, hc, effc, relc = case_c()
-        _print(bench_simulation("c F-16-sized 6 modes 3 out 4x8192 cubic", mmc, uc, dtc, hc,
-                                "acceleration", effc, rp, rk))
+        row_c = bench_simulation("c F-16-sized 6 modes 3 out 4x8192 cubic", mmc, uc, dtc, hc,
+                                 "acceleration", effc, rp, rk)
+        _print(row_c)
         _print(bench_simulation("c' same, relative cubic 1-2", mmc, uc, dtc, hc,
                                 "acceleration", relc, rp, rk, python=False))
         print("one cubic candidate fit on (a) (s):")
         _print(bench_fits(d, mm, eff, args.quick))
+        print("one cubic candidate joint fit on (c) (s):")
+        _print(bench_periodic_fit(mmc, uc, dtc, effc, 8192, row_c["python_s"],
+                                  max_nfev=3 if args.quick else 10))
 
 
 if __name__ == "__main__":
