@@ -17,10 +17,12 @@ sensitivities; the kernel's compile time is stated apart (a compile without the 
 cache, and the first call of the cached kernel in this process). On (a), whole fits of one
 cubic candidate: the joint fit (``harness.diagnosis.fit``, linear parameters free, finite
 differences) with the Python loop and with the kernel swapped in, and the held fit (linear
-model fixed) with finite differences against the analytic sensitivities.
+model fixed) with finite differences against the analytic sensitivities. On (c), the joint
+fit of the cubic candidate with the kernel, capped at 10 iterations (each a finite-difference
+Jacobian over 46 parameters); the Python loop's cost from its time per simulation.
 
 Run: ``python -m benchmarks.bench_diagnosis [--quick]`` (quick: fewer repeats, the joint
-fit with the Python loop capped at 40 evaluations and timed per evaluation).
+fits with the Python loop capped at 40 iterations on (a), 3 on (c)).
 """
 
 from __future__ import annotations
@@ -33,17 +35,9 @@ from unittest import mock
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from benchmarks.bench_simulation import _best
 from harness import diagnosis as dg
 from harness.diagnosis import nonlinear_kernels as nk
-
-
-def _best(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def _strength(mm: dg.ModalModel, u: np.ndarray, dt: float, channel: int, hold: str,
