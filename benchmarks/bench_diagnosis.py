@@ -23,6 +23,13 @@ Jacobian over 46 parameters); the Python loop's cost from its time per simulatio
 
 Run: ``python -m benchmarks.bench_diagnosis [--quick]`` (quick: fewer repeats, the joint
 fits with the Python loop capped at 40 iterations on (a), 3 on (c)).
+
+Measured (2026-12-16, 2 shared cores at load ~13, so the ratios vary by 2x between runs):
+one simulation, Python loop / kernel: (a) 0.10 s / 0.33 ms (306x), (b) 14.6 s / 49 ms (301x),
+(b) with dry friction 9.9 s / 78 ms (127x), (c) 5.7 s / 79 ms (73x); with sensitivities the
+kernel takes about 2x. Compile 39 s without cache, 1.5 s first call from the disk cache.
+Joint cubic fit on (a): 10.7 s Python, 0.29 s kernel (193 simulations each, same k3).
+Joint fit on (c), 10 iterations: 38 s kernel (379 simulations), ~36 min by the Python loop.
 """
 
 from __future__ import annotations
