@@ -246,5 +246,8 @@ def test_bad_effects_are_refused_with_the_fix_named():
     with pytest.raises(nk.KernelError, match="output index"):
         nk.simulate_model_compiled(mm, (FittedEffect("cubic_stiffness", 7, {"k3": 1.0}),), u,
                                    DT)
+    with pytest.raises(nk.KernelError, match="needs 'c2'"):
+        nk.simulate_model_compiled(mm, (FittedEffect("quadratic_damping", 0, {"k3": 1.0}),),
+                                   u, DT)
     with pytest.raises(ValueError, match="hold"):
         nk.simulate_model_compiled(mm, (), u, DT, hold="cubic")

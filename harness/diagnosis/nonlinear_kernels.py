@@ -334,6 +334,11 @@ def _run(mm: ModalModel, structural: Sequence[FittedEffect], u: np.ndarray, dt: 
     else:
         r0 = r1 = np.zeros((u.shape[0], 0, 2 * mm.n))
     codes = np.array([KERNEL_KINDS[e.kind][0] for e in structural], np.int64)
+    missing = [(e.kind, KERNEL_KINDS[e.kind][1]) for e in structural
+               if KERNEL_KINDS[e.kind][1] not in e.parameters]
+    if missing:
+        raise KernelError("effect parameters missing: " + ", ".join(
+            f"{kind} needs {name!r}" for kind, name in missing))
     coef = np.array([float(e.parameters[KERNEL_KINDS[e.kind][1]]) for e in structural])
     out = kernel(np.ascontiguousarray(Ad), np.ascontiguousarray(Bg), W, codes, coef, drive,
                  r0, r1, int(substeps), bool(want_sens))
@@ -428,9 +433,9 @@ def simulate_model_compiled(mm: ModalModel, effects: Sequence[FittedEffect], u: 
     :func:`harness.diagnosis.simulate_model` (same arguments and return, see there).
 
     Runs the numba kernel when an effect is structural and numba is importable; otherwise
-    the Python function (which is then as fast: without structural effects it needs no
-    loop). The kinds this module adds (see the table at the top) run in the kernel, or,
-    without numba, in the same kernel as plain (slow) Python.
+    the Python function (without structural effects it needs no loop; without numba it is
+    the reference loop). The kinds this module adds (see the table at the top) run in the
+    kernel, or, without numba, in the same kernel as plain (slow) Python.
     """
     structural, _ = _check(effects, hold)
     kernel = _compiled()
