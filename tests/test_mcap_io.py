@@ -8,11 +8,14 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 import harness
 import scenes
+from harness.data import mcap_io
 from harness.data.mcap_io import SAMPLE_SCHEMA, MCAPFormatError
 from harness.simulation.mujoco_tests import simulate_experiment
 
@@ -236,3 +239,177 @@ def test_write_is_atomic(tmp_path, truss_exp, monkeypatch):
 def test_write_refuses_a_missing_directory(tmp_path, truss_exp):
     with pytest.raises(FileNotFoundError, match="does not exist"):
         harness.write_experiment(tmp_path / "nope" / "x.mcap", truss_exp)
+
+
+# --- fast v1 encoder: the same bytes as json.dumps per sample ---------------------------
+
+_SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 2.225073858507201e-308,
+            1.7976931348623157e308, -1.7976931348623157e308, 1e16, 9999999999999998.0,
+            1e-4, 9.999999999999999e-5, 1e-5, 0.1, 1 / 3, 2.0**-1074, 2.0**52, 2.0**53 + 2,
+            123456789012345678.0, 1e22, 1e23, -1e-300, 0.30000000000000004]
+
+
+def _random_doubles(rng: np.random.Generator, shape) -> np.ndarray:
+    """Doubles from random bit patterns (every exponent, subnormals, both zeros), finite."""
+    bits = rng.integers(0, 2**64, size=shape, dtype=np.uint64, endpoint=False)
+    x = bits.view(np.float64)
+    return np.where(np.isfinite(x), x, -0.0)
+
+
+def test_fast_encoder_gives_the_bytes_of_json_dumps():
+    rng = np.random.default_rng(12)
+    for n, m, p in ((1, 1, 1), (7, 2, 3), (500, 1, 36)):
+        t = np.arange(n) * 1e-3
+        u = _random_doubles(rng, (n, m))
+        y = _random_doubles(rng, (n, p))
+        y.flat[: len(_SPECIAL)] = _SPECIAL[: y.size]
+        fast = mcap_io.encode_json_samples(t, u, y)
+        assert fast == mcap_io._encode_json_reference(t, u, y)
+        # and a normal scale: noisy responses around 1e-6 .. 1e3
+        y = rng.standard_normal((n, p)) * 10.0 ** rng.integers(-9, 4, (n, p))
+        assert mcap_io.encode_json_samples(t, u, y) == mcap_io._encode_json_reference(t, u, y)
+
+
+@settings(max_examples=200, derandomize=True, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=3, max_size=30))
+def test_fast_encoder_matches_json_dumps_on_any_float(values):
+    """Any float, NaN and infinity included (they keep json.dumps' NaN/Infinity spelling)."""
+    a = np.array(values[: len(values) // 3 * 3]).reshape(-1, 3)
+    t, u, y = a[:, 0], a[:, 1:2], a[:, 2:]
+    assert mcap_io.encode_json_samples(t, u, y) == mcap_io._encode_json_reference(t, u, y)
+
+
+def test_log_times_are_round_t_times_1e9(tmp_path, truss_exp):
+    path = harness.write_experiment(tmp_path / "run.mcap", truss_exp)
+    with open(path, "rb") as f:
+        for _, _, msg in make_reader(f).iter_messages():
+            t = json.loads(msg.data)["t"]
+            assert msg.log_time == int(round(t * 1e9))
+
+
+def test_writing_is_deterministic(tmp_path, truss_exp):
+    a = harness.write_experiment(tmp_path / "a.mcap", truss_exp).read_bytes()
+    assert harness.write_experiment(tmp_path / "b.mcap", truss_exp).read_bytes() == a
+
+
+# --- integrity: digests of the metadata records, file CRCs ------------------------------
+
+@pytest.fixture(scope="module")
+def small_file(tmp_path_factory):
+    exp = simulate_experiment(scenes.load("spring_mass_3dof"), noise=0.01, seed=0,
+                              n_samples=200, method="exact")
+    path = harness.write_experiment(tmp_path_factory.mktemp("flip") / "a.mcap", exp)
+    return path, exp
+
+
+def _zero_file_crcs(raw: bytes) -> bytes:
+    """The same file with the summary and data-section CRCs set to 0 ("not written")."""
+    b = bytearray(raw)
+    footer = len(b) - 8 - 29
+    summary_start = int.from_bytes(b[footer + 9: footer + 17], "little")
+    b[footer + 25: footer + 29] = bytes(4)
+    assert b[summary_start - 13] == 0x0F  # the DataEnd record
+    b[summary_start - 4: summary_start] = bytes(4)
+    return bytes(b)
+
+
+@pytest.mark.parametrize("crcs", ["with file CRCs", "digests only"])
+def test_bit_flips_never_give_a_silently_different_experiment(tmp_path, small_file, crcs):
+    """300 random single-bit flips: each reads the identical experiment or raises an
+    MCAPFormatError (2 of 300 used to change the truth). With the file CRCs the error says
+    the file is corrupted; with digests only, another check may name the damage first."""
+    path, exp = small_file
+    raw = path.read_bytes()
+    if crcs == "digests only":
+        raw = _zero_file_crcs(raw)
+    rng = np.random.default_rng(7)
+    bad = tmp_path / "flipped.mcap"
+    identical = refused = 0
+    for _ in range(300):
+        data = bytearray(raw)
+        data[int(rng.integers(len(data)))] ^= 1 << int(rng.integers(8))
+        bad.write_bytes(bytes(data))
+        try:
+            back = harness.read_experiment(bad)
+        except MCAPFormatError as exc:
+            assert crcs == "digests only" or "corrupted" in str(exc)
+            refused += 1
+            continue
+        assert_same(exp, back)
+        identical += 1
+    assert refused > 150 and identical + refused == 300
+
+
+def _rewrite(src, dst, edit):
+    """Copy an MCAP file record by record, passing each metadata dict through ``edit``."""
+    with open(src, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        metadata = [(m.name, edit(m.name, dict(m.metadata))) for m in reader.iter_metadata()]
+        messages = list(reader.iter_messages(log_time_order=False))
+    with open(dst, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start()
+        ids = {}
+        for sid, s in summary.schemas.items():
+            ids[sid] = w.register_schema(s.name, s.encoding, s.data)
+        chans = {cid: w.register_channel(c.topic, c.message_encoding, ids[c.schema_id])
+                 for cid, c in summary.channels.items()}
+        for name, meta in metadata:
+            w.add_metadata(name, meta)
+        for _, ch, msg in messages:
+            w.add_message(chans[ch.id], log_time=msg.log_time, publish_time=msg.publish_time,
+                          sequence=msg.sequence, data=msg.data)
+        w.finish()
+    return dst
+
+
+def test_changed_truth_record_is_refused(tmp_path, small_file):
+    path, _ = small_file
+
+    def six(name, meta):  # the corruption seen before digests: D[0,0] 2.0 -> 6.0
+        if name == "modal_harness/truth":
+            D = json.loads(meta["D"])
+            D[0][0] = 6.0
+            meta["D"] = json.dumps(D)
+        return meta
+
+    bad = _rewrite(path, tmp_path / "six.mcap", six)
+    with pytest.raises(MCAPFormatError, match=r"'modal_harness/truth' does not match its "
+                                              r"sha256 digest.*corrupted"):
+        harness.read_experiment(bad)
+
+
+def test_changed_or_missing_records_are_refused(tmp_path, small_file):
+    path, _ = small_file
+
+    def dt(name, meta):
+        if name == "modal_harness/experiment":
+            meta["dt"] = "0.02"
+        return meta
+
+    with pytest.raises(MCAPFormatError, match=r"'modal_harness/experiment' does not match"):
+        harness.read_experiment(_rewrite(path, tmp_path / "dt.mcap", dt))
+    renamed = path.read_bytes().replace(b"modal_harness/truth", b"modal_harness/truti")
+    (tmp_path / "renamed.mcap").write_bytes(_zero_file_crcs(renamed))
+    with pytest.raises(MCAPFormatError, match=r"'modal_harness/truth' is missing.*corrupted"):
+        harness.read_experiment(tmp_path / "renamed.mcap")
+
+
+def test_files_without_digests_still_read(tmp_path, small_file):
+    """v1 files from before the digest keys (and hand-written ones) read as before."""
+    path, exp = small_file
+    keys = (mcap_io.DIGEST_KEY, mcap_io.TRUTH_DIGEST_KEY, mcap_io.N_SAMPLES_KEY)
+
+    def strip(name, meta):
+        return {k: v for k, v in meta.items() if k not in keys}
+
+    assert_same(exp, harness.read_experiment(_rewrite(path, tmp_path / "old.mcap", strip)))
+
+
+def test_digest_covers_every_key_but_itself():
+    meta = {"a": "1", "b": "[2]"}
+    d = mcap_io.record_digest(meta)
+    assert mcap_io.record_digest({**meta, "sha256": "whatever"}) == d
+    assert mcap_io.record_digest({"a": "1", "b": "[3]"}) != d
+    assert mcap_io.record_digest({"a": "1", "c": "[2]"}) != d

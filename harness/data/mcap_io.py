@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +35,29 @@ SAMPLE_SCHEMA = {
 }
 
 
+#: Metadata key of the experiment record holding the sha256 of its other keys; optional, so
+#: files written before it (and by hand) still read, and v1 readers ignore it.
+DIGEST_KEY = "sha256"
+#: Experiment-record key holding the sha256 of the truth record (ties the two together).
+TRUTH_DIGEST_KEY = "truth_sha256"
+#: Experiment-record key: JSON list of the number of samples of each test (a dropped chunk).
+N_SAMPLES_KEY = "n_samples"
+_CORRUPTED = ("the file is truncated or corrupted: re-export or re-simulate it (its data "
+              "cannot be trusted)")
+
+
 class MCAPFormatError(ExperimentError):
     """A file that is not a valid modal_harness MCAP v1 file; the message says why."""
+
+
+def record_digest(meta: dict[str, str]) -> str:
+    """sha256 (hex) of a metadata record's keys and values, except the digest key itself.
+
+    Canonical form: the JSON text of the sorted (key, value) pairs, UTF-8. MCAP metadata has
+    no CRC of its own: this is what catches a flipped bit in the truth or experiment record.
+    """
+    items = sorted((k, v) for k, v in meta.items() if k != DIGEST_KEY)
+    return hashlib.sha256(json.dumps(items).encode()).hexdigest()
 
 
 def _ns(t: float) -> int:
@@ -43,6 +67,36 @@ def _ns(t: float) -> int:
 
 def _matrix(a: np.ndarray) -> str:
     return json.dumps(np.asarray(a, dtype=float).tolist())
+
+
+def _encode_json_reference(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> list[bytes]:
+    """One ``json.dumps`` per sample: the v1 definition the fast encoder must equal."""
+    dumps = json.dumps
+    return [dumps({"t": tk, "u": uk, "y": yk}).encode()
+            for tk, uk, yk in zip(t.tolist(), u.tolist(), y.tolist(), strict=True)]
+
+
+def encode_json_samples(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> list[bytes]:
+    """The v1 message payloads of a test, byte-identical to ``json.dumps`` per sample.
+
+    ``json.dumps`` writes a finite float as ``float.__repr__``, which ``%r`` also calls, so
+    one ``%`` over a template repeated N times gives the same bytes without building a dict
+    and two lists per sample. Non-finite values (which :class:`Experiment` refuses) take the
+    ``json.dumps`` path, so they are written as ``NaN``/``Infinity`` exactly as before.
+    """
+    t = np.asarray(t, dtype=float)
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = t.shape[0]
+    if n == 0:
+        return []
+    if not (np.isfinite(t).all() and np.isfinite(u).all() and np.isfinite(y).all()):
+        return _encode_json_reference(t, u, y)
+    row = ('{"t": %r, "u": [' + ", ".join(["%r"] * u.shape[1]) + '], "y": ['
+           + ", ".join(["%r"] * y.shape[1]) + "]}\n")
+    flat = np.column_stack([t, u.reshape(n, -1), y.reshape(n, -1)]).ravel().tolist()
+    # "\n" never occurs inside a payload: it separates the samples
+    return ((row * n) % tuple(flat)).encode().split(b"\n")[:n]
 
 
 def write_experiment(path: str | os.PathLike, exp: Experiment, *,
@@ -73,31 +127,85 @@ def write_experiment(path: str | os.PathLike, exp: Experiment, *,
         meta["scene"] = exp.scene
     if exp.description is not None:
         meta["description"] = exp.description
+    truth_meta = None
+    if exp.truth is not None:
+        tr = exp.truth
+        truth_meta = {
+            "M": _matrix(tr.M), "D": _matrix(tr.D), "K": _matrix(tr.K),
+            "B": _matrix(tr.B), "H": _matrix(tr.H),
+            "noise": json.dumps(tr.noise), "effects": json.dumps(list(tr.effects)),
+        }
+        meta[TRUTH_DIGEST_KEY] = record_digest(truth_meta)
+    meta[N_SAMPLES_KEY] = json.dumps([len(t.t) for t in exp.tests])
+    meta[DIGEST_KEY] = record_digest(meta)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        # data-section CRC on: with the summary CRC it covers every byte the reader uses
+        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD,
+                   enable_data_crcs=True)
         w.start(profile="", library="modal-harness")
         schema = w.register_schema(SCHEMA_NAME, "jsonschema",
                                    json.dumps(SAMPLE_SCHEMA).encode())
         w.add_metadata(EXPERIMENT_RECORD, meta)
-        if exp.truth is not None:
-            tr = exp.truth
-            w.add_metadata(TRUTH_RECORD, {
-                "M": _matrix(tr.M), "D": _matrix(tr.D), "K": _matrix(tr.K),
-                "B": _matrix(tr.B), "H": _matrix(tr.H),
-                "noise": json.dumps(tr.noise), "effects": json.dumps(list(tr.effects)),
-            })
-        dumps = json.dumps
+        if truth_meta is not None:
+            w.add_metadata(TRUTH_RECORD, truth_meta)
+        add = w.add_message
         for test in exp.tests:
             ch = w.register_channel(test.topic, "json", schema)
-            for k, (t, u, y) in enumerate(zip(test.t.tolist(), test.u.tolist(),
-                                              test.y.tolist(), strict=True)):
-                ns = _ns(t)
-                w.add_message(ch, log_time=ns, publish_time=ns, sequence=k,
-                              data=dumps({"t": t, "u": u, "y": y}).encode())
+            log_times = np.rint(np.asarray(test.t, dtype=float) * 1e9).astype(np.int64).tolist()
+            for k, (ns, data) in enumerate(zip(
+                    log_times, encode_json_samples(test.t, test.u, test.y), strict=True)):
+                add(ch, log_time=ns, publish_time=ns, sequence=k, data=data)
         w.finish()
         f.flush()
         os.fsync(f.fileno())
     return path
+
+
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary_start, offset_start, crc
+_MAGIC_SIZE = 8
+_DATA_END = struct.Struct("<BQI")  # opcode 0x0F, record length 4, data_section_crc
+
+
+def _check_file_crcs(path: Path, data: bytes) -> None:
+    """Check the summary CRC (footer) and the data-section CRC (DataEnd) where written.
+
+    The mcap reader checks only chunk CRCs (``validate_crcs=True``): a flipped bit in the
+    summary (chunk index, channel table) or in a metadata record would pass. A CRC of 0
+    means "not written" (MCAP spec), as in files from before this check: then it is skipped.
+    """
+    end = len(data) - _MAGIC_SIZE - _FOOTER.size
+    if end < _MAGIC_SIZE:
+        return  # too short: the mcap reader names the problem
+    opcode, length, summary_start, _, summary_crc = _FOOTER.unpack_from(data, end)
+    if opcode != 0x02 or length != 20 or summary_start > end:
+        return
+    if summary_crc and zlib.crc32(data[summary_start or end:end + _FOOTER.size - 4]) \
+            != summary_crc:
+        raise MCAPFormatError(f"{path}: the MCAP summary fails its CRC; {_CORRUPTED}")
+    data_end = (summary_start or end) - _DATA_END.size
+    if data_end < _MAGIC_SIZE:
+        return
+    opcode, length, data_crc = _DATA_END.unpack_from(data, data_end)
+    if opcode == 0x0F and length == 4 and data_crc and zlib.crc32(data[:data_end]) != data_crc:
+        raise MCAPFormatError(f"{path}: the MCAP data section fails its CRC; {_CORRUPTED}")
+
+
+def _check_digests(path: Path, metadata: dict[str, dict[str, str]]) -> None:
+    """Compare the records with the digests stored in the experiment record (if any)."""
+    meta = metadata[EXPERIMENT_RECORD]
+    if DIGEST_KEY not in meta:
+        return  # written before digests (or by hand): read as before
+    if record_digest(meta) != meta[DIGEST_KEY]:
+        raise MCAPFormatError(f"{path}: metadata record {EXPERIMENT_RECORD!r} does not match "
+                              f"its sha256 digest; {_CORRUPTED}")
+    expected = meta.get(TRUTH_DIGEST_KEY)
+    truth = metadata.get(TRUTH_RECORD)
+    if expected is None and truth is not None:
+        raise MCAPFormatError(f"{path}: metadata record {TRUTH_RECORD!r} is not listed by the "
+                              f"experiment record's digests; {_CORRUPTED}")
+    if expected is not None and (truth is None or record_digest(truth) != expected):
+        what = "is missing" if truth is None else "does not match its sha256 digest"
+        raise MCAPFormatError(f"{path}: metadata record {TRUTH_RECORD!r} {what}; {_CORRUPTED}")
 
 
 def _json_field(meta: dict[str, str], key: str, record: str, kind: type):
@@ -137,14 +245,18 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
         key, unknown format version, a test without a channel or messages, a message with
         the wrong number of inputs or outputs, NaN, non-uniform or inconsistent times.
     """
+    import io
+
     from mcap.reader import make_reader
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such file: {path}")
     hint = "; the file is truncated or corrupted: re-export it (a partial file is not used)"
+    raw = path.read_bytes()
+    _check_file_crcs(path, raw)
     try:
-        with open(path, "rb") as f:
+        with io.BytesIO(raw) as f:
             reader = make_reader(f, validate_crcs=True)
             summary = reader.get_summary()
             if summary is None:
@@ -155,6 +267,7 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
                 raise MCAPFormatError(
                     f"{path}: missing metadata record {EXPERIMENT_RECORD!r}; it is not a "
                     "modal_harness experiment (see docs/mcap-format.md)")
+            _check_digests(path, metadata)
             version = meta.get("format_version")
             if version != FORMAT_VERSION:
                 raise MCAPFormatError(
@@ -190,6 +303,12 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
     collocated = _json_field(meta, "collocated", EXPERIMENT_RECORD, dict)
     if "output_quantity" not in meta:
         raise MCAPFormatError(f"metadata record {EXPERIMENT_RECORD!r} lacks 'output_quantity'")
+    counts = (_json_field(meta, N_SAMPLES_KEY, EXPERIMENT_RECORD, list)
+              if N_SAMPLES_KEY in meta else None)
+    found = [len(topics[tm["topic"]]) for tm in tests_meta]
+    if counts is not None and counts != found:
+        raise MCAPFormatError(f"{path}: the tests hold {found} messages, the experiment record "
+                              f"says {counts} (a lost chunk or index); {_CORRUPTED}")
     tests = []
     for tm in tests_meta:
         tests.append(_decode_test(path, tm, topics[tm["topic"]], len(inputs), len(outputs)))
