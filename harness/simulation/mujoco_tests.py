@@ -21,8 +21,8 @@ from scenes import Scene
 
 _INTEGRATORS = {"RK4": "mjINT_RK4", "Euler": "mjINT_EULER", "implicit": "mjINT_IMPLICIT",
                 "implicitfast": "mjINT_IMPLICITFAST"}
-# bytes a single rollout call may allocate for its state/sensor outputs
-_ROLLOUT_BYTES = 256 * 2**20
+# bytes of per-sub-step buffers (controls, sensordata) one rollout segment may allocate
+_ROLLOUT_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True)
@@ -113,41 +113,46 @@ def _with_damping(scene: Scene, D: np.ndarray) -> Scene:
 
 def _rollout(models: list, u: np.ndarray, substeps: int, process_force: np.ndarray | None,
              nthread: int | None = None) -> np.ndarray:
-    """Run len(models) open-loop rollouts; returns sensordata at each sample (B, N, p)."""
+    """Run len(models) open-loop simulations; returns sensordata at each sample (B, N, p).
+
+    One ``mujoco.batch.Batch`` steps all runs on ``nthread`` threads (default: one per core,
+    at most one per run) and records only ``sensordata``, in segments of samples whose
+    per-sub-step buffers stay under ``_ROLLOUT_BYTES``: peak memory is the (B, N, p) result
+    plus a bounded buffer, whatever the sub-step count or the number of DOF (the former
+    ``rollout.rollout`` call stored the full state at every sub-step, 1.3 GB per test at
+    200 DOF). The numbers are bit-identical to that call and to a Python ``mj_step`` loop.
+    """
     import mujoco
-    from mujoco import rollout
+    from mujoco.batch import Batch
 
     m0 = models[0]
     n_b, n, m_in = u.shape
-    nstep = n * substeps
     spec = mujoco.mjtState.mjSTATE_CTRL
     n_ctrl = m_in
     if process_force is not None:
         # qfrc_applied in the control vector costs ~30 % of throughput: only when needed
         spec |= mujoco.mjtState.mjSTATE_QFRC_APPLIED
         n_ctrl += m0.nv
-    d0 = mujoco.MjData(m0)
-    nstate = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    x0 = np.zeros(nstate)
-    mujoco.mj_getState(m0, d0, x0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     nthread = min(nthread or os.cpu_count() or 1, n_b)
-    datas = [mujoco.MjData(m0) for _ in range(nthread)]
-    per_run = nstep * (nstate + m0.nsensordata) * 8
-    chunk = max(1, _ROLLOUT_BYTES // per_run)
+    sim = Batch(m0, n_b, nthread=nthread)
+    if any(model is not m0 for model in models):
+        sim.set_models(models)
+    # bytes per recorded sample of the whole batch: sensordata and control of every sub-step
+    per_sample = n_b * substeps * (m0.nsensordata + n_ctrl) * 8
+    seg = max(1, min(n, _ROLLOUT_BYTES // per_sample))
     out = np.empty((n_b, n, m0.nsensordata))
-    for start in range(0, n_b, chunk):
-        sl = slice(start, min(start + chunk, n_b))
-        nb = sl.stop - sl.start
-        ctrl = np.zeros((nb, nstep, n_ctrl))
+    for k0 in range(0, n, seg):
+        k1 = min(n, k0 + seg)
+        ctrl = np.empty((n_b, (k1 - k0) * substeps, n_ctrl))
         # ZOH: the sample's force is held over all its sub-steps
-        ctrl[:, :, :m_in] = np.repeat(u[sl], substeps, axis=1)
+        ctrl[:, :, :m_in] = np.repeat(u[:, k0:k1], substeps, axis=1)
         if process_force is not None:
-            ctrl[:, :, m_in:] = np.repeat(process_force[sl], substeps, axis=1)
-        _, sensordata = rollout.rollout(
-            models[sl], datas, np.tile(x0, (nb, 1)), ctrl, control_spec=int(spec), nstep=nstep
-        )
-        # sensordata[:, j] is evaluated at t(j) (before step j), so sample k is step k*substeps
-        out[sl] = sensordata[:, ::substeps]
+            ctrl[:, :, m_in:] = np.repeat(process_force[:, k0:k1], substeps, axis=1)
+        rec = sim.rollout((k1 - k0) * substeps, ctrl, control_spec=int(spec),
+                          record=("sensordata",))["sensordata"]
+        # rec[:, j] is evaluated before sub-step j (at its start): sample k is sub-step k*substeps
+        out[:, k0:k1] = rec[:, ::substeps]
+        del ctrl, rec
     return out
 
 
