@@ -329,6 +329,8 @@ def _decode_test(path: Path, tm: dict, messages: list, m: int, p: int) -> Test:
     if not messages:
         raise MCAPFormatError(f"{path}: test {topic} has no messages (no channel or empty)")
     messages.sort(key=lambda lm: lm[0])
+    # one json.loads per sample: parsing the floats is the whole cost (a bulk parse of
+    # the same text measured no faster), so the loop stays, naming a bad sample exactly
     n = len(messages)
     t = np.empty(n)
     u = np.empty((n, m))
