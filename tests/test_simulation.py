@@ -232,3 +232,64 @@ def test_rollout_chunks_give_the_same_result(paper, monkeypatch):
     whole = mujoco_response(paper, u, process_force=force)
     monkeypatch.setattr(hs, "_ROLLOUT_BYTES", 1)
     np.testing.assert_array_equal(mujoco_response(paper, u, process_force=force), whole)
+
+
+def _step_loop(model, u: np.ndarray, substeps: int, force: np.ndarray | None) -> np.ndarray:
+    """Reference: one MjData per run, mj_step per sub-step, sensordata logged before step 1
+    of each sample (it is evaluated at the state the step starts from)."""
+    y = np.empty((u.shape[0], u.shape[1], model.nsensordata))
+    for b in range(u.shape[0]):
+        d = mujoco.MjData(model)
+        for k in range(u.shape[1]):
+            d.ctrl[:] = u[b, k]
+            if force is not None:
+                d.qfrc_applied[:] = force[b, k]
+            for j in range(substeps):
+                mujoco.mj_step(model, d)
+                if j == 0:
+                    y[b, k] = d.sensordata
+    return y
+
+
+@pytest.mark.parametrize("with_force", [False, True])
+def test_rollout_is_bit_identical_to_an_mj_step_loop(paper, with_force):
+    u = np.stack([pulse(1, 0, 150, a) for a in (1.0, -2.0, 0.5)])
+    force = np.random.default_rng(3).standard_normal((3, 150, 3)) if with_force else None
+    m = compile_model(paper, substeps=paper.substeps, dt=paper.dt)
+    expected = _step_loop(m, u, paper.substeps, force)
+    np.testing.assert_array_equal(mujoco_response(paper, u, process_force=force), expected)
+
+
+def test_damping_variants_run_on_their_own_models():
+    s = scenes.load("chain", n=3)
+    Ds = [s.D, 3.0 * s.D]
+    u = np.stack([pulse(len(s.inputs), 0, 120)] * 2)
+    y = mujoco_response(s, u, damping=Ds)
+    for b, D in enumerate(Ds):
+        m = compile_model(s, substeps=s.substeps, dt=s.dt, D=D)
+        np.testing.assert_array_equal(y[b], _step_loop(m, u[b:b + 1], s.substeps, None)[0])
+
+
+def test_rollout_memory_does_not_grow_with_substeps(monkeypatch):
+    """Only sensordata is recorded, in segments under _ROLLOUT_BYTES: the peak is the result
+    plus that budget at 4 or 128 sub-steps (the former full state per sub-step: 13.6 MB at
+    128, measured with tracemalloc)."""
+    import tracemalloc
+
+    import harness.simulation.mujoco_tests as hs
+
+    budget = 2**18
+    monkeypatch.setattr(hs, "_ROLLOUT_BYTES", budget)
+    s = scenes.load("chain", n=10)
+    u = pulse(len(s.inputs), 0, 400)[None]
+    peaks = {}
+    for substeps in (4, 128):
+        m = compile_model(s, substeps=substeps, dt=s.dt)
+        tracemalloc.start()
+        y = hs._rollout([m], u, substeps, None)
+        peaks[substeps] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert np.all(np.isfinite(y))
+    result = 400 * m.nsensordata * 8
+    for peak in peaks.values():
+        assert peak < 2 * result + budget + 2**16
