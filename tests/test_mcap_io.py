@@ -167,8 +167,9 @@ def test_missing_key(tmp_path):
 
 
 def test_unknown_format_version(tmp_path):
-    meta = {"format_version": "2", "dt": "0.01"}
-    with pytest.raises(MCAPFormatError, match="unknown format_version '2'"):
+    # "2" is known since the CDR variant; the first unknown version is now "3"
+    meta = {"format_version": "3", "dt": "0.01"}
+    with pytest.raises(MCAPFormatError, match="unknown format_version '3'"):
         harness.read_experiment(write_by_hand(tmp_path / "x.mcap", meta=meta))
 
 
@@ -322,7 +323,14 @@ def test_bit_flips_never_give_a_silently_different_experiment(tmp_path, small_fi
     raw = path.read_bytes()
     if crcs == "digests only":
         raw = _zero_file_crcs(raw)
-    rng = np.random.default_rng(7)
+    identical, refused = _flip_300(tmp_path, raw, exp, seed=7,
+                                   need_corrupted=crcs == "with file CRCs")
+    assert refused > 150 and identical + refused == 300
+
+
+def _flip_300(tmp_path, raw: bytes, exp, *, seed: int, need_corrupted: bool):
+    """Read 300 copies of ``raw`` with one random bit flipped each; (identical, refused)."""
+    rng = np.random.default_rng(seed)
     bad = tmp_path / "flipped.mcap"
     identical = refused = 0
     for _ in range(300):
@@ -332,12 +340,12 @@ def test_bit_flips_never_give_a_silently_different_experiment(tmp_path, small_fi
         try:
             back = harness.read_experiment(bad)
         except MCAPFormatError as exc:
-            assert crcs == "digests only" or "corrupted" in str(exc)
+            assert not need_corrupted or "corrupted" in str(exc)
             refused += 1
             continue
         assert_same(exp, back)
         identical += 1
-    assert refused > 150 and identical + refused == 300
+    return identical, refused
 
 
 def _rewrite(src, dst, edit):
@@ -413,3 +421,84 @@ def test_digest_covers_every_key_but_itself():
     assert mcap_io.record_digest({**meta, "sha256": "whatever"}) == d
     assert mcap_io.record_digest({"a": "1", "b": "[3]"}) != d
     assert mcap_io.record_digest({"a": "1", "c": "[2]"}) != d
+
+
+# --- format v2: the same experiment with CDR messages -----------------------------------
+
+def test_v2_round_trip_is_bit_exact_and_v1_stays_the_default(tmp_path, truss_exp):
+    v2 = harness.write_experiment(tmp_path / "v2.mcap", truss_exp, format_version="2")
+    assert_same(truss_exp, harness.read_experiment(v2))
+    with open(v2, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        (schema,) = summary.schemas.values()
+        assert (schema.name, schema.encoding) == ("modal_harness/msg/Sample", "ros2msg")
+        assert schema.data.decode() == "float64 t\nfloat64[] u\nfloat64[] y\n"
+        assert {ch.message_encoding for ch in summary.channels.values()} == {"cdr"}
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert meta["modal_harness/experiment"]["format_version"] == "2"
+    v1 = harness.write_experiment(tmp_path / "v1.mcap", truss_exp)
+    with open(v1, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+        assert meta["modal_harness/experiment"]["format_version"] == "1"
+
+
+def test_v2_message_layout_is_ros2_cdr():
+    """XCDR1 little endian: header, t, len(u), pad to 8, u, len(y), pad to 8, y."""
+    import struct
+
+    (msg,) = mcap_io.encode_cdr_samples(np.array([0.25]), np.array([[1.5]]),
+                                        np.array([[-2.0, 3e-300]]))
+    expected = (b"\x00\x01\x00\x00" + struct.pack("<d", 0.25) + struct.pack("<I", 1)
+                + bytes(4) + struct.pack("<d", 1.5) + struct.pack("<I", 2) + bytes(4)
+                + struct.pack("<2d", -2.0, 3e-300))
+    assert msg == expected
+
+
+def _write_v2_by_hand(path, payloads, m=1, p=2):
+    meta = {"format_version": "2", "dt": "0.01", "inputs": json.dumps(["f1"][:m]),
+            "outputs": json.dumps(["q1", "q2"][:p]), "output_quantity": "displacement",
+            "collocated": "{}",
+            "tests": json.dumps([{"topic": "/test/0", "input": "f1", "excitation": "pulse"}])}
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start()
+        sid = w.register_schema(mcap_io.ROS2MSG_NAME, "ros2msg", mcap_io.ROS2MSG_SCHEMA.encode())
+        ch = w.register_channel("/test/0", "cdr", sid)
+        w.add_metadata("modal_harness/experiment", meta)
+        for k, data in enumerate(payloads):
+            ns = round(k * 0.01 * 1e9)
+            w.add_message(ch, log_time=ns, publish_time=ns, sequence=k, data=data)
+        w.finish()
+    return path
+
+
+def test_v2_bad_messages_are_reported(tmp_path):
+    t = np.arange(20) * 0.01
+    u = np.zeros((20, 1))
+    y = np.ones((20, 2))
+    ok = mcap_io.encode_cdr_samples(t, u, y)
+    back = harness.read_experiment(_write_v2_by_hand(tmp_path / "ok.mcap", ok))
+    assert back.tests[0].y[3, 1] == 1
+    short = mcap_io.encode_cdr_samples(t, u, y[:, :1])
+    with pytest.raises(MCAPFormatError, match="sample 5 has 44 bytes; 1 inputs and 2 "
+                                              "outputs make 52"):
+        harness.read_experiment(_write_v2_by_hand(tmp_path / "short.mcap", ok[:5] + short[5:]))
+    y_nan = y.copy()
+    y_nan[7, 0] = np.nan
+    with pytest.raises(MCAPFormatError, match="sample 7: y contains NaN"):
+        harness.read_experiment(_write_v2_by_hand(tmp_path / "nan.mcap",
+                                                  mcap_io.encode_cdr_samples(t, u, y_nan)))
+    big_endian = [b"\x00\x00" + d[2:] for d in ok]
+    with pytest.raises(MCAPFormatError, match="sample 0 is not a little-endian CDR"):
+        harness.read_experiment(_write_v2_by_hand(tmp_path / "be.mcap", big_endian))
+    with pytest.raises(ValueError, match="format_version must be one of"):
+        harness.write_experiment(tmp_path / "x.mcap", harness.read_experiment(
+            tmp_path / "ok.mcap"), format_version="3")
+
+
+def test_v2_bit_flips_never_give_a_silently_different_experiment(tmp_path, small_file):
+    _, exp = small_file
+    raw = harness.write_experiment(tmp_path / "v2.mcap", exp, format_version="2").read_bytes()
+    identical, refused = _flip_300(tmp_path, raw, exp, seed=8, need_corrupted=True)
+    assert refused > 150

@@ -14,7 +14,15 @@ import numpy as np
 from harness.data.atomic import atomic_path
 from harness.data.experiment import Experiment, ExperimentError, Test, TruthRecord
 
+#: the version written by default (JSON messages); "2" (CDR messages) is written on request
 FORMAT_VERSION = "1"
+#: versions this reader understands: v2 is v1 with binary CDR messages (docs/mcap-format.md)
+FORMAT_VERSIONS = ("1", "2")
+#: v2 message schema (ROS 2 .msg, CDR-encoded): Foxglove plots ``/test/0.y[3]`` as for v1
+ROS2MSG_NAME = "modal_harness/msg/Sample"
+ROS2MSG_SCHEMA = "float64 t\nfloat64[] u\nfloat64[] y\n"
+_MESSAGE_ENCODING = {"1": "json", "2": "cdr"}
+_CDR_HEADER = b"\x00\x01\x00\x00"  # CDR, little endian, no options
 EXPERIMENT_RECORD = "modal_harness/experiment"
 TRUTH_RECORD = "modal_harness/truth"
 SCHEMA_NAME = "modal_harness.Sample"
@@ -99,9 +107,63 @@ def encode_json_samples(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> list[byt
     return ((row * n) % tuple(flat)).encode().split(b"\n")[:n]
 
 
+def _cdr_layout(m: int, p: int) -> tuple[int, int, int]:
+    """Byte offsets of u's data, y's length and the message size of a v2 sample.
+
+    CDR (XCDR1) aligns each primitive to its size, counted from after the 4-byte
+    encapsulation header: t at 4, len(u) at 12, u at 20 (8-aligned: 16 + 4),
+    len(y) right after u, y at the next 8-aligned offset.
+    """
+    u0 = 4 + 16
+    ylen = u0 + 8 * m
+    y0 = 4 + ((ylen - 4 + 4 + 7) // 8) * 8
+    return u0, ylen, y0 + 8 * p
+
+
+def encode_cdr_samples(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> list[bytes]:
+    """v2 message payloads: one CDR ``modal_harness/msg/Sample`` per sample, built with numpy."""
+    t = np.asarray(t, dtype="<f8")
+    n, m, p = t.shape[0], u.shape[1], y.shape[1]
+    u0, ylen, size = _cdr_layout(m, p)
+    y0 = size - 8 * p
+    buf = np.zeros((n, size), dtype=np.uint8)
+    buf[:, :4] = np.frombuffer(_CDR_HEADER, dtype=np.uint8)
+    buf[:, 4:12] = t.reshape(n, 1).view(np.uint8)
+    buf[:, 12:16] = np.array([m], dtype="<u4").view(np.uint8)
+    buf[:, u0:ylen] = np.ascontiguousarray(u, dtype="<f8").view(np.uint8).reshape(n, -1)
+    buf[:, ylen:ylen + 4] = np.array([p], dtype="<u4").view(np.uint8)
+    buf[:, y0:] = np.ascontiguousarray(y, dtype="<f8").view(np.uint8).reshape(n, -1)
+    raw = buf.tobytes()
+    return [raw[k * size:(k + 1) * size] for k in range(n)]
+
+
+def _decode_cdr(datas: list[bytes], m: int, p: int):
+    """(t, u, y) of v2 payloads, or a string saying what is wrong with them."""
+    u0, ylen, size = _cdr_layout(m, p)
+    if any(len(d) != size for d in datas):
+        k = next(k for k, d in enumerate(datas) if len(d) != size)
+        return (f"sample {k} has {len(datas[k])} bytes; {m} inputs and {p} outputs make "
+                f"{size} (mismatched lengths, or not a CDR {ROS2MSG_NAME})")
+    buf = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), size)
+    header = np.frombuffer(_CDR_HEADER, dtype=np.uint8)
+    lens = np.ascontiguousarray(buf[:, [12, 13, 14, 15, ylen, ylen + 1, ylen + 2, ylen + 3]])
+    bad = ~((buf[:, :4] == header).all(axis=1)
+            & (lens.view("<u4") == np.array([m, p], dtype="<u4")).all(axis=1))
+    if bad.any():
+        return (f"sample {int(np.argmax(bad))} is not a little-endian CDR {ROS2MSG_NAME} with "
+                f"{m} inputs and {p} outputs")
+    def f8(a, b):
+        return np.ascontiguousarray(buf[:, a:b]).view("<f8").astype(float)
+    return f8(4, 12)[:, 0], f8(u0, ylen), f8(size - 8 * p, size)
+
+
 def write_experiment(path: str | os.PathLike, exp: Experiment, *,
-                     chunk_size: int = 4 * 2**20) -> Path:
+                     chunk_size: int = 4 * 2**20, format_version: str = FORMAT_VERSION) -> Path:
     """Write ``exp`` as an MCAP v1 file (zstd chunks, summary, index), atomically.
+
+    ``format_version="2"`` writes the same file with binary CDR messages (ROS 2 schema
+    ``modal_harness/msg/Sample``): bit-exact too, faster to write and read, still plotted by
+    Foxglove, but not readable by a modal-harness older than v2 support.
 
     The file appears under ``path`` only when complete (temp file in the same directory,
     fsync, rename), so a crash never leaves a partial file behind.
@@ -110,11 +172,14 @@ def write_experiment(path: str | os.PathLike, exp: Experiment, *,
 
     if not isinstance(exp, Experiment):
         raise TypeError(f"write_experiment needs an Experiment, got {type(exp).__name__}")
+    if format_version not in FORMAT_VERSIONS:
+        raise ValueError(f"format_version must be one of {FORMAT_VERSIONS}, "
+                         f"got {format_version!r}")
     path = Path(path)
     if not path.parent.exists():
         raise FileNotFoundError(f"directory {path.parent} does not exist")
     meta = {
-        "format_version": FORMAT_VERSION,
+        "format_version": format_version,
         "dt": repr(exp.dt),
         "inputs": json.dumps(list(exp.inputs)),
         "outputs": json.dumps(list(exp.outputs)),
@@ -143,17 +208,22 @@ def write_experiment(path: str | os.PathLike, exp: Experiment, *,
         w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD,
                    enable_data_crcs=True)
         w.start(profile="", library="modal-harness")
-        schema = w.register_schema(SCHEMA_NAME, "jsonschema",
-                                   json.dumps(SAMPLE_SCHEMA).encode())
+        if format_version == "1":
+            schema = w.register_schema(SCHEMA_NAME, "jsonschema",
+                                       json.dumps(SAMPLE_SCHEMA).encode())
+            encode = encode_json_samples
+        else:
+            schema = w.register_schema(ROS2MSG_NAME, "ros2msg", ROS2MSG_SCHEMA.encode())
+            encode = encode_cdr_samples
         w.add_metadata(EXPERIMENT_RECORD, meta)
         if truth_meta is not None:
             w.add_metadata(TRUTH_RECORD, truth_meta)
         add = w.add_message
         for test in exp.tests:
-            ch = w.register_channel(test.topic, "json", schema)
+            ch = w.register_channel(test.topic, _MESSAGE_ENCODING[format_version], schema)
             log_times = np.rint(np.asarray(test.t, dtype=float) * 1e9).astype(np.int64).tolist()
             for k, (ns, data) in enumerate(zip(
-                    log_times, encode_json_samples(test.t, test.u, test.y), strict=True)):
+                    log_times, encode(test.t, test.u, test.y), strict=True)):
                 add(ch, log_time=ns, publish_time=ns, sequence=k, data=data)
         w.finish()
         f.flush()
@@ -269,10 +339,12 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
                     "modal_harness experiment (see docs/mcap-format.md)")
             _check_digests(path, metadata)
             version = meta.get("format_version")
-            if version != FORMAT_VERSION:
+            if version not in FORMAT_VERSIONS:
                 raise MCAPFormatError(
                     f"{path}: unknown format_version {version!r}; this reader understands "
-                    f"{FORMAT_VERSION!r} (upgrade modal-harness or re-export as v1)")
+                    f"{' and '.join(map(repr, FORMAT_VERSIONS))} (upgrade modal-harness or "
+                    "re-export as v1)")
+            encoding = _MESSAGE_ENCODING[version]
             tests_meta = _json_field(meta, "tests", EXPERIMENT_RECORD, list)
             topics = {}
             for k, tm in enumerate(tests_meta):
@@ -282,9 +354,10 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
                 topics[tm["topic"]] = []
             for _, channel, message in reader.iter_messages(topics=list(topics),
                                                             log_time_order=False):
-                if channel.message_encoding != "json":
-                    raise MCAPFormatError(f"{path}: channel {channel.topic} has message "
-                                          f"encoding {channel.message_encoding!r}, need 'json'")
+                if channel.message_encoding != encoding:
+                    raise MCAPFormatError(
+                        f"{path}: channel {channel.topic} has message encoding "
+                        f"{channel.message_encoding!r}, need {encoding!r} (format v{version})")
                 topics[channel.topic].append((message.log_time, message.data))
     except MCAPFormatError:
         raise
@@ -311,7 +384,8 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
                               f"says {counts} (a lost chunk or index); {_CORRUPTED}")
     tests = []
     for tm in tests_meta:
-        tests.append(_decode_test(path, tm, topics[tm["topic"]], len(inputs), len(outputs)))
+        tests.append(_decode_test(path, tm, topics[tm["topic"]], len(inputs), len(outputs),
+                                  binary=version == "2"))
     truth = _read_truth(metadata[TRUTH_RECORD]) if TRUTH_RECORD in metadata else None
     try:
         return Experiment(dt=dt, inputs=tuple(inputs), outputs=tuple(outputs),
@@ -324,11 +398,14 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
         raise MCAPFormatError(f"{path}: {exc}") from None
 
 
-def _decode_test(path: Path, tm: dict, messages: list, m: int, p: int) -> Test:
+def _decode_test(path: Path, tm: dict, messages: list, m: int, p: int, *,
+                 binary: bool = False) -> Test:
     topic = tm["topic"]
     if not messages:
         raise MCAPFormatError(f"{path}: test {topic} has no messages (no channel or empty)")
     messages.sort(key=lambda lm: lm[0])
+    if binary:
+        return _decode_binary_test(path, tm, messages, m, p)
     # one json.loads per sample: parsing the floats is the whole cost (a bulk parse of
     # the same text measured no faster), so the loop stays, naming a bad sample exactly
     n = len(messages)
@@ -356,8 +433,33 @@ def _decode_test(path: Path, tm: dict, messages: list, m: int, p: int) -> Test:
             raise MCAPFormatError(
                 f"{path}: {topic} sample {k}: log_time {log_time} ns does not match "
                 f"t = {t[k]!r} s (must be round(t * 1e9))")
+    return _finite_test(path, tm, t, u, y)
+
+
+def _decode_binary_test(path: Path, tm: dict, messages: list, m: int, p: int) -> Test:
+    """A v2 test: the same checks as v1's loop, vectorized over the samples."""
+    topic = tm["topic"]
+    decoded = _decode_cdr([data for _, data in messages], m, p)
+    if isinstance(decoded, str):
+        raise MCAPFormatError(f"{path}: {topic} {decoded}")
+    t, u, y = decoded
+    log_time = np.array([lt for lt, _ in messages], dtype=np.int64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        wrong = (log_time != np.rint(t * 1e9)) & ~(np.abs(log_time - t * 1e9) <= 1.0)
+    if wrong.any():
+        k = int(np.argmax(wrong))
+        raise MCAPFormatError(
+            f"{path}: {topic} sample {k}: log_time {log_time[k]} ns does not match "
+            f"t = {float(t[k])!r} s (must be round(t * 1e9))")
+    return _finite_test(path, tm, t, u, y)
+
+
+def _finite_test(path: Path, tm: dict, t: np.ndarray, u: np.ndarray, y: np.ndarray) -> Test:
+    """The Test, once no NaN or inf is found (the first bad sample is named)."""
     for label, a in (("t", t), ("u", u), ("y", y)):
         if not np.all(np.isfinite(a)):
             k = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise MCAPFormatError(f"{path}: {topic} sample {k}: {label} contains NaN or inf")
-    return Test(input=tm["input"], excitation=tm["excitation"], t=t, u=u, y=y, topic=topic)
+            raise MCAPFormatError(f"{path}: {tm['topic']} sample {k}: {label} contains NaN "
+                                  "or inf")
+    return Test(input=tm["input"], excitation=tm["excitation"], t=t, u=u, y=y,
+                topic=tm["topic"])
