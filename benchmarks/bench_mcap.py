@@ -3,7 +3,8 @@ before the fast encoder, in the same run.
 
 ``reference`` is ``harness/data/mcap_io.py`` of commit ``REFERENCE_REV`` loaded from git
 (one ``json.dumps`` / ``json.loads`` per sample, no digests or file CRCs); ``v1`` is
-:func:`harness.write_experiment` / :func:`harness.read_experiment` (same message bytes).
+:func:`harness.write_experiment` / :func:`harness.read_experiment` (same message bytes);
+``v2`` the same with ``format_version="2"`` (CDR messages).
 Timed interleaved over ``runs`` rounds, BLAS on one thread; ratios are reference / harness
 per round. Run: ``python -m benchmarks.bench_mcap``.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +63,9 @@ def bench_mcap(runs: int = 5) -> dict:
 
     exp = experiment()
     ref_mod = reference_module()
-    impls = {"v1": (harness.write_experiment, harness.read_experiment)}
+    impls = {"v1": (harness.write_experiment, harness.read_experiment),
+             "v2": (partial(harness.write_experiment, format_version="2"),
+                    harness.read_experiment)}
     if ref_mod is not None:
         impls["reference"] = (ref_mod.write_experiment, ref_mod.read_experiment)
     times: dict[str, list[float]] = {f"{k} {op}": [] for k in impls for op in ("write", "read")}
@@ -94,12 +98,15 @@ def main() -> None:
     print(f"MCAP, one test of {r['p']} outputs x {r['n_samples']} samples, zstd, "
           f"{len(t['v1 write'])} interleaved rounds, CPU s (BLAS 1 thread):")
     for op in ("write", "read"):
-        line = f"  {op:5s} v1 {np.median(t[f'v1 {op}']):.3f} s"
-        if f"reference {op}" in t:
-            ref = t[f"reference {op}"]
-            line += (f", reference ({REFERENCE_REV}) {np.median(ref):.3f} s; speed-up per "
-                     "round " + " ".join(f"{x:.2f}" for x in ref / t[f"v1 {op}"]))
-        print(line)
+        if f"reference {op}" not in t:
+            print(f"  {op:5s} v1 {np.median(t[f'v1 {op}']):.3f} s, v2 "
+                  f"{np.median(t[f'v2 {op}']):.3f} s (no git: no reference)")
+            continue
+        ref = t[f"reference {op}"]
+        print(f"  {op:5s} reference ({REFERENCE_REV}) {np.median(ref):.3f} s")
+        for v in ("v1", "v2"):
+            print(f"        {v} {np.median(t[f'{v} {op}']):.3f} s; speed-up per round "
+                  + " ".join(f"{x:.2f}" for x in ref / t[f"{v} {op}"]))
     print("  size " + ", ".join(f"{k} {v / 1e6:.2f} MB" for k, v in r["sizes"].items()))
 
 
