@@ -1,4 +1,8 @@
-"""MCAP files, format v1 (docs/mcap-format.md): write atomically, read with validation."""
+"""MCAP files, format v1 and v2 (docs/mcap-format.md): write atomically, read with validation.
+
+v1 (the default) has JSON messages, v2 the same file with CDR messages. Both carry sha256
+digests of their metadata records and every MCAP CRC, all checked on reading.
+"""
 
 from __future__ import annotations
 
