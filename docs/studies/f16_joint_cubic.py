@@ -20,8 +20,8 @@ from harness.pipeline.markov import Periodic
 exp = harness.read_experiment("runs/f16/f16.mcap")
 per = Periodic(period=8192, discard_periods=1, band_hz=(2.0, 15.0), markov_dt=0.02)
 doc = json.loads(open("runs/f16/diagnosis.json").read())
-mm0, _ = dz._periodic_model(exp, per)
-d = dz._periodic_data(exp, per, None, 2)
+mm0, _ = dz.periodic_model(exp, per)
+d = dz.periodic_data(exp, per, None, 2)
 f = dz.fit(d, dz.fit_periodic_linear(d, mm0))
 prm = doc["effects"][0]["parameters"]
 mode = dz.FittedEffect("unmodeled_mode", None, {

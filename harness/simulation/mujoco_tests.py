@@ -17,6 +17,7 @@ import numpy as np
 import scenes
 from harness import effects as _effects
 from harness.data.experiment import Experiment, Test, TruthRecord
+from harness.simulation.effect_injection import effect_model
 from scenes import Scene
 
 _INTEGRATORS = {"RK4": "mjINT_RK4", "Euler": "mjINT_EULER", "implicit": "mjINT_IMPLICIT",
@@ -261,9 +262,10 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
     plan = _plan(scene, inputs, amplitudes)
     effects = _effects.as_effects(effects)
     _effects.validate(scene, effects)
-    if damping is not None and any(e.kind not in _effects.OUTPUT_SIDE for e in effects):
+    model_effects = any(not _effects.is_output_side(e) for e in effects)
+    if damping is not None and model_effects:
         raise ValueError("structural effects and damping variants cannot be combined")
-    if method == "exact" and any(e.kind not in _effects.OUTPUT_SIDE for e in effects):
+    if method == "exact" and model_effects:
         raise ValueError("structural and integrator effects need method='mujoco', not 'exact'")
     m = len(scene.inputs)
     u_tests = np.stack([pulse(m, j, s.n_samples, a) for j, a in plan])
@@ -293,10 +295,11 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
             ys.append(exact_response(sc, u_b[i], dt=s.dt, output_quantity=output_quantity,
                                      process_force=None if pf is None else pf[i][None]))
         y_b = np.stack(ys)
-    elif any(e.kind not in _effects.OUTPUT_SIDE for e in effects):
-        y_b = _effects.mujoco_response(scene, u_b, effects, dt=s.dt, substeps=s.substeps,
-                                       integrator=integrator, process_force=pf,
-                                       output_quantity=output_quantity)
+    elif model_effects:
+        model, sub = effect_model(scene, effects, dt=s.dt, substeps=s.substeps,
+                                  integrator=integrator, output_quantity=output_quantity)
+        pf_b = None if pf is None else pf.reshape(u_b.shape[0], u_b.shape[1], scene.n)
+        y_b = _rollout([model] * u_b.shape[0], u_b, sub, pf_b)
     else:
         y_b = mujoco_response(scene, u_b, dt=s.dt, substeps=s.substeps, integrator=integrator,
                               process_force=pf, output_quantity=output_quantity,

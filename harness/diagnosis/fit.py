@@ -1,0 +1,271 @@
+"""Output-error least-squares fits of the modal model and its effects: the parameter layout,
+the time-domain fit and the frequency-domain fit of a periodic record's linear model."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.optimize
+
+from harness.config.diagnosis import DEFAULT, DiagnosisConfig
+from harness.effects import registry
+from harness.effects.base import FittedEffect
+
+from .model import ModalModel, frequency_response, state_matrices
+from .records import Data
+from .simulate import simulate_model
+
+
+@dataclass(frozen=True)
+class Layout:
+    """How the linear parameter vector maps onto a :class:`ModalModel`."""
+
+    n: int
+    p: int
+    m: int
+    tied: dict[int, int]  # input index -> output index sharing its mode-shape row
+    residual: bool = False  # the model carries out-of-band residual terms
+    xi_diagonal: bool = False  # Xi held diagonal (not identifiable: more modes than sensors)
+
+    def xi_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the fitted Xi entries (the diagonal, or the upper triangle)."""
+        n = self.n
+        return (np.arange(n), np.arange(n)) if self.xi_diagonal else np.triu_indices(n)
+
+    def size(self) -> int:
+        """Number of linear parameters."""
+        return self.n + len(self.xi_index()[0]) + self.p * self.n + \
+            (self.m - len(self.tied)) * self.n + (2 * self.p * self.m if self.residual else 0)
+
+    def pack(self, mm: ModalModel) -> np.ndarray:
+        """The parameter vector of ``mm``: omega2, Xi, phi_y, the untied phi_u, residuals."""
+        iu = self.xi_index()
+        free_u = [j for j in range(self.m) if j not in self.tied]
+        extra = [mm.residual.ravel()] if self.residual else []
+        return np.concatenate([mm.omega2, mm.Xi[iu], mm.phi_y.ravel(),
+                               mm.phi_u[free_u].ravel(), *extra])
+
+    def scales(self, mm: ModalModel, residual_scale: float = 1.0) -> np.ndarray:
+        """Typical size of each packed parameter (the solver's ``x_scale``): |omega2|, the
+        geometric mean of the two modes' diagonal damping for Xi entries, each mode's RMS
+        shape for its shape entries. One scale for all would let a trust-region step of
+        the size of omega2 (~1e3) move a mode shape of 0.03 (it did, on the F-16)."""
+        iu = self.xi_index()
+        xd = np.abs(np.diag(mm.Xi)) + 1e-6 * np.sqrt(np.abs(mm.omega2))
+        col = np.sqrt(np.mean(np.vstack([mm.phi_y, mm.phi_u]) ** 2, axis=0)) + 1e-300
+        free_u = [j for j in range(self.m) if j not in self.tied]
+        parts = [np.abs(mm.omega2) + 1e-6 * np.max(np.abs(mm.omega2)),
+                 np.sqrt(np.outer(xd, xd))[iu], np.tile(col, self.p),
+                 np.tile(col, len(free_u))]
+        if self.residual:
+            parts.append(np.full(2 * self.p * self.m, residual_scale))
+        return np.concatenate(parts)
+
+    def unpack(self, v: np.ndarray) -> ModalModel:
+        """The :class:`ModalModel` of parameter vector ``v``."""
+        n, p, m = self.n, self.p, self.m
+        k = 0
+        omega2 = v[k : k + n]
+        k += n
+        Xi = np.zeros((n, n))
+        iu = self.xi_index()
+        Xi[iu] = v[k : k + len(iu[0])]
+        Xi = Xi + np.triu(Xi, 1).T
+        k += len(iu[0])
+        phi_y = v[k : k + p * n].reshape(p, n)
+        k += p * n
+        phi_u = np.zeros((m, n))
+        for j in range(m):
+            if j in self.tied:
+                phi_u[j] = phi_y[self.tied[j]]
+            else:
+                phi_u[j] = v[k : k + n]
+                k += n
+        residual = v[k : k + 2 * p * m].reshape(p, m, 2).copy() if self.residual else None
+        return ModalModel(omega2.copy(), Xi, phi_y.copy(), phi_u, residual, self.xi_diagonal)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A fitted model: modal model, effects, weighted residual, SSE, parameter std.
+
+    ``residual`` and ``prediction`` are the scored part (:meth:`Data.project`); ``states``
+    cover the whole simulated record."""
+
+    model: ModalModel
+    effects: tuple[FittedEffect, ...]
+    residual: np.ndarray  # (B, Ns, p) measured - predicted (data units)
+    prediction: np.ndarray
+    states: np.ndarray
+    sse: float  # weighted
+    n_params: int
+    jac: np.ndarray | None = None
+    effect_std: tuple[dict[str, float], ...] = field(default_factory=tuple)
+
+
+def effect_names(e: FittedEffect, p: int) -> tuple[str, ...]:
+    """Names of the fitted parameters of ``e`` in a model of ``p`` outputs."""
+    return registry.get(e.kind).fit_names(p, e.channel)
+
+
+def effect_bounds(effects: Sequence[FittedEffect], p: int, dt: float, *,
+                  config: DiagnosisConfig = DEFAULT) -> tuple[np.ndarray, np.ndarray]:
+    """Physical (lo, hi) bounds of the effects' fitted parameters, in fit order."""
+    lo, hi = [], []
+    for e in effects:
+        k = registry.get(e.kind)
+        for name in k.fit_names(p, e.channel):
+            a, b = k.bounds(name, dt, config)
+            lo.append(a), hi.append(b)
+    return np.array(lo, float), np.array(hi, float)
+
+
+def effect_vector(effects: Sequence[FittedEffect], p: int) -> np.ndarray:
+    """The effects' fitted parameters as one vector, in fit order."""
+    return np.array([e.parameters[k] for e in effects for k in effect_names(e, p)], float)
+
+
+def effects_from(v: np.ndarray, effects: Sequence[FittedEffect],
+                 p: int) -> tuple[FittedEffect, ...]:
+    """``effects`` with their fitted parameters replaced from vector ``v``."""
+    out, k = [], 0
+    for e in effects:
+        names = effect_names(e, p)
+        fitted = dict(zip(names, map(float, v[k : k + len(names)]), strict=True))
+        # parameters that are not fitted (implicit sub-steps) are kept
+        out.append(replace(e, parameters={**e.parameters, **fitted}))
+        k += len(names)
+    return tuple(out)
+
+
+def layout(d: Data, mm: ModalModel) -> Layout:
+    """The parameter layout of ``mm`` fitted to ``d``."""
+    return Layout(mm.n, d.y.shape[-1], d.u.shape[-1], d.tied, mm.residual is not None,
+                  mm.xi_diagonal)
+
+
+def evaluate(d: Data, mm: ModalModel, effects: Sequence[FittedEffect], jac=None,
+             effect_std=(), *, config: DiagnosisConfig = DEFAULT) -> Fit:
+    """The :class:`Fit` of ``mm`` with ``effects`` on ``d`` as it stands (no fitting)."""
+    yp, st = simulate_model(mm, effects, d.u, d.dt, d.quantity, return_state=True,
+                            hold=d.hold, config=config)
+    yp = d.project(yp)
+    r = d.y_scored - yp
+    sse = float(np.sum((r * d.weight) ** 2))
+    k = layout(d, mm).size() + len(effect_vector(effects, d.y.shape[-1]))
+    return Fit(mm, tuple(effects), r, yp, st, sse, k, jac, tuple(effect_std))
+
+
+def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
+        linear: str | None = None, max_nfev: int | None = None,
+        config: DiagnosisConfig = DEFAULT) -> Fit:
+    """Least-squares output-error fit of the linear parameters and the effects' together.
+
+    ``linear``: which linear parameters are fitted with the effects: "all" (frequencies,
+    damping, mode shapes; the default: a nonlinearity biases the mode shapes of the
+    linear-only fit, and holding them left a cubic spring at 1.6x the noise floor),
+    "modal" (frequencies and Xi) or "none".
+    """
+    structural = any(registry.family(e.kind) == "structural" for e in effects)
+    if linear is None:
+        linear = "all"
+    lay = layout(d, mm)
+    p = d.y.shape[-1]
+    v_all = lay.pack(mm)
+    n_modal = mm.n + len(lay.xi_index()[0])
+    n_lin = {"all": len(v_all), "modal": n_modal, "none": 0}[linear]
+    v_lin = v_all[:n_lin]
+    v_eff = effect_vector(effects, p)
+
+    def split(v):
+        m2 = lay.unpack(np.concatenate([v[:n_lin], v_all[n_lin:]])) if n_lin else mm
+        return m2, effects_from(v[n_lin:], effects, p)
+
+    def fun(v):
+        m2, e2 = split(v)
+        with np.errstate(all="ignore"):
+            yp = simulate_model(m2, e2, d.u, d.dt, d.quantity, hold=d.hold, config=config)
+            r = ((d.y_scored - d.project(yp)) * d.weight).ravel()
+        # an unstable trial step: a large finite residual sends the solver back
+        return np.where(np.isfinite(r), r, config.residual_cap)
+
+    lo_e, hi_e = effect_bounds(effects, p, d.dt, config=config)
+    margin = 1e-9 * np.clip(hi_e - lo_e, 0, 1)
+    v_eff = np.clip(v_eff, lo_e + margin, hi_e - margin)
+    v0 = np.concatenate([v_lin, v_eff])
+    lo = np.concatenate([np.full(n_lin, -np.inf), lo_e])
+    hi = np.concatenate([np.full(n_lin, np.inf), hi_e])
+    if d.noise_var is None:
+        # pulse records: one scale from the parameters' sizes (the diagnoses measured in
+        # the README converge to their optimum from the ERA start with it; the per-group
+        # scales below stopped the 3-DOF bias + delay case at a delay 9 % short)
+        scale = np.abs(v0) + 1e-3 * (np.max(np.abs(v0)) if v0.size else 1.0)
+    else:
+        # periodic records: per-group scales (one scale let a step of the size of omega2
+        # move F-16 mode shapes of 0.03); residual terms start at zero, scaled by output
+        # over input RMS
+        scale = np.concatenate([lay.scales(mm, d.residual_scale)[:n_lin],
+                                np.abs(v_eff) + 1e-3 * (np.max(np.abs(v_eff)) if v_eff.size
+                                                        else 1.0)])
+    if max_nfev is None:
+        max_nfev = (config.nfev_structural * (len(v0) + 1) if structural
+                    else config.nfev_linear * max(len(v0), 1))
+    res = scipy.optimize.least_squares(fun, v0, x_scale=scale, method="trf", max_nfev=max_nfev,
+                                       bounds=(lo, hi))
+    m2, e2 = split(res.x)
+    # parameter std from the Gauss-Newton covariance s^2 (J^T J)^-1
+    n_obs = res.fun.size
+    s2 = 2 * res.cost / max(n_obs - len(res.x), 1)
+    try:
+        # in the solver's scaled coordinates: parameters differ by 1e12 in size (k3 vs a
+        # mode shape), and pinv's cut-off would otherwise drop the small ones
+        Js = res.jac * scale
+        cov = s2 * np.linalg.pinv(Js.T @ Js)
+        std = np.sqrt(np.clip(np.diag(cov), 0, None)) * scale
+    except np.linalg.LinAlgError:
+        std = np.full(len(res.x), np.nan)
+    std_e = std[n_lin:]
+    stds, k = [], 0
+    for e in e2:
+        names = effect_names(e, p)
+        stds.append(dict(zip(names, map(float, std_e[k : k + len(names)]), strict=True)))
+        k += len(names)
+    jac_lin = res.jac[:, :n_lin] if n_lin else None
+    return evaluate(d, m2, e2, jac_lin, stds, config=config)
+
+
+def fit_periodic_linear(d: Data, mm: ModalModel, *,
+                        config: DiagnosisConfig = DEFAULT) -> ModalModel:
+    """Output-error fit of the linear model to the averaged period on the scored lines, in
+    the frequency domain (the steady state is exact there, and one evaluation is a few
+    small solves instead of a simulation of the warm-up). Its result starts the
+    time-domain fit, which then takes a few iterations instead of hundreds."""
+    lay = layout(d, mm)
+    P = d.y.shape[1] - d.start
+    U = np.fft.rfft(d.u[:, d.start :], axis=1)
+    Y = np.fft.rfft(d.y[:, d.start :], axis=1)
+    lines = np.ones(U.shape[1], bool) if d.lines is None else d.lines.copy()
+    lines[0] = False  # the mean is not a steady-state response of a structure
+    omega = 2 * np.pi * np.fft.rfftfreq(P, d.dt)[lines]
+    U, Y = U[:, lines], Y[:, lines]
+    w = d.weight  # (B, 1, p)
+
+    def fun(v):
+        m2 = lay.unpack(v)
+        if np.any(np.linalg.eigvals(state_matrices(m2)[0]).real >= 0):
+            # the steady state of an unstable model exists on paper only: send it back
+            return np.full(2 * Y.size, config.residual_cap)
+        H = frequency_response(m2, omega, d.dt, d.quantity, d.hold)
+        E = (Y - np.einsum("lpm,blm->blp", H, U)) * w
+        return np.concatenate([E.real.ravel(), E.imag.ravel()])
+
+    res = scipy.optimize.least_squares(fun, lay.pack(mm), x_scale=lay.scales(mm, d.residual_scale),
+                                       method="trf",
+                                       max_nfev=config.nfev_periodic * (lay.size() + 1))
+    return lay.unpack(res.x)
+
+
+__all__ = ["Fit", "Layout", "effect_bounds", "effect_names", "effect_vector", "effects_from",
+           "evaluate", "fit", "fit_periodic_linear", "layout"]

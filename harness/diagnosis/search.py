@@ -1,0 +1,356 @@
+"""The candidate search: every effect kind's first-order signature scored on the residual
+(a Lagrange-multiplier test), the best fitted with the model and kept when BIC and the
+residual energy say so; repeated until the residual is noise. :func:`diagnose` runs it.
+
+A candidate that fails (its signature or its fit raises, diverges or leaves a non-finite
+residual) is recorded in ``trials`` with its reason and the search goes on: a candidate is
+the search's guess, never the user's error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from harness.config.diagnosis import DEFAULT, DiagnosisConfig
+from harness.data.experiment import Experiment
+from harness.effects import registry
+from harness.effects.base import Candidate, Effect, FittedEffect
+from harness.effects.lti import HOLDS
+from harness.pipeline.markov import Periodic
+
+from .fit import Fit, evaluate, fit, fit_periodic_linear
+from .linear import initial_model, periodic_model
+from .records import Data, periodic_data, pulse_data
+from .report import Diagnosis, FoundEffect
+from .simulate import simulate_model
+from .statistics import band_start, bic, consistent, nrmse, truth_error
+
+#: progress callback: one line of text per step of the search (the CLI prints it on stderr)
+Progress = Callable[[str], None]
+
+
+def score(r: np.ndarray, x: np.ndarray, Q: np.ndarray | None) -> tuple[float, float, float]:
+    """(explained SSE, coefficient, correlation) of weighted residual ``r`` on weighted
+    regressor ``x``, projected off the columns of ``Q`` (what the linear parameters absorb)."""
+    xv = x.ravel()
+    if Q is not None:
+        xv = xv - Q @ (Q.T @ xv)
+    den = float(xv @ xv)
+    if den <= 0:
+        return 0.0, 0.0, 0.0
+    num = float(r.ravel() @ xv)
+    corr = num / math.sqrt(den * float(r.ravel() @ r.ravel()) + 1e-300)
+    return num * num / den, num / den, corr
+
+
+@dataclass(frozen=True)
+class Context:
+    """The current fit as the kinds' signatures see it (:class:`harness.effects.base.
+    SearchContext`)."""
+
+    data: Data
+    fit: Fit
+    config: DiagnosisConfig
+    rw: np.ndarray
+    sse: float
+    t: np.ndarray
+    ydot: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    have: set
+    Q: np.ndarray | None
+    band_start: float
+
+    @classmethod
+    def of(cls, d: Data, f: Fit, config: DiagnosisConfig = DEFAULT) -> Context:
+        n = f.model.n
+        rw = f.residual * d.weight
+        Q = None
+        if f.jac is not None and f.jac.size:
+            Q, _ = np.linalg.qr(f.jac)
+        return cls(d, f, config, rw, float(np.sum(rw**2)), np.arange(d.y.shape[1]) * d.dt,
+                   np.gradient(f.prediction, d.dt, axis=1),
+                   f.states[:, :, :n] @ f.model.phi_y.T, f.states[:, :, n:] @ f.model.phi_y.T,
+                   {(e.kind, e.channel) for e in f.effects}, Q,
+                   band_start(d, f.model, config=config))
+
+    def score(self, x: np.ndarray) -> tuple[float, float, float]:
+        return score(self.rw, x, self.Q)
+
+    def regressor(self, kind, channel, x, params_from_coef, what) -> Candidate | None:
+        if (kind, channel) in self.have:
+            return None
+        e_sse, coef, corr = self.score(x * self.data.weight)
+        return Candidate(FittedEffect(kind, channel, params_from_coef(coef)), e_sse / self.sse,
+                         corr, f"{what}: correlation {corr:+.2f}, explains "
+                         f"{100 * e_sse / self.sse:.0f}% of the residual energy")
+
+    def force_response(self, channel: int, force: np.ndarray) -> np.ndarray:
+        d, mm = self.data, self.fit.model
+        m2 = replace(mm, phi_u=mm.phi_y[channel][None, :], residual=None)
+        return d.project(simulate_model(m2, (), force[..., None], d.dt, d.quantity,
+                                        hold=d.hold, config=self.config))
+
+    def evaluate(self, effects: Sequence[FittedEffect]) -> Fit:
+        return evaluate(self.data, self.fit.model, effects, config=self.config)
+
+    def trial_fit(self, effects: Sequence[FittedEffect], **kw) -> Fit:
+        return fit(self.data, self.fit.model, effects, config=self.config, **kw)
+
+    def family(self, kind: str) -> str:
+        return registry.family(kind)
+
+
+def _where(channel: int | None, outputs: Sequence[str] | None) -> str | None:
+    if channel is None:
+        return None
+    return outputs[channel] if outputs is not None else str(channel)
+
+
+def _failure(exc: BaseException) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def score_candidates(d: Data, f: Fit, *, config: DiagnosisConfig = DEFAULT,
+                     outputs: Sequence[str] | None = None, progress: Progress | None = None
+                     ) -> tuple[list[Candidate], list[dict]]:
+    """(every candidate effect scored on the current residual, best first; the kinds whose
+    signature failed, as ``{"kind", "location", "failure"}``). Per-channel kinds are tried
+    channel by channel, then the record-wide ones, in registry order (ties: the first)."""
+    ctx = Context.of(d, f, config)
+    out: list[Candidate] = []
+    failed: list[dict] = []
+    kinds = list(registry.KINDS.values())
+    plan = [(k, j) for j in range(d.y.shape[-1]) for k in kinds if k.per_channel]
+    plan += [(k, None) for k in kinds if not k.per_channel]
+    for k, j in plan:
+        try:
+            with np.errstate(all="ignore"):
+                found = k.signature(ctx, j)
+        except Exception as exc:  # a candidate's failure is the search's, never the user's
+            failed.append({"kind": k.name, "location": _where(j, outputs),
+                           "failure": _failure(exc)})
+            if progress:
+                progress(f"  candidate {k.name} at {_where(j, outputs) or 'record'}: failed "
+                         f"({_failure(exc)})")
+            continue
+        for c in found:
+            # a trial that blew up (an unstable friction trial on a long record) proposes
+            # nothing
+            if not (math.isfinite(c.explained)
+                    and all(math.isfinite(v) for v in c.effect.parameters.values())):
+                failed.append({"kind": c.effect.kind,
+                               "location": _where(c.effect.channel, outputs),
+                               "failure": "non-finite score or parameters"})
+                continue
+            out.append(c)
+            if progress:
+                progress(f"  candidate {c.effect.kind} at "
+                         f"{_where(c.effect.channel, outputs) or 'record'}: score "
+                         f"{c.explained:.3g}")
+    out.sort(key=lambda c: -c.explained)
+    return out, failed
+
+
+def candidates(d: Data, f: Fit, *, config: DiagnosisConfig = DEFAULT) -> list[Candidate]:
+    """Every candidate effect, scored on the current residual, best first."""
+    return score_candidates(d, f, config=config)[0]
+
+
+def guarded_fit(d: Data, f: Fit, effects: Sequence[FittedEffect], *, linear: str | None,
+                config: DiagnosisConfig = DEFAULT) -> tuple[Fit | None, str | None]:
+    """(fit of ``f``'s model with ``effects``, None) or (None, why it failed): an exception
+    of the solver or of the simulation, or a non-finite residual."""
+    try:
+        with np.errstate(all="ignore"):
+            trial = fit(d, f.model, effects, linear=linear, config=config)
+    except Exception as exc:  # a candidate's failure is the search's, never the user's
+        return None, _failure(exc)
+    if not (math.isfinite(trial.sse) and np.all(np.isfinite(trial.model.omega2))):
+        return None, "the fit diverged (non-finite residual)"
+    return trial, None
+
+
+def diagnose(exp: Experiment, *, order: int | None = None,
+             max_effects: int | None = None, periodic: Periodic | None = None,
+             hold: str | None = None, config: DiagnosisConfig = DEFAULT,
+             progress: Progress | None = None) -> Diagnosis:
+    """Diagnose an experiment: linear model, residual, effects added while BIC allows.
+
+    Parameters
+    ----------
+    exp : the experiment (its truth record is read only to score the modal parameters).
+    order : ERA order of the initial linear model (default twice the number of outputs
+        plus ``config.era_extra_states``).
+    max_effects : at most this many effects are added (default ``config.max_effects``).
+    periodic : for periodic excitation (a multisine): the period, the leading periods to
+        drop and the excited band. The linear model then starts from the periodic route's
+        physical modes (:func:`harness.diagnosis.linear.periodic_linear_modes`, as many as
+        are stable, not one per output), the fit is to the averaged period in its steady
+        state on the band's lines, and the noise floor is the spread over periods.
+    hold : input between samples, "zoh" or "foh" (default
+        :func:`harness.diagnosis.records.default_hold`).
+    config : the thresholds (:class:`harness.config.diagnosis.DiagnosisConfig`).
+    progress : called with one line of text per step (candidate scored, fit, decision);
+        the library prints nothing itself.
+    """
+    from threadpoolctl import threadpool_limits
+
+    if hold is not None and hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
+    if max_effects is None:
+        max_effects = config.max_effects
+    # one BLAS thread: the many small SVDs of the fits slow down 100x under contention
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _diagnose(exp, order, max_effects, periodic, hold, config, progress)
+
+
+def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: str | None,
+           config: DiagnosisConfig):
+    """(data, initial model, notes) of a pulse or a periodic record."""
+    if periodic is None:
+        return pulse_data(exp, hold), initial_model(exp, order, config=config), ()
+    if any(t.excitation == "pulse" for t in exp.tests):
+        raise ValueError("periodic= (--period) is for periodic excitation, but the file "
+                         "holds pulse tests: drop --period to diagnose them as pulses")
+    mm0, notes = periodic_model(exp, periodic, order, config=config)
+    decay = np.diag(mm0.Xi) / 2  # zeta omega of each mode, 1/s
+    seconds = config.warmup_decays / max(float(np.min(decay)), 1e-12)
+    warmup = int(np.clip(math.ceil(seconds / (periodic.period * exp.dt)), 1,
+                         config.max_warmup_periods))
+    d = periodic_data(exp, periodic, hold, warmup)
+    notes += (f"periodic: the average of the periods after discarding "
+              f"{periodic.discard_periods}, {warmup} warm-up period(s), scored on "
+              + ("all lines" if d.lines is None else
+                 f"{int(d.lines.sum())} lines in {periodic.band_hz[0]:g}-"
+                 f"{periodic.band_hz[1]:g} Hz")
+              + "; noise floor: the spread over periods; noise test: F",)
+    return d, fit_periodic_linear(d, mm0, config=config), notes
+
+
+def _public(e: FittedEffect, outputs: Sequence[str], d: Data, std: dict,
+            config: DiagnosisConfig) -> tuple[Effect, dict]:
+    k = registry.get(e.kind)
+    loc, prm = k.public(e, outputs, d.weight, config)
+    return Effect(e.kind, loc, prm), k.public_std(std, outputs)
+
+
+def _diagnose(exp: Experiment, order: int | None, max_effects: int,
+              periodic: Periodic | None, hold: str | None, config: DiagnosisConfig,
+              progress: Progress | None) -> Diagnosis:
+    d, mm0, notes = _start(exp, order, periodic, hold, config)
+    notes += (f"input hold between samples: {d.hold}",)
+    f = fit(d, mm0, config=config)
+    first = f
+    n_obs = d.n_obs
+    ok, overall, floor, p_lb = consistent(d, f, config=config)
+    if progress:
+        progress(f"linear model: NRMSE {overall:.4g}, noise floor {floor:.4g}")
+    found: list[FoundEffect] = []
+    tried: list[dict] = []
+    first_candidates: tuple[dict, ...] = ()
+    # an effect must remove min_gain of the residual energy; once that would take the
+    # residual below the noise floor no candidate can pass, so the (costly) search stops.
+    # The first search always runs when the residual is not white: a broadband model
+    # error (a delayed feed-through spike of an accelerometer) inflates the floor estimate
+    while (not ok and len(found) < max_effects
+           and (not found or overall**2 * (1 - config.min_gain) > floor**2)):
+        rnd = len(found) + 1
+        if progress:
+            progress(f"round {rnd}: scoring candidates")
+        cands, failed = score_candidates(d, f, config=config, outputs=exp.outputs,
+                                         progress=progress)
+        for x in failed:
+            tried.append({"round": rnd, "kind": x["kind"], "location": x["location"],
+                          "explained": float("nan"), "sse_gain": float("nan"),
+                          "bic_change": float("nan"), "linear_held": False, "kept": False,
+                          "failure": x["failure"]})
+        if not cands:
+            break
+        if not first_candidates:
+            first_candidates = tuple(
+                {"kind": c.effect.kind,
+                 "location": None if c.effect.channel is None else exp.outputs[c.effect.channel],
+                 "explained": c.explained} for c in cands[:6])
+        best = None
+        # the runner-up (the best of another kind) is fitted too when its score is close:
+        # a first-order score cannot separate a delay on one channel from one on all
+        # (acceleration outputs), nor a missing mode from a cubic spring (the F-16)
+        other = next((c for c in cands[1:] if c.effect.kind != cands[0].effect.kind), None)
+        for i, c in enumerate([cands[0]] + ([other] if other is not None else [])):
+            if i and (best is not None and c.explained < config.runner_up * cands[0].explained):
+                break
+            # a periodic record's warm-up makes one nonlinear simulation take 2-3 s (F-16:
+            # 24 576 samples): with a structural effect in the model only the effects are
+            # fitted, the linear model held (with it, ~30 min per candidate)
+            held = d.noise_var is not None and any(
+                registry.family(e.kind) == "structural" for e in f.effects + (c.effect,))
+            where = None if c.effect.channel is None else exp.outputs[c.effect.channel]
+            if progress:
+                progress(f"round {rnd}: fitting {c.effect.kind} at {where or 'record'} "
+                         f"(score {c.explained:.3g})")
+            trial, why = guarded_fit(d, f, f.effects + (c.effect,),
+                                     linear="none" if held else None, config=config)
+            if trial is None:
+                tried.append({"round": rnd, "kind": c.effect.kind, "location": where,
+                              "explained": c.explained, "sse_gain": float("nan"),
+                              "bic_change": float("nan"), "linear_held": bool(held),
+                              "kept": False, "failure": why})
+                if progress:
+                    progress(f"round {rnd}: {c.effect.kind} at {where or 'record'}: fit "
+                             f"failed ({why}); the search goes on")
+                continue
+            change = bic(trial, n_obs) - bic(f, n_obs)
+            tried.append({"round": rnd, "kind": c.effect.kind, "location": where,
+                          "explained": c.explained, "sse_gain": 1 - trial.sse / f.sse,
+                          "bic_change": float(change), "linear_held": bool(held),
+                          "kept": False})
+            if progress:
+                progress(f"round {rnd}: {c.effect.kind} at {where or 'record'}: removes "
+                         f"{100 * (1 - trial.sse / f.sse):.1f}% of the residual energy, BIC "
+                         f"{change:+.0f}")
+            # BIC alone accepts tiny systematic terms on long records: ask for a visible gain
+            if (change < -config.bic_margin and trial.sse < (1 - config.min_gain) * f.sse
+                    and (best is None or change < best[2])):
+                best = (c, trial, change)
+        if best is None:
+            break
+        c, trial, change = best
+        next(t for t in reversed(tried) if t["bic_change"] == float(change))["kept"] = True
+        before = nrmse(d, f.residual)[1]
+        f = trial
+        after = nrmse(d, f.residual)[1]
+        eff, std = _public(f.effects[-1], exp.outputs, d, f.effect_std[-1], config)
+        found.append(FoundEffect(eff, std, before, after, c.evidence, float(change)))
+        ok, overall, floor, p_lb = consistent(d, f, config=config)
+        if progress:
+            progress(f"round {rnd}: kept {eff.kind} at {eff.location or 'record'}; NRMSE "
+                     f"{before:.4g} -> {after:.4g}")
+    # later fits refine earlier effects: report their final values
+    final = []
+    for fe, e, std in zip(found, f.effects, f.effect_std, strict=True):
+        eff, std_pub = _public(e, exp.outputs, d, std, config)
+        final.append(replace(fe, effect=eff, parameters_std=std_pub))
+    per0, all0 = nrmse(d, first.residual)
+    per1, _ = nrmse(d, f.residual)
+    return Diagnosis(
+        nrmse_before=all0, nrmse_after=overall, noise_floor=floor, consistent_with_noise=ok,
+        effects=tuple(final),
+        nrmse_channels_before=dict(zip(exp.outputs, map(float, per0), strict=True)),
+        nrmse_channels_after=dict(zip(exp.outputs, map(float, per1), strict=True)),
+        ljung_box_p=p_lb if d.noise_var is None else None, model_before=first.model,
+        model_after=f.model, residual_before=first.residual, residual_after=f.residual,
+        truth_error_before=truth_error(exp, first.model),
+        truth_error_after=truth_error(exp, f.model), candidates=first_candidates,
+        noise_test="ljung-box" if d.noise_var is None else "F vs the spread over periods",
+        noise_test_p=p_lb, notes=notes, noise_spectrum=d.noise_spectrum, lines=d.lines,
+        trials=tuple(tried))
+
+
+__all__ = ["Context", "Progress", "candidates", "diagnose", "guarded_fit", "score",
+           "score_candidates"]

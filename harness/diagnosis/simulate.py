@@ -1,0 +1,161 @@
+"""The modal model plus effects simulated for given inputs: the prediction every fit scores.
+
+Each effect kind supplies its own term (:class:`harness.effects.base.EffectKind`): a smooth
+structural force or a dry friction bound at a DOF, the discrete map of an integrator, or an
+output transform. This module applies them; it names no kind.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from harness.config.diagnosis import DEFAULT, DiagnosisConfig
+from harness.effects import registry
+from harness.effects.base import FittedEffect
+from harness.effects.lti import (
+    HOLDS,
+    discrete,
+    discrete_states,
+    input_steps,
+    linear_states,
+    ramp_gain,
+)
+
+from .model import ModalModel, state_matrices
+
+
+def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarray, dt: float,
+                   quantity: str = "displacement", substeps: int | None = None,
+                   return_state: bool = False, hold: str = "zoh", *,
+                   config: DiagnosisConfig = DEFAULT):
+    """(B, N, p) outputs of the modal model plus effects for (B, N, m) inputs.
+
+    Linear part exact (matrix exponential) for the input ``hold`` ("zoh": held over each
+    sample; "foh": linear between samples); structural effect forces enter each of
+    ``substeps`` sub-steps as a held force, Heun-averaged over its two ends.
+    With ``return_state`` also the (B, N, 2n) modal states at the samples.
+    """
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
+    u = np.asarray(u, float)
+    nb, N, _ = u.shape
+    n = mm.n
+    A, B = state_matrices(mm)
+    kinds = [registry.get(e.kind) for e in effects]
+    structural = [e for e, k in zip(effects, kinds, strict=True) if k.family == "structural"]
+    maps = [k.discrete_map(mm, dt, e.parameters) for e, k in zip(effects, kinds, strict=True)
+            if k.family == "integrator"]
+    Cq = mm.phi_y
+    states = np.empty((nb, N, 2 * n))
+    if maps and not structural:
+        Ad, Bd = maps[0]
+        states = discrete_states(Ad, u @ Bd.T)
+    elif not structural:
+        states = linear_states(A, B, u, dt, hold)
+    else:
+        states, effect_force, G = _nonlinear_states(mm, structural, u, dt, substeps, hold,
+                                                    config)
+    if quantity == "displacement":
+        y = states[:, :, :n] @ Cq.T
+    elif quantity == "velocity":
+        y = states[:, :, n:] @ Cq.T
+    elif quantity == "acceleration":
+        # the sampled acceleration under a held input: phi_y q'' at t_k with u[k] (the
+        # feed-through C_a B of the discrete model), plus the effect forces at the sample
+        qdd = u @ mm.phi_u - states[:, :, :n] * mm.omega2 - states[:, :, n:] @ mm.Xi.T
+        if structural:
+            qdd = qdd + effect_force @ G.T
+        y = qdd @ Cq.T
+    else:
+        raise ValueError(f"output quantity must be displacement, velocity or acceleration, "
+                         f"not {quantity!r}")
+    if mm.residual is not None:
+        udd = np.gradient(np.gradient(u, axis=1), axis=1)  # u'' dt^2
+        y = y + u @ mm.residual[:, :, 0].T + udd @ mm.residual[:, :, 1].T
+    if not np.all(np.isfinite(y)):  # an unstable trial model: no output effects on inf
+        y = np.full_like(y, np.nan)
+        return (y, states) if return_state else y
+    t = np.arange(N) * dt
+    for e, k in zip(effects, kinds, strict=True):
+        y = k.output(y, u, t, dt, e.channel, e.parameters, quantity, hold)
+    return (y, states) if return_state else y
+
+
+def _nonlinear_states(mm: ModalModel, structural: Sequence[FittedEffect], u: np.ndarray,
+                      dt: float, substeps: int | None, hold: str, config: DiagnosisConfig):
+    """(states, effect force at the samples (B, N, E), force influence G (n, E)) of the
+    modal model with structural effects, sub-stepped (see :func:`simulate_model`)."""
+    nb, N, _ = u.shape
+    n = mm.n
+    A, B = state_matrices(mm)
+    Cq = mm.phi_y
+    kinds = [registry.get(e.kind) for e in structural]
+    limits = [k.friction_limit(e.parameters) for e, k in zip(structural, kinds, strict=True)]
+    if substeps is None:
+        friction = any(F is not None for F in limits)
+        substeps = config.substeps if friction else config.substeps_smooth
+    states = np.empty((nb, N, 2 * n))
+    h = dt / substeps
+    G = np.vstack([mm.phi_y[e.channel] for e in structural]).T  # (n, E)
+    Ad, BdAll = discrete(A, np.hstack([B, np.vstack([np.zeros_like(G), G])]), h)
+    Bd, Bg = BdAll[:, : B.shape[1]], BdAll[:, B.shape[1] :]
+    drive = u @ Bd.T
+    # first-order hold: sub-step i of a sample sees the input ramp's part
+    # u_k + (u_k+1 - u_k) i / S, plus the ramp within the sub-step
+    ramp = None
+    if hold == "foh":
+        du, G1 = input_steps(u), ramp_gain(A, B, h)
+        ramp = [du @ ((i * Bd + G1) / substeps).T for i in range(substeps)]
+    rows = np.array([e.channel for e in structural])
+    x = np.zeros((nb, 2 * n))
+    AdT, BgT = Ad.T, Bg.T
+    # positions and velocities of the effect DOFs in one product per sub-step
+    Cpv = np.vstack([np.hstack([Cq[rows], np.zeros_like(Cq[rows])]),
+                     np.hstack([np.zeros_like(Cq[rows]), Cq[rows]])]).T
+    ne = len(structural)
+
+    smooth = [i for i, F in enumerate(limits) if F is None]
+    dry = [(i, F) for i, F in enumerate(limits) if F is not None]
+    # velocity change at a friction DOF per unit force held over a sub-step
+    dv_df = [float(Bg[:, i] @ Cpv[:, ne + i]) for i, _ in dry]
+
+    def forces(x):
+        pv = x @ Cpv
+        f = np.zeros((x.shape[0], ne))
+        for i in smooth:
+            f[:, i] = kinds[i].force(structural[i].parameters, pv[:, i], pv[:, ne + i])
+        return f
+
+    # force of the effects at each sample (acceleration outputs see it directly);
+    # friction: the force of the last sub-step before the sample
+    effect_force = np.zeros((nb, N, ne))
+    f_dry = np.zeros((nb, len(dry)))
+    for k in range(N):
+        states[:, k] = x
+        if smooth:
+            effect_force[:, k] = forces(x)
+        if dry and k:
+            effect_force[:, k, [i for i, _ in dry]] = f_dry
+        dk = drive[:, k]
+        for i in range(substeps):
+            # Heun: the force at both ends of the sub-step, averaged (second order)
+            base = x @ AdT + dk if ramp is None else x @ AdT + dk + ramp[i][:, k]
+            if smooth:
+                f0 = forces(x)
+                f1 = forces(base + f0 @ BgT)
+                base = base + (0.5 * (f0 + f1)) @ BgT
+            # dry friction as MuJoCo's hard frictionloss: the force that stops the DOF
+            # over the sub-step if it is within +-F (stick), else +-F against it (slip)
+            f_dry = np.zeros((nb, len(dry)))
+            for c, ((i, F), g) in enumerate(zip(dry, dv_df, strict=True)):
+                v_trial = base @ Cpv[:, ne + i]
+                f = np.clip(-v_trial / g, -F, F)
+                f_dry[:, c] = f
+                base = base + f[:, None] * Bg[:, i]
+            x = base
+    return states, effect_force, G
+
+
+__all__ = ["simulate_model"]
