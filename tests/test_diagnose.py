@@ -284,3 +284,58 @@ def test_velocity_outputs_are_diagnosed_too(scene):
     dg = diagnose(exp)
     _check_found(dg, "sensor_bias", "q3", "offset", 0.002)
     assert dg.consistent_with_noise
+
+
+def test_a_failing_candidate_is_recorded_and_the_search_goes_on(scene, monkeypatch, capsys):
+    """Two kinds added to the registry fail: one whose fit raises LinAlgError in every
+    simulation (and scores best, so it is fitted first), one whose signature raises. The
+    search records both in ``trials`` with their reasons, still finds the injected bias
+    (the runner-up), and the library prints nothing; progress goes to the callback."""
+    from dataclasses import dataclass
+
+    from harness.effects import registry
+    from harness.effects.base import Candidate, EffectKind
+
+    @dataclass(frozen=True)
+    class Singular(EffectKind):
+        def output(self, y, u, t, dt, channel, params, quantity, hold):
+            raise np.linalg.LinAlgError("Singular matrix")
+
+        def signature(self, ctx, channel):
+            return [Candidate(FittedEffect(self.name, None, {"x": 1.0}), 10.0, 1.0, "test")]
+
+    @dataclass(frozen=True)
+    class Broken(EffectKind):
+        def signature(self, ctx, channel):
+            raise FloatingPointError("overflow encountered in square")
+
+    monkeypatch.setitem(registry.KINDS, "singular", Singular("singular", "output", {"x": 0.0}))
+    monkeypatch.setitem(registry.KINDS, "broken", Broken("broken", "output", {}))
+    lines: list[str] = []
+    dg = diagnose(_experiment(scene, ["sensor_bias:q1:offset=0.01,drift=0.001"]),
+                  progress=lines.append)
+    assert [(e.kind, e.location) for e in dg.effects] == [("sensor_bias", "q1")]
+    failed = {t["kind"]: t for t in dg.trials if "failure" in t}
+    assert set(failed) == {"singular", "broken"}
+    assert "LinAlgError" in failed["singular"]["failure"]
+    assert "FloatingPointError" in failed["broken"]["failure"]
+    assert not any(t["kept"] for t in failed.values())
+    json.loads(dg.to_json())  # the failures serialize
+    assert capsys.readouterr().out == ""
+    assert any("fitting singular" in s and "score 10" in s for s in lines), lines
+    assert any("candidate sensor_bias at q1: score" in s for s in lines), lines
+
+
+def test_a_diverging_candidate_fit_is_capped_not_fatal(scene):
+    """A trial model whose simulation overflows (a softening cubic spring of -1e12, the
+    model's response blows up within the record) is reported as diverged with its reason,
+    instead of a fit with a NaN SSE (what the unguarded fit returns) or an exception."""
+    from harness.diagnosis import fit, initial_model, pulse_data
+    from harness.diagnosis.search import guarded_fit
+
+    exp = _experiment(scene)
+    d = pulse_data(exp)
+    f = fit(d, initial_model(exp, None))
+    trial, why = guarded_fit(d, f, (FittedEffect("cubic_stiffness", 0, {"k3": -1e12}),),
+                             linear="none")
+    assert trial is None and "diverged" in why

@@ -131,3 +131,48 @@ def test_structural_effects_change_the_response(scene):
 def test_structural_effects_need_mujoco(scene):
     with pytest.raises(ValueError, match="need method='mujoco'"):
         harness.simulate_experiment(scene, method="exact", effects=["cubic_stiffness:q1:k3=1"])
+
+
+def _example_kind():
+    """The worked example of docs/adding-an-effect.md (its first python block), as a module."""
+    import pathlib
+    import re
+    import types
+
+    doc = (pathlib.Path(__file__).parents[1] / "docs" / "adding-an-effect.md").read_text()
+    code = re.search(r"```python\n(.*?)```", doc, re.S).group(1)
+    mod = types.ModuleType("quadratic_stiffness")
+    exec(compile(code, "docs/adding-an-effect.md", "exec"), mod.__dict__)
+    return mod.KIND
+
+
+def test_a_kind_added_by_one_module_and_the_registry_is_injected(scene, monkeypatch):
+    """The documented example, added to the registry only: parsed, injected into MuJoCo as
+    the force -k2 q^2, and given its term in the diagnosis model."""
+    from harness.diagnosis import ModalModel, simulate_model
+    from harness.diagnosis.fit import effect_names
+    from harness.effects import registry
+
+    kind = _example_kind()
+    monkeypatch.setitem(registry.KINDS, kind.name, kind)
+    e = fx.parse_effect("quadratic_stiffness:q3:k2=100")
+    assert e.parameters == {"k2": 100.0}
+    m = mujoco.MjModel.from_xml_string(fx.apply_to_mjcf(scene.mjcf(), scene, [e]))
+    d = mujoco.MjData(m)
+    for q in (0.1, -0.1):  # even: the same force on either side
+        d.qpos[:] = [0.0, 0.0, q]
+        mujoco.mj_forward(m, d)
+        np.testing.assert_allclose(d.qfrc_passive + scene.K @ d.qpos, [0, 0, -1.0],
+                                   atol=1e-12)
+    exp = harness.simulate_experiment(scene, amplitudes=(3.0,),
+                                      effects=["quadratic_stiffness:q2:k2=20"])
+    clean = harness.simulate_experiment(scene, amplitudes=(3.0,))
+    assert np.abs(exp.tests[0].y - clean.tests[0].y).max() > 1e-4
+    term = fx.FittedEffect(kind.name, 0, {"k2": 5.0})
+    assert effect_names(term, 1) == ("k2",)
+    mm = ModalModel(np.array([4.0]), np.array([[0.1]]), np.array([[1.0]]), np.array([[1.0]]))
+    u = np.zeros((1, 200, 1))
+    u[0, 0] = 1.0
+    lin = simulate_model(mm, (), u, 0.05)
+    quad = simulate_model(mm, (term,), u, 0.05)
+    assert 0 < np.abs(quad - lin).max() < 0.5 * np.abs(lin).max()

@@ -23,12 +23,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="at most this many effects are added (default 3)")
     parser.add_argument("--input-hold", choices=("zoh", "foh"), default=None,
                         help="the input between samples: held (zoh) or linear (foh); default "
-                             "zoh for pulse tests and harness simulations, foh for measured "
-                             "arbitrary excitation")
+                             "zoh for pulse tests, foh for arbitrary excitation")
     add_periodic_arguments(parser, "periodic excitation: ")
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
     import harness
     from harness.data.atomic import write_text
     from harness.diagnosis import diagnose
@@ -42,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
     periodic = periodic_from_args(args)
     exp = harness.read_experiment(args.file)
     dg = diagnose(exp, order=args.order, max_effects=args.max_effects, periodic=periodic,
-                  hold=args.input_hold)
+                  hold=args.input_hold,
+                  progress=lambda line: print(line, file=sys.stderr, flush=True))
     for note in dg.notes:
         print(f"  {note}")
     print(f"NRMSE before {dg.nrmse_before:.4g}, after {dg.nrmse_after:.4g}, noise floor "
@@ -56,7 +58,10 @@ def run(args: argparse.Namespace) -> int:
     if not dg.effects:
         print("  no effect beyond noise found")
     for t in dg.trials:
-        if not t["kept"]:
+        if "failure" in t:
+            print(f"  round {t['round']}: {t['kind']} at {t['location'] or 'record'} failed "
+                  f"({t['failure']}); skipped")
+        elif not t["kept"]:
             print(f"  round {t['round']}: {t['kind']} at {t['location'] or 'record'} not kept "
                   f"(removes {100 * t['sse_gain']:.1f}% of the residual energy, BIC "
                   f"{t['bic_change']:+.0f}" + ("; linear model held)" if t["linear_held"]

@@ -183,13 +183,22 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
         m2 = lay.unpack(np.concatenate([v[:n_lin], v_all[n_lin:]])) if n_lin else mm
         return m2, effects_from(v[n_lin:], effects, p)
 
+    cap = config.residual_cap
+
     def fun(v):
         m2, e2 = split(v)
         with np.errstate(all="ignore"):
-            yp = simulate_model(m2, e2, d.u, d.dt, d.quantity, hold=d.hold, config=config)
+            try:
+                yp = simulate_model(m2, e2, d.u, d.dt, d.quantity, hold=d.hold, config=config)
+            except (np.linalg.LinAlgError, FloatingPointError, OverflowError, ValueError):
+                # a trial step the model cannot be simulated at (a singular implicit step,
+                # eig of a non-finite matrix): as bad as a diverged one
+                return np.full(d.y_scored.size, cap)
             r = ((d.y_scored - d.project(yp)) * d.weight).ravel()
-        # an unstable trial step: a large finite residual sends the solver back
-        return np.where(np.isfinite(r), r, config.residual_cap)
+        # an unstable trial step: a large finite residual sends the solver back; a huge
+        # one (a diverging nonlinear simulation) is capped, or its square overflows the
+        # solver's cost ("Array must not contain infs or NaNs")
+        return np.clip(np.where(np.isfinite(r), r, cap), -cap, cap)
 
     lo_e, hi_e = effect_bounds(effects, p, d.dt, config=config)
     margin = 1e-9 * np.clip(hi_e - lo_e, 0, 1)

@@ -111,6 +111,15 @@ def _where(channel: int | None, outputs: Sequence[str] | None) -> str | None:
     return outputs[channel] if outputs is not None else str(channel)
 
 
+def _label(e: FittedEffect, outputs: Sequence[str] | None) -> str:
+    """``kind at location`` (record-wide kinds: with their first parameter)."""
+    where = _where(e.channel, outputs)
+    if where is None and e.parameters:
+        name, value = next(iter(e.parameters.items()))
+        return f"{e.kind} at record ({name}={value:.4g})"
+    return f"{e.kind} at {where or 'record'}"
+
+
 def _failure(exc: BaseException) -> str:
     text = str(exc).splitlines()[0] if str(exc) else ""
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
@@ -150,9 +159,7 @@ def score_candidates(d: Data, f: Fit, *, config: DiagnosisConfig = DEFAULT,
                 continue
             out.append(c)
             if progress:
-                progress(f"  candidate {c.effect.kind} at "
-                         f"{_where(c.effect.channel, outputs) or 'record'}: score "
-                         f"{c.explained:.3g}")
+                progress(f"  candidate {_label(c.effect, outputs)}: score {c.explained:.3g}")
     out.sort(key=lambda c: -c.explained)
     return out, failed
 
@@ -292,7 +299,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 registry.family(e.kind) == "structural" for e in f.effects + (c.effect,))
             where = None if c.effect.channel is None else exp.outputs[c.effect.channel]
             if progress:
-                progress(f"round {rnd}: fitting {c.effect.kind} at {where or 'record'} "
+                progress(f"round {rnd}: fitting {_label(c.effect, exp.outputs)} "
                          f"(score {c.explained:.3g})")
             trial, why = guarded_fit(d, f, f.effects + (c.effect,),
                                      linear="none" if held else None, config=config)
