@@ -322,10 +322,10 @@ def scene_fingerprint(scene: Scene) -> str:
 
 
 #: The code a trial's result depends on: packages and harness modules, hashed by source.
-_CODE_PACKAGES = ("identification", "scenes")
+_CODE_PACKAGES = ("identification", "scenes", "harness.effects")  # effects: one module a kind
 _CODE_MODULES = ("harness.pipeline.identify", "harness.pipeline.scoring",
-                 "harness.simulation.mujoco_tests", "harness.pipeline.markov",
-                 "harness.data.experiment", "harness.effects", "harness.studies.sweep")
+                 "harness.simulation.mujoco_tests", "harness.simulation.effect_injection",
+                 "harness.pipeline.markov", "harness.data.experiment", "harness.studies.sweep")
 
 
 @functools.lru_cache(maxsize=1)
