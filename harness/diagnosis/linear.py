@@ -58,14 +58,12 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
 def periodic_linear_modes(exp: Experiment, periodic: Periodic):
     """(CBSI model, corrected model or None) of the physical modes of a periodic record.
 
-    The one call to the periodic identification route (today the F-16 study's
-    ``periodic_study``; one route for ``measured`` and ``diagnose`` replaces it here).
+    The one call to the periodic identification route
+    (:func:`harness.pipeline.periodic.identify_periodic`, the one ``measured`` uses too).
     """
-    from harness.studies.measured import periodic_study
+    from harness.pipeline.periodic import identify_periodic
 
-    res = periodic_study(exp, period=periodic.period, discard_periods=periodic.discard_periods,
-                         n_periods=periodic.n_periods, band_hz=periodic.band_hz,
-                         markov_dt=periodic.markov_dt, name="diagnose")
+    res = identify_periodic(exp, periodic)
     return res.cbsi, res.corrected
 
 
