@@ -30,7 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local worker processes (default one per core; ignored with "
                         "--scheduler)")
     p.add_argument("--chunk", default=None,
-                   help="seeds per Dask task, each simulated once (default 10)")
+                   help="seeds per task (default: sized to keep every worker busy, at most "
+                        "10); the scene is simulated once for the whole sweep")
     p.add_argument("--order", default=None,
                    help="ERA state dimension passed to identify (default: chosen from the "
                         "data)")
@@ -55,14 +56,19 @@ def _int(name: str, text: str | None, minimum: int) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     import scenes
-    from harness.studies.sweep import DEFAULT_CHUNK, parse_noise_levels, run_sweep, summary_table
+    from harness.errors import UserError
+    from harness.runner import to_stderr
+    from harness.studies.sweep import parse_noise_levels, run_sweep, summary_table
 
     # validate everything before a cluster starts: bad input fails at once
-    levels = parse_noise_levels(args.noise)
+    try:
+        levels = parse_noise_levels(args.noise)
+    except ValueError as exc:
+        raise UserError(f"--noise: {exc}") from None
     trials = _int("--trials", args.trials, 1)
     seed0 = _int("--seed0", args.seed0, 0)
     workers = _int("--workers", args.workers, 1)
-    chunk = _int("--chunk", args.chunk, 1) or DEFAULT_CHUNK
+    chunk = _int("--chunk", args.chunk, 1)
     if args.scene not in scenes.names():
         raise ValueError(f"unknown scene {args.scene!r}; scenes: {', '.join(scenes.names())}")
     if args.scheduler is not None and "://" not in args.scheduler:
@@ -76,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         if sys.argv and sys.argv[0].endswith("modal-harness") else None
     t0 = time.perf_counter()
     res = run_sweep(args.scene, levels, trials, out, scheduler=args.scheduler, seed0=seed0,
-                    n_workers=workers, progress=True, chunk=chunk, identify_kw=identify_kw,
+                    n_workers=workers, progress=to_stderr, chunk=chunk, identify_kw=identify_kw,
                     command=command)
     wall = time.perf_counter() - t0
     print(summary_table(res.summary))

@@ -27,27 +27,29 @@ import functools
 import hashlib
 import io
 import json
-import logging
 import math
 import os
-import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 import scenes
+from harness import runner
 from harness.data.atomic import write_text
+from harness.runner import Progress, RecordStore
 from scenes import Scene
 
 #: Identifies the chunk files of this layout; files of another format are ignored.
 CHUNK_FORMAT = "modal-harness sweep chunk v1"
-#: Seeds per task: one simulation and ~10 identifications (seconds), so the Dask overhead
-#: is negligible and an interruption loses at most one chunk per worker.
+#: Most seeds per task: ~10 identifications (seconds), so the Dask overhead is negligible
+#: and an interruption loses at most one chunk per worker.
 DEFAULT_CHUNK = 10
+#: Fewest tasks per worker when the chunk is chosen automatically (:func:`task_size`).
+TASKS_PER_WORKER = 4
 #: The three ways to get normal modes the sweep compares.
 METHODS = ("standard", "cbsi", "corrected")
 
@@ -267,12 +269,15 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
 
 def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
               identify_kw: Mapping | None = None,
-              simulate_kw: Mapping | None = None) -> dict:
-    """One task (runs on a worker): simulate the chunk's seeds once, identify and score each.
+              simulate_kw: Mapping | None = None, clean=None) -> dict:
+    """One task (runs on a worker): identify and score each seed of the chunk.
 
-    Without noise (and without process noise or effects) the seeds are the same
-    experiment: it is identified once and its metrics recorded for every seed (``seconds``
-    0 on the copies).
+    ``clean`` is the noise-free run the seeds share (:func:`harness.studies.trials.clean_run`):
+    each seed's experiment is it plus that seed's measurement noise, the same values as
+    simulating the seed. Without it (process noise: the dynamics differ per seed) the
+    chunk's seeds are simulated in one ``simulate_batch``. Without noise (and without
+    process noise or effects) the seeds are the same experiment: it is identified once and
+    its metrics recorded for every seed (``seconds`` 0 on the copies).
 
     Returns the JSON-ready chunk record (``trials``: one :meth:`TrialResult.to_json` per
     seed; ``simulate_s``, ``seconds`` (wall), ``cpu_s`` (this process, all threads),
@@ -283,21 +288,27 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
     from threadpoolctl import threadpool_limits
 
     from harness.simulation.mujoco_tests import simulate_batch
+    from harness.studies.trials import with_noise
 
     t0, c0 = time.perf_counter(), time.process_time()
+    simulate_kw = dict(simulate_kw or {})
     with threadpool_limits(limits=1, user_api="blas"):
-        try:
-            exps = simulate_batch(scene, list(seeds), noise=noise, **dict(simulate_kw or {}))
-        except Exception as exc:  # noqa: BLE001 - every seed of the chunk fails with it
-            exps, sim_error = None, f"simulation: {type(exc).__name__}: {exc}"
+        sim_error = None
+        if clean is not None:
+            # one seed's experiment at a time: a truss experiment is ~10 MB
+            exps = (with_noise(clean, noise, s) for s in seeds)
+        else:
+            try:
+                exps = simulate_batch(scene, list(seeds), noise=noise, **simulate_kw)
+            except Exception as exc:  # noqa: BLE001 - every seed of the chunk fails with it
+                exps, sim_error = None, f"simulation: {type(exc).__name__}: {exc}"
         t_sim = time.perf_counter() - t0
         if exps is None:
             trials = [TrialResult(noise, s, _empty_metrics(), sim_error) for s in seeds]
-        elif noise == 0 and not any(dict(simulate_kw or {}).get(k)
-                                    for k in ("process_noise", "effects")):
+        elif noise == 0 and not any(simulate_kw.get(k) for k in ("process_noise", "effects")):
             # no randomness at all: every seed is the same experiment and identification
             # is deterministic, so identify once (a fifth of a 5-level sweep otherwise)
-            first = run_trial(exps[0], noise, seeds[0], identify_kw)
+            first = run_trial(next(iter(exps)), noise, seeds[0], identify_kw)
             trials = [first] + [replace(first, seed=s, seconds=0.0) for s in seeds[1:]]
         else:
             trials = [run_trial(e, noise, s, identify_kw) for e, s in zip(exps, seeds,
@@ -307,6 +318,12 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
             "seconds": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
             "host": os.uname().nodename,
             "pid": os.getpid(), "code": code_fingerprint()}
+
+
+def _chunk_task(c: Chunk, *, scene: Scene, identify_kw: Mapping, simulate_kw: Mapping,
+                clean) -> dict:
+    """The runner's task: :func:`run_chunk` of one :class:`Chunk`."""
+    return run_chunk(scene, c.noise, c.seeds, identify_kw, simulate_kw, clean)
 
 
 # --------------------------------------------------------------------------- storage
@@ -325,7 +342,8 @@ def scene_fingerprint(scene: Scene) -> str:
 _CODE_PACKAGES = ("identification", "scenes")
 _CODE_MODULES = ("harness.pipeline.identify", "harness.pipeline.scoring",
                  "harness.simulation.mujoco_tests", "harness.pipeline.markov",
-                 "harness.data.experiment", "harness.effects", "harness.studies.sweep")
+                 "harness.data.experiment", "harness.effects", "harness.studies.sweep",
+                 "harness.studies.trials")
 
 
 @functools.lru_cache(maxsize=1)
@@ -365,30 +383,23 @@ def sweep_config(scene: Scene, identify_kw: Mapping, simulate_kw: Mapping) -> di
     return json.loads(json.dumps(cfg))
 
 
+def _store(out: Path, config: Mapping) -> RecordStore:
+    return RecordStore(out / "trials", CHUNK_FORMAT, config)
+
+
 def load_finished(out: Path, config: Mapping) -> dict[tuple[float, int], TrialResult]:
     """Trials stored in ``out/trials``, keyed by (noise, seed).
 
-    Raises ValueError when the folder holds trials of another sweep configuration (mixing
-    them would silently average different experiments). Unreadable files are skipped
-    with a warning: their trials are simply run again.
+    Raises HarnessError (a ValueError) when the folder holds trials of another sweep
+    configuration (mixing them would silently average different experiments). Unreadable
+    files and records whose checksum fails are skipped with a warning: their trials are
+    simply run again.
     """
     found: dict[tuple[float, int], TrialResult] = {}
-    folder = out / "trials"
-    if not folder.is_dir():
-        return found
-    for path in sorted(folder.glob("*.json")):
-        try:
-            rec = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            print(f"sweep: ignoring unreadable {path}: {exc}", file=sys.stderr)
-            continue
-        if not isinstance(rec, dict) or rec.get("format") != CHUNK_FORMAT:
-            continue
-        if rec.get("config") != dict(config):
-            raise ValueError(
-                f"{out} holds trials of another sweep ({path.name}: {rec.get('config')}; "
-                f"this one: {dict(config)}; 'code' differs when the identification code "
-                "changed): choose another --out or remove that folder")
+    for _path, rec in _store(out, config).load(
+            "trials of another sweep",
+            "; 'code' differs when the identification code changed): choose another output "
+            "folder or remove that one"):
         for t in rec["trials"]:
             tr = TrialResult.from_json(t)
             found[(tr.noise, tr.seed)] = tr
@@ -405,116 +416,29 @@ def plan_chunks(noise_levels: Sequence[float], seeds: Sequence[int],
     return out
 
 
-# --------------------------------------------------------------------------- execution
+def task_size(n_todo: int, workers: int, most: int = DEFAULT_CHUNK) -> int:
+    """Seeds per task that keep every worker busy to the end.
 
-@contextlib.contextmanager
-def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> Iterator:
-    """A ``distributed.Client``: on a new ``LocalCluster`` (closed on exit) or ``scheduler``.
-
-    The local cluster uses worker processes with one thread each: part of identification
-    is Python-level (EMAC, pairing, the SQP) and holds the GIL, so threads would
-    serialize, and one single-threaded process per core leaves no BLAS contention (BLAS
-    is pinned to one thread in each task; MuJoCo's rollout keeps its own threads).
+    At least :data:`TASKS_PER_WORKER` tasks per worker, so the last tasks are short and
+    no worker idles while another finishes a long one (one of two workers idled 39 % of a
+    12-trial sweep with one chunk of 10 and one of 2), and at most ``most`` seeds (the work
+    an interruption loses). The simulation is shared, so small tasks cost only the
+    runner's per-task overhead (milliseconds against seconds of identification).
     """
-    from distributed import Client, LocalCluster
-
-    if scheduler is None:
-        n = n_workers or default_workers()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                          # a random port: 8787 may be taken by another cluster, and the
-                          # scheduler's HTTP server binds it even with the dashboard off
-                          dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
-                Client(cluster) as client:
-            yield client
-        return
-    try:
-        client = Client(scheduler, timeout="15s")
-    except (OSError, TimeoutError) as exc:
-        raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
-    with client:
-        if not client.scheduler_info().get("workers"):
-            try:
-                client.wait_for_workers(1, timeout=60)
-            except TimeoutError as exc:
-                raise ValueError(f"the Dask scheduler at {scheduler!r} has no workers "
-                                 "(none joined within 60 s)") from exc
-        yield client
+    return max(1, min(int(most), math.ceil(n_todo / (TASKS_PER_WORKER * max(1, workers)))))
 
 
-@contextlib.contextmanager
-def folder_lock(out: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``out/.sweep.lock`` (released when the process ends,
-    however it ends, so an interrupted sweep leaves no stale lock)."""
-    import fcntl
-
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / ".sweep.lock", "a+") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ValueError(f"another sweep is running in {out}: wait for it, or use "
-                             "another --out") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+def folder_lock(out: Path) -> contextlib.AbstractContextManager:
+    """One sweep at a time per folder (:func:`harness.runner.folder_lock`)."""
+    return runner.folder_lock(out, "sweep")
 
 
-def default_workers() -> int:
-    """One worker per core this process may use (2 on the project's machine)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
+default_workers = runner.default_workers
 
 
 def _fmt_s(seconds: float) -> str:
     m, s = divmod(int(round(seconds)), 60)
     return f"{m}m{s:02d}s" if m else f"{s}s"
-
-
-def _execute(client, scene: Scene, chunks: Sequence[Chunk], identify_kw: Mapping,
-             simulate_kw: Mapping, on_done: Callable[[Chunk, dict], None],
-             progress: bool) -> int:
-    """Submit every chunk, hand each finished record to ``on_done``; returns the number of
-    tasks lost (a worker died): they stay missing and a rerun resumes them."""
-    from distributed import as_completed
-
-    # one copy of the scene on the cluster instead of one per task
-    scene_f = client.scatter(scene, broadcast=True, hash=False)
-    futures = {}
-    for i, c in enumerate(chunks):
-        # earlier noise levels first, so partial results fill whole levels
-        fut = client.submit(run_chunk, scene_f, c.noise, c.seeds, dict(identify_kw),
-                            dict(simulate_kw), pure=False, priority=-i,
-                            key=f"sweep-{c.name}-{os.getpid()}-{time.monotonic_ns()}")
-        futures[fut] = c
-    t0, done, lost, n_trials = time.perf_counter(), 0, 0, 0
-    total = sum(len(c.seeds) for c in chunks)
-    for fut in as_completed(futures):
-        c = futures[fut]
-        try:
-            rec = fut.result()
-        except Exception as exc:  # noqa: BLE001 - a lost worker; the chunk stays missing
-            lost += 1
-            print(f"sweep: task noise {c.noise:g} seeds {c.seeds[0]}-{c.seeds[-1]} was "
-                  f"lost ({type(exc).__name__}: {exc}); rerun the sweep to resume it",
-                  file=sys.stderr, flush=True)
-            continue
-        on_done(c, rec)
-        done += 1
-        n_trials += len(c.seeds)
-        if progress:
-            el = time.perf_counter() - t0
-            eta = el / n_trials * (total - n_trials)
-            nf = sum(1 for t in rec["trials"] if t["error"])
-            print(f"[{done:>3}/{len(chunks)}] noise {c.noise:g} seeds {c.seeds[0]}-"
-                  f"{c.seeds[-1]}: {len(c.seeds) - nf} ok, {nf} failed, "
-                  f"simulate {rec['simulate_s']:.1f} s + identify "
-                  f"{rec['seconds'] - rec['simulate_s']:.1f} s; "
-                  f"elapsed {_fmt_s(el)}, ETA {_fmt_s(eta)}", file=sys.stderr, flush=True)
-    del scene_f
-    return lost
 
 
 # --------------------------------------------------------------------------- aggregation
@@ -756,7 +680,7 @@ def parse_noise_levels(text: str) -> tuple[float, ...]:
         try:
             v = float(tok)
         except ValueError:
-            raise ValueError(f"--noise: {tok!r} is not a number (expected a comma-separated "
+            raise ValueError(f"noise levels: {tok!r} is not a number (expected a comma-separated "
                              "list such as 0,0.005,0.01)") from None
         out.append(v)
     return validate_noise_levels(out)
@@ -766,12 +690,12 @@ def validate_noise_levels(levels: Sequence[float]) -> tuple[float, ...]:
     """Finite, non-negative, distinct levels, sorted ascending."""
     levels = [float(x) for x in levels]
     if not levels:
-        raise ValueError("--noise: give at least one noise level")
+        raise ValueError("noise levels: give at least one noise level")
     bad = [x for x in levels if not (math.isfinite(x) and x >= 0)]
     if bad:
-        raise ValueError(f"--noise: levels must be finite fractions >= 0, got {bad}")
+        raise ValueError(f"noise levels: levels must be finite fractions >= 0, got {bad}")
     if len(set(levels)) != len(levels):
-        raise ValueError(f"--noise: levels repeat: {levels}")
+        raise ValueError(f"noise levels: levels repeat: {levels}")
     return tuple(sorted(levels))
 
 
@@ -783,12 +707,13 @@ def run_sweep(
     scheduler: str | None = None,
     seed0: int = 0,
     n_workers: int | None = None,
-    progress: bool = True,
-    chunk: int = DEFAULT_CHUNK,
+    progress: Progress | bool = True,
+    chunk: int | None = None,
     identify_kw: Mapping | None = None,
     simulate_kw: Mapping | None = None,
     scene_kw: Mapping | None = None,
     command: str | None = None,
+    figures: bool = True,
 ) -> SweepResult:
     """Monte Carlo over noise seeds: error statistics of each method per noise level.
 
@@ -799,28 +724,38 @@ def run_sweep(
     trials : seeds per level: ``seed0 .. seed0 + trials - 1``.
     out : folder for ``trials/*.json`` (the resumable store), ``trials.csv``,
         ``sweep.csv``, ``sweep.json``, ``sweep.png`` and ``sweep.md``.
-    scheduler : address of an existing Dask scheduler (``tcp://host:8786``); None starts
-        a ``LocalCluster`` of ``n_workers`` single-threaded worker processes.
-    n_workers : local workers (default one per core); ignored with ``scheduler``.
-    chunk : seeds per task (one simulation each).
+    scheduler : None or ``"local"``: a local Dask ``LocalCluster`` of ``n_workers``
+        single-threaded worker processes; ``"processes"``: a local process pool (less
+        overhead per task); or the address of an existing Dask scheduler
+        (``tcp://host:8786``). See :func:`harness.runner.choose_backend`.
+    n_workers : local workers (default one per core); ignored with an address.
+    progress : a callback taking one line per finished task (:data:`harness.runner.Progress`),
+        or True (stderr) / False.
+    chunk : most seeds per task; None chooses them to keep every worker busy
+        (:func:`task_size`, at most :data:`DEFAULT_CHUNK`).
     identify_kw : keyword arguments of :func:`harness.pipeline.identify.identify` (e.g. rows, cols).
     simulate_kw : keyword arguments of :func:`harness.simulation.mujoco_tests.simulate_batch`.
+        Without process noise the scene is simulated once for the whole sweep and each
+        trial adds its measurement noise (seeded as a simulation of that seed would be).
     command : the command line, quoted in the report.
+    figures : write ``sweep.png`` (the report links it).
 
     Returns
     -------
     SweepResult; the trials already in ``out`` are not recomputed (resume).
     """
+    from harness.studies.trials import clean_run, shares_simulation
+
     t0 = time.perf_counter()
+    say = runner.as_progress(progress)
     levels = validate_noise_levels(noise_levels)
     if isinstance(trials, bool) or int(trials) != trials or trials < 1:
         raise ValueError(f"trials must be a positive integer, got {trials!r}")
-    if int(chunk) < 1:
+    if chunk is not None and int(chunk) < 1:
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
-    if n_workers is not None and int(n_workers) < 1:
-        raise ValueError(f"workers must be a positive integer, got {n_workers!r}")
     if int(seed0) < 0:
         raise ValueError(f"seed0 must be >= 0 (numpy seeds are non-negative), got {seed0!r}")
+    backend = runner.choose_backend(scheduler, n_workers, default="local")
     sc = scenes.load(scene, **dict(scene_kw or {})) if isinstance(scene, str) else scene
     identify_kw, simulate_kw = dict(identify_kw or {}), dict(simulate_kw or {})
     if "noise" in simulate_kw or "seeds" in simulate_kw:
@@ -831,39 +766,20 @@ def run_sweep(
     # one sweep at a time per folder: two would compute the same trials twice
     with folder_lock(out):
         found = load_finished(out, config)
-        chunks = plan_chunks(levels, seeds, found, int(chunk))
         resumed = sum(1 for nz in levels for s in seeds if (nz, s) in found)
+        n_todo = len(levels) * len(seeds) - resumed
         timing = {"simulate_s": 0.0, "identify_s": 0.0, "task_s": 0.0, "cpu_s": 0.0, "n": 0,
                   "identified": 0}
-        if progress:
-            n_todo = sum(len(c.seeds) for c in chunks)
-            where = (f"scheduler {scheduler}" if scheduler else
-                     f"a LocalCluster of {n_workers or default_workers()} worker process(es)")
-            print(f"sweep {sc.name}: {len(levels)} noise level(s) x {len(seeds)} trial(s); "
-                  f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
-                  f"{where}", file=sys.stderr, flush=True)
-
-        def on_done(c: Chunk, rec: dict) -> None:
-            if rec.get("code") != config["code"]:
-                raise ValueError(
-                    f"worker {rec.get('host')} (pid {rec.get('pid')}) runs other code than this "
-                    f"client (fingerprint {rec.get('code')} vs {config['code']}): install the "
-                    "same version of the package on the workers")
-            rec = {**rec, "config": config}
-            write_text(out / "trials" / f"{c.name}.json", json.dumps(rec) + "\n")
-            for t in rec["trials"]:
-                tr = TrialResult.from_json(t)
-                found[(tr.noise, tr.seed)] = tr
-                timing["identify_s"] += tr.seconds
-                timing["identified"] += tr.seconds > 0  # noise-free copies took no time
-            timing["simulate_s"] += rec["simulate_s"]
-            timing["task_s"] += rec["seconds"]
-            timing["cpu_s"] += rec.get("cpu_s", 0.0)
-            timing["n"] += len(rec["trials"])
-
-        if chunks:
-            with dask_client(scheduler, n_workers) as client:
-                _execute(client, sc, chunks, identify_kw, simulate_kw, on_done, progress)
+        if n_todo:
+            # no cluster is contacted when everything is on disk
+            with runner.open_runner(backend) as r:
+                size = int(chunk) if chunk is not None else task_size(n_todo, r.workers)
+                chunks = plan_chunks(levels, seeds, found, size)
+                say(f"sweep {sc.name}: {len(levels)} noise level(s) x {len(seeds)} trial(s); "
+                    f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
+                    f"{backend.description}")
+                _execute(r, sc, chunks, identify_kw, simulate_kw, found, config, out, timing,
+                         say, shared_run=shares_simulation(simulate_kw) and clean_run)
         trial_list = tuple(found[(nz, s)] for nz in levels for s in seeds if (nz, s) in found)
         summary = summarize(trial_list, levels, len(seeds))
         vs = verdicts(summary)
@@ -872,12 +788,69 @@ def run_sweep(
         missing = len(levels) * len(seeds) - len(trial_list)
         res = SweepResult(sc.name, levels, seeds, trial_list, summary, vs, computed, resumed,
                           missing, time.perf_counter() - t0)
-        files = _write_outputs(out, res, config, timing, command)
+        files = _write_outputs(out, res, config, timing, command, figures)
         return replace(res, files=files, wall_time_s=time.perf_counter() - t0)
 
 
+def _execute(r: runner.Runner, sc: Scene, chunks: Sequence[Chunk], identify_kw: Mapping,
+             simulate_kw: Mapping, found: dict, config: Mapping, out: Path, timing: dict,
+             say: Progress, shared_run) -> None:
+    """Run the chunks on ``r``; the client stores each finished record at once (resume).
+
+    A lost task (worker died, or a bug) is reported and its trials stay missing: a rerun
+    resumes them.
+    """
+    store = _store(out, config)
+    clean = None
+    if shared_run:
+        t_sim = time.perf_counter()
+        try:
+            clean = r.call(shared_run, sc, simulate_kw)
+        except Exception:  # noqa: BLE001 - the chunks simulate and record the error per trial
+            clean = None
+        timing["simulate_s"] += time.perf_counter() - t_sim
+    # one copy of the scene and the shared run per worker instead of one per task
+    shared = {"scene": r.share(sc), "clean": None if clean is None else r.share(clean),
+              "identify_kw": dict(identify_kw), "simulate_kw": dict(simulate_kw)}
+    t0, done = time.perf_counter(), {"tasks": 0, "trials": 0}
+    total = sum(len(c.seeds) for c in chunks)
+
+    def on_result(c: Chunk, rec: dict) -> None:
+        if rec.get("code") != config["code"]:
+            raise ValueError(
+                f"worker {rec.get('host')} (pid {rec.get('pid')}) runs other code than this "
+                f"client (fingerprint {rec.get('code')} vs {config['code']}): install the "
+                "same version of the package on the workers")
+        store.save(c.name, rec)
+        for t in rec["trials"]:
+            tr = TrialResult.from_json(t)
+            found[(tr.noise, tr.seed)] = tr
+            timing["identify_s"] += tr.seconds
+            timing["identified"] += tr.seconds > 0  # noise-free copies took no time
+        timing["simulate_s"] += rec["simulate_s"]
+        timing["task_s"] += rec["seconds"]
+        timing["cpu_s"] += rec.get("cpu_s", 0.0)
+        timing["n"] += len(rec["trials"])
+        done["tasks"] += 1
+        done["trials"] += len(c.seeds)
+        el = time.perf_counter() - t0
+        eta = el / done["trials"] * (total - done["trials"])
+        nf = sum(1 for t in rec["trials"] if t["error"])
+        say(f"[{done['tasks']:>3}/{len(chunks)}] noise {c.noise:g} seeds {c.seeds[0]}-"
+            f"{c.seeds[-1]}: {len(c.seeds) - nf} ok, {nf} failed, "
+            f"simulate {rec['simulate_s']:.1f} s + identify "
+            f"{rec['seconds'] - rec['simulate_s']:.1f} s; "
+            f"elapsed {_fmt_s(el)}, ETA {_fmt_s(eta)}")
+
+    def on_error(c: Chunk, exc: BaseException) -> None:
+        say(f"sweep: task noise {c.noise:g} seeds {c.seeds[0]}-{c.seeds[-1]} was lost "
+            f"({type(exc).__name__}: {exc}); rerun the sweep to resume it")
+
+    r.map(_chunk_task, chunks, on_result, shared=shared, on_error=on_error)
+
+
 def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
-                   command: str | None) -> dict[str, Path]:
+                   command: str | None, figures: bool = True) -> dict[str, Path]:
     files: dict[str, Path] = {}
     doc = {
         "scene": res.scene, "config": dict(config), "noise_levels": list(res.noise_levels),
@@ -899,13 +872,14 @@ def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping
     files["sweep.json"] = write_text(out / "sweep.json", json.dumps(doc, indent=2) + "\n")
     files["sweep.csv"] = write_text(out / "sweep.csv", summary_csv(res.summary))
     files["trials.csv"] = write_text(out / "trials.csv", trials_csv(res.trials))
-    files["sweep.png"] = _plot(res.summary, res.scene, len(res.seeds), out / "sweep.png")
+    if figures:
+        files["sweep.png"] = _plot(res.summary, res.scene, len(res.seeds), out / "sweep.png")
     files["sweep.md"] = write_text(out / "sweep.md", _report(res, config, timing, command))
     return files
 
 
 __all__ = ["Chunk", "LevelSummary", "METRICS", "Stat", "SweepResult", "TrialResult",
-           "Verdict", "code_fingerprint", "dask_client", "folder_lock", "load_finished",
+           "Verdict", "code_fingerprint", "folder_lock", "load_finished", "task_size",
            "parse_noise_levels", "plan_chunks", "run_chunk", "run_sweep", "run_trial",
            "summarize", "summary_table", "trial_metrics", "validate_noise_levels",
            "verdicts"]
