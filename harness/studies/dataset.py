@@ -16,16 +16,17 @@ for the manifest (rows in plan order, no timestamps), with the same library vers
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from harness import runner
 from harness.data.atomic import write_text
+from harness.runner import Progress, sha256_file
 
 MANIFEST_JSON = "manifest.json"
 MANIFEST_CSV = "manifest.csv"
@@ -34,6 +35,8 @@ MANIFEST_VERSION = 1
 MANIFEST_KIND = "modal_harness.dataset"
 #: Most files one task writes: bounds the work lost to an interruption.
 MAX_FILES_PER_TASK = 16
+#: Fewest tasks per worker where there are files enough (see ``_tasks``).
+TASKS_PER_WORKER = 4
 #: Exact modes below this MPC count as complex in the truth summary (the identification's
 #: own threshold, harness.pipeline.identify.MPC_COMPLEX).
 COMPLEX_MPC = 0.85
@@ -219,7 +222,7 @@ def _noise_list(noise_levels: Sequence[float]) -> tuple[float, ...]:
 def _seed_list(seeds: int | Sequence[int]) -> tuple[int, ...]:
     if isinstance(seeds, int):
         if seeds < 1:
-            raise ValueError(f"--seeds must be a positive count, got {seeds}")
+            raise ValueError(f"seeds must be a positive count, got {seeds}")
         return tuple(range(seeds))
     out = tuple(int(s) for s in seeds)
     if not out or len(set(out)) != len(out) or min(out) < 0:
@@ -277,15 +280,6 @@ def _versions() -> dict:
 
 # --------------------------------------------------------------------------- the work
 
-def sha256_file(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _truth_summary(scene) -> dict:
     t = scene.truth()
     f = t.frequencies_hz
@@ -295,51 +289,59 @@ def _truth_summary(scene) -> dict:
             "mpc_min": float(t.mpc.min()), "n_complex_modes": int((t.mpc < COMPLEX_MPC).sum())}
 
 
-def _generate_task(task: tuple) -> list[dict]:
-    """Worker: simulate the seeds of one (scene, noise) in one batch, write their files.
-
-    Returns the manifest rows (plain dicts: they cross process boundaries).
-    """
+def _clean_task(spec: SceneSpec) -> tuple:
+    """Worker: the one noise-free run of a scene every file of it shares, and its truth
+    summary (:mod:`harness.studies.trials`)."""
     from threadpoolctl import threadpool_limits
 
     import scenes
-    from harness.data.mcap_io import FORMAT_VERSION, write_experiment
-    from harness.simulation.mujoco_tests import simulate_batch
+    from harness.studies.trials import clean_run
 
-    name, params, noise, seeds, files, out = task
-    # one BLAS thread per worker process: the workers already fill the cores
     with threadpool_limits(limits=1, user_api="blas"):
-        scene = scenes.load(name, **params)
-        summary = _truth_summary(scene)
-        exps = simulate_batch(scene, list(seeds), noise=noise)
-        rows = []
-        for seed, file, exp in zip(seeds, files, exps, strict=True):
-            path = write_experiment(Path(out) / file, exp)
-            rows.append({
-                "file": file, "scene": name, "scene_params": dict(params), "noise": noise,
-                "seed": seed, "n_samples": int(exp.tests[0].y.shape[0]), "dt": float(exp.dt),
-                "n_tests": len(exp.tests), "n_inputs": len(exp.inputs),
-                "n_outputs": len(exp.outputs), **summary,
-                "bytes": path.stat().st_size, "sha256": sha256_file(path),
-                "format_version": FORMAT_VERSION,
-            })
+        scene = scenes.load(spec.name, **spec.kwargs)
+        return clean_run(scene), _truth_summary(scene)
+
+
+def _generate_task(task: tuple) -> list[dict]:
+    """Worker: write the files of one scene: its shared run plus each file's noise.
+
+    Returns the manifest rows (plain dicts: they cross process boundaries).
+    """
+    from harness.data.mcap_io import FORMAT_VERSION, write_experiment
+    from harness.studies.trials import with_noise
+
+    name, params, (clean, summary), entries, out = task
+    rows = []
+    for noise, seed, file in entries:
+        exp = with_noise(clean, noise, seed)
+        path = write_experiment(Path(out) / file, exp)
+        rows.append({
+            "file": file, "scene": name, "scene_params": dict(params), "noise": noise,
+            "seed": seed, "n_samples": int(exp.tests[0].y.shape[0]), "dt": float(exp.dt),
+            "n_tests": len(exp.tests), "n_inputs": len(exp.inputs),
+            "n_outputs": len(exp.outputs), **summary,
+            "bytes": path.stat().st_size, "sha256": sha256_file(path),
+            "format_version": FORMAT_VERSION,
+        })
     return rows
 
 
-def _tasks(todo: Sequence[_Item], out: Path, workers: int) -> list[tuple]:
-    groups: dict[tuple[SceneSpec, float], list[_Item]] = {}
+def _tasks(todo: Sequence[_Item], out: Path, workers: int,
+           runs: Mapping[SceneSpec, object]) -> list[tuple]:
+    """Tasks of at most :data:`MAX_FILES_PER_TASK` files of one scene, at least
+    :data:`TASKS_PER_WORKER` per worker where there are files enough (every worker busy
+    to the end). The split does not change a byte: each file depends only on its seed."""
+    groups: dict[SceneSpec, list[_Item]] = {}
     for it in todo:
-        groups.setdefault((it.scene, it.noise), []).append(it)
-    # A group's seeds share one simulation (only the measurement noise differs), so a group
-    # is split only to give idle workers something to do, and to bound lost work.
-    split = max(1, math.ceil(workers / max(1, len(groups))))
+        groups.setdefault(it.scene, []).append(it)
+    size = max(1, min(MAX_FILES_PER_TASK,
+                      math.ceil(len(todo) / (TASKS_PER_WORKER * max(1, workers)))))
     tasks = []
-    for (spec, noise), items in groups.items():
-        size = min(MAX_FILES_PER_TASK, max(1, math.ceil(len(items) / split)))
+    for spec, items in groups.items():
         for k in range(0, len(items), size):
             chunk = items[k:k + size]
-            tasks.append((spec.name, spec.kwargs, noise, tuple(i.seed for i in chunk),
-                          tuple(i.file for i in chunk), str(out)))
+            tasks.append((spec.name, spec.kwargs, runs[spec],
+                          tuple((i.noise, i.seed, i.file) for i in chunk), str(out)))
     return tasks
 
 
@@ -392,11 +394,12 @@ def _reusable(out: Path, items: Sequence[_Item], versions: dict) -> dict[str, di
     doc = _read_manifest(out)
     if doc["arguments"] != json.loads(json.dumps(_arguments(items))):
         raise ValueError(f"{out} holds a dataset made with other arguments "
-                         f"({json.dumps(doc['arguments'])}); use another --out or remove it")
+                         f"({json.dumps(doc['arguments'])}); use another output folder or "
+                         "remove it")
     if doc.get("versions") != versions:
         # same bytes need the same simulator and writer: never mix versions in one dataset
         raise ValueError(f"{out} was generated with {doc.get('versions')}, this environment "
-                         f"has {versions}; use another --out")
+                         f"has {versions}; use another output folder")
     keep = {}
     for row in doc["files"]:
         path = out / row["file"]
@@ -405,44 +408,15 @@ def _reusable(out: Path, items: Sequence[_Item], versions: dict) -> dict[str, di
     return keep
 
 
-def _executor(scheduler: str | None, workers: int):
-    """(submit-many, as-completed, close) for a local process pool or a Dask scheduler."""
-    if scheduler is None:
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        # spawn: a fork of a parent that has run MuJoCo/BLAS threads can deadlock
-        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-
-        def close(cancel: bool) -> None:
-            pool.shutdown(wait=True, cancel_futures=cancel)
-
-        return (lambda tasks: [pool.submit(_generate_task, t) for t in tasks],
-                cf.as_completed, close)
-    from distributed import Client, LocalCluster, as_completed
-
-    if scheduler == "local":
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
-    else:
-        cluster, client = None, Client(scheduler)
-
-    def close(cancel: bool) -> None:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-    # pure=False: a retried task must rewrite its files, not reuse a cached result
-    return (lambda tasks: client.map(_generate_task, tasks, pure=False),
-            lambda futs: as_completed(futs), close)
-
-
 def generate_dataset(scenes: Sequence, noise_levels: Sequence[float],
                      seeds: int | Sequence[int], out: str | os.PathLike,
                      scheduler: str | None = None, workers: int | None = None,
-                     progress: Callable[[str], None] | None = None) -> GenerateResult:
+                     progress: Progress | bool | None = None) -> GenerateResult:
     """Simulate one MCAP file per (scene, noise, seed) into ``out`` with a manifest.
+
+    Each scene is simulated once; every file of it is that run plus its own measurement
+    noise, drawn from ``numpy.random.default_rng(seed)`` exactly as a simulation of that
+    seed draws it (:mod:`harness.studies.trials`), so the bytes do not depend on the split.
 
     Parameters
     ----------
@@ -451,14 +425,16 @@ def generate_dataset(scenes: Sequence, noise_levels: Sequence[float],
     noise_levels : measurement noise fractions of the channel RMS.
     seeds : a count N (seeds 0..N-1) or explicit seeds.
     out : dataset folder (created); files already there with the checksum the manifest
-        records are kept, everything else of the plan is (re)generated.
+        records are kept, everything else of the plan is (re)generated. One run at a time
+        holds the folder (a second raises :class:`harness.runner.FolderBusy`); the
+        temporary files a killed run left are removed.
     scheduler : None for a local process pool, ``"local"`` for a Dask ``LocalCluster``,
         or a Dask scheduler address (``"tcp://host:8786"``; the workers need
         ``modal-harness`` installed and ``out`` on a shared file system: they write the
         files, this process writes the manifest).
     workers : processes of the local pool or cluster (default: the CPU count, at most 2
         on this machine class); 1 runs in this process.
-    progress : called with one line per finished file.
+    progress : called with one line per finished file (:data:`harness.runner.Progress`).
 
     Returns
     -------
@@ -466,43 +442,38 @@ def generate_dataset(scenes: Sequence, noise_levels: Sequence[float],
     """
     items = plan(scenes, noise_levels, seeds)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    versions = _versions()
-    rows = _reusable(out, items, versions)
-    todo = [i for i in items if i.file not in rows]
-    skipped = tuple(i.file for i in items if i.file in rows)
     workers = int(workers) if workers is not None else max(1, min(2, os.cpu_count() or 1))
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
-    say = progress or (lambda _msg: None)
-    tasks = _tasks(todo, out, workers)
-    where = ("this process" if workers == 1 and scheduler is None
-             else f"{scheduler or 'a local process pool'} ({workers} workers)")
-    say(f"{len(items)} file(s) planned, {len(skipped)} already present, generating "
-        f"{len(todo)} in {len(tasks)} task(s) on {where}")
-    manifest = _write_manifest(out, items, rows, versions)
-    generated: list[str] = []
+    backend = runner.choose_backend(scheduler, workers, default="processes")
+    say = runner.as_progress(progress)
+    with runner.folder_lock(out, "dataset"):
+        runner.clean_stale_temps(out)
+        versions = _versions()
+        rows = _reusable(out, items, versions)
+        todo = [i for i in items if i.file not in rows]
+        skipped = tuple(i.file for i in items if i.file in rows)
+        say(f"{len(items)} file(s) planned, {len(skipped)} already present, generating "
+            f"{len(todo)} on {backend.description}")
+        manifest = _write_manifest(out, items, rows, versions)
+        generated: list[str] = []
 
-    def finish(new_rows: list[dict]) -> None:
-        for r in new_rows:
-            rows[r["file"]] = r
-            generated.append(r["file"])
-            say(f"[{len(rows)}/{len(items)}] {r['file']}")
-        _write_manifest(out, items, rows, versions)  # after every task: resumable
+        def finish(_task: tuple, new_rows: list[dict]) -> None:
+            for r in new_rows:
+                rows[r["file"]] = r
+                generated.append(r["file"])
+                say(f"[{len(rows)}/{len(items)}] {r['file']}")
+            _write_manifest(out, items, rows, versions)  # after every task: resumable
 
-    if tasks and workers == 1 and scheduler is None:
-        for t in tasks:
-            finish(_generate_task(t))
-    elif tasks:
-        submit, completed, close = _executor(scheduler, workers)
-        ok = False
-        try:
-            for fut in completed(submit(tasks)):
-                finish(fut.result())
-            ok = True
-        finally:
-            close(cancel=not ok)
-    manifest = _write_manifest(out, items, rows, versions)
+        if todo:
+            with runner.open_runner(backend) as r:
+                specs = list(dict.fromkeys(i.scene for i in todo))
+                runs: dict[SceneSpec, object] = {}
+                r.map(_clean_task, specs, lambda spec, run: runs.__setitem__(spec, run))
+                # one copy of each scene's run per worker, not one per task
+                runs = {spec: r.share(run) for spec, run in runs.items()}
+                r.map(_generate_task, _tasks(todo, out, r.workers, runs), finish)
+        manifest = _write_manifest(out, items, rows, versions)
     return GenerateResult(manifest, tuple(generated), skipped)
 
 
