@@ -63,24 +63,31 @@ def bench_dataset(seeds: int, workers: int) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench_sweep")
-    p.add_argument("--trials", type=int, default=10, help="seeds per noise level (10)")
+    p.add_argument("--trials", type=int, default=10, help="seeds per noise level (10); 0 "
+                   "skips the sweep")
     p.add_argument("--noise", default="0.005,0.01", help="noise levels (0.005,0.01)")
     p.add_argument("--workers", default="2", help="comma-separated local worker counts (2)")
     p.add_argument("--scheduler", default=None, help="'local' (Dask) or 'processes'")
     p.add_argument("--dataset-seeds", type=int, default=8, help="dataset seeds (8); 0 skips")
     a = p.parse_args(argv)
     noise = tuple(float(x) for x in a.noise.split(","))
-    unit = svd_unit()
-    print(f"unit: thin SVD 2700x300, 1 BLAS thread = {unit * 1e3:.1f} ms")
-    for w in (int(x) for x in a.workers.split(",")):
+    # the machines are shared and their load drifts over minutes: each figure is against
+    # the mean of the units measured just before and just after it
+    for w in (int(x) for x in a.workers.split(",")) if a.trials else ():
+        u0 = svd_unit()
         r = bench_sweep(a.trials, noise, w, a.scheduler)
+        unit = (u0 + svd_unit()) / 2
+        print(f"unit: thin SVD 2700x300, 1 BLAS thread = {unit * 1e3:.1f} ms (before "
+              f"{u0 * 1e3:.1f})")
         u = r["per_trial_s"] / unit
         print(f"truss sweep, {r['trials']} trials ({a.trials} x noise {a.noise}), {w} "
               f"worker(s): {r['wall_s']:.1f} s wall, {r['per_trial_s']:.2f} s = {u:.1f} units "
               f"per trial, {u * w:.1f} worker-units per trial; {r['failed']} failed")
     if a.dataset_seeds:
         for w in (1, 2):
+            u0 = svd_unit()
             r = bench_dataset(a.dataset_seeds, w)
+            unit = (u0 + svd_unit()) / 2
             print(f"dataset, {r['files']} files (3-DOF + chain, noise 0 and 0.01), {w} "
                   f"worker(s): {r['wall_s']:.2f} s, {r['files_per_s']:.1f} files/s, "
                   f"{r['wall_s'] / r['files'] / unit:.2f} units per file")

@@ -190,3 +190,33 @@ def test_dask_local_cluster_gives_the_same_bytes(reference, tmp_path):
     _, _, digests = reference
     generate_dataset(SCENES, NOISE, SEEDS, tmp_path, scheduler="local", workers=2)
     assert _digests(tmp_path) == digests
+
+
+def test_one_run_per_folder_and_stale_temporary_files_removed(tmp_path):
+    from harness.runner import FolderBusy, folder_lock
+
+    with folder_lock(tmp_path, "dataset"), pytest.raises(FolderBusy, match="another dataset"):
+        generate_dataset(["spring_mass_3dof"], [0.0], 1, tmp_path, workers=1)
+    assert list(tmp_path.iterdir()) == []  # refused before anything was written
+    # what an atomic write killed by SIGKILL leaves behind
+    stale = tmp_path / ".spring_mass_3dof__noise0.0__seed0.mcap.abc123.tmp"
+    stale.write_bytes(b"half a file")
+    generate_dataset(["spring_mass_3dof"], [0.0], 1, tmp_path, workers=1)
+    assert not stale.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "manifest.csv", "manifest.json", "spring_mass_3dof__noise0.0__seed0.mcap"]
+
+
+@pytest.mark.parametrize("scene", ["spring_mass_3dof", "chain"])
+def test_shared_run_plus_noise_is_the_simulation_of_that_seed(scene):
+    from harness.simulation.mujoco_tests import simulate_batch
+    from harness.studies.trials import clean_run, with_noise
+
+    sc = scenes.load(scene)
+    clean = clean_run(sc)
+    for noise, seed in ((0.0, 4), (0.01, 0), (0.2, 9)):
+        a, b = with_noise(clean, noise, seed), simulate_batch(sc, [seed], noise=noise)[0]
+        assert all(np.array_equal(x.y, y.y) for x, y in zip(a.tests, b.tests, strict=True))
+        assert list(a.truth.noise.items()) == list(b.truth.noise.items())
+    with pytest.raises(ValueError, match="per trial"):
+        clean_run(sc, {"process_noise": 0.1})

@@ -98,3 +98,32 @@ def test_table1_ordering_on_the_truss(truss_run, tmp_path):
     files = write_table1(t, tmp_path)
     assert json.loads(files["json"].read_text())["rows"][0]["mode"] == t.rows[0]["mode"]
     assert "over-det" in format_table1(t)
+
+
+def test_a_failing_run_leaves_the_previous_folder_whole(tmp_path, capsys):
+    out = tmp_path / "R"
+    assert main(["run", "spring_mass_3dof", "--out", str(out)]) == 0
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    # 5 x RMS noise: the identification fails after the data were simulated
+    assert main(["run", "spring_mass_3dof", "--noise", "5", "--out", str(out)]) == 2
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    assert [p.name for p in tmp_path.iterdir()] == ["R"]  # no temporary folder left
+    capsys.readouterr()
+
+
+def test_a_run_does_not_replace_a_folder_of_other_files(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not a run's .notes.txt"):
+        hr.run("spring_mass_3dof", out=tmp_path)
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_run_without_figures_writes_the_same_scores(truss_run, tmp_path):
+    result, out = truss_run
+    lean = hr.run("planar_truss_36dof", noise=0.0, seed=0, out=tmp_path / "lean",
+                  figures=False)
+    assert not (tmp_path / "lean" / "figures").exists()
+    drop = lambda s: {k: v for k, v in s.items() if k != "wall_time_s"}  # noqa: E731
+    assert drop(lean.scores) == drop(result.scores)
+    assert (tmp_path / "lean" / "scores.csv").read_bytes() == (out / "scores.csv").read_bytes()

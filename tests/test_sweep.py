@@ -11,6 +11,8 @@ import csv
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import scenes
 from harness import cli
@@ -238,3 +240,45 @@ def test_verdict_first_level_not_better():
     assert "better in 3/3, 3/3, 3/3 trials" in sw.verdicts(with_wins)[0].text
     # a level without a corrected value is not a win
     assert sw.verdicts([_level(0.0, mac_low_cbsi=0.9)])[0].stops_at == 0.0
+
+
+@given(n=st.integers(1, 2000), workers=st.integers(1, 64), most=st.integers(1, 50))
+@settings(max_examples=200, derandomize=True)
+def test_task_size_keeps_every_worker_busy(n, workers, most):
+    size = sw.task_size(n, workers, most)
+    tasks = -(-n // size)
+    assert 1 <= size <= most
+    # at least two tasks per worker (one per trial when there are fewer): no worker idles
+    # while another works through the one big task left (TASKS_PER_WORKER = 4 less rounding)
+    assert tasks >= min(n, 2 * workers)
+    assert size == most or size == -(-n // (sw.TASKS_PER_WORKER * workers))
+
+
+def test_library_errors_name_no_flag():
+    for text in ("a,b", ",", "0,-1", "1,1"):
+        with pytest.raises(ValueError, match="^noise levels: ") as info:
+            sw.parse_noise_levels(text)
+        assert "--" not in str(info.value)
+
+
+def test_sigint_prints_one_line_and_no_traceback(tmp_path):
+    """Ctrl-C reaches the whole process group: only the client reports it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "sweep", SCENE, "--trials", "40", "--noise",
+         "0.01,0.02", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (tmp_path / "trials").exists():
+        time.sleep(0.2)  # the store appears with the first finished task
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and err.strip().endswith("modal-harness sweep: interrupted")
+    assert sum("interrupted" in line for line in err.splitlines()) == 1

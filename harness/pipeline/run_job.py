@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
+import os
+import shutil
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,13 +19,16 @@ import scenes
 from harness.data.atomic import write_text
 from harness.data.experiment import Experiment
 from harness.data.mcap_io import read_experiment, write_experiment
-from harness.pipeline import figures
+from harness.errors import HarnessError
+from harness.pipeline import figures as plots
 from harness.pipeline.identify import Identification, identify
 from harness.pipeline.scoring import exact_modes, pair_modes, score_experiment, scores_csv
 from harness.simulation.mujoco_tests import simulate_experiment
 from scenes.scene import Scene
 
 DEFAULT_SCENE = "planar_truss_36dof"
+#: What a run's folder holds; a folder with anything else is not replaced.
+RUN_ENTRIES = frozenset({"data.mcap", "scores.json", "scores.csv", "report.md", "figures"})
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,7 @@ def run(
     order: int | None = None,
     subset: str | int | list[int] = "auto",
     progress: bool = False,
+    figures: bool = True,
 ) -> RunResult:
     """Run one end-to-end test of the identification on a scene.
 
@@ -60,21 +69,71 @@ def run(
     sensors : output indices the correction uses (default all).
     out : folder for ``data.mcap``, ``scores.json``, ``scores.csv``, ``report.md`` and
         ``figures/*.png``; None keeps everything in memory (the MCAP round trip is skipped).
+        It is replaced as a whole when the run succeeds and left as it was when it fails.
     order, subset : see :func:`harness.pipeline.identify.identify`.
     progress : print the steps on stderr.
+    figures : draw ``figures/*.png`` (about 0.8 s of a truss run); the report lists those
+        drawn.
     """
     sc = scenes.load(scene) if isinstance(scene, str) else scene
+    if out is None:
+        return _run(sc, noise, seed, sensors, None, order, subset, progress, figures)
+    out = Path(out)
+    # built in a hidden sibling and renamed onto ``out`` at the end: a failing run leaves
+    # the previous one whole, never new data beside an old report
+    with replaced_folder(out) as tmp:
+        res = _run(sc, noise, seed, sensors, tmp, order, subset, progress, figures)
+    files = {k: out / v.relative_to(tmp) for k, v in res.files.items()}
+    return dataclasses.replace(res, files=files)
+
+
+@contextlib.contextmanager
+def replaced_folder(out: Path):
+    """Yield an empty hidden folder beside ``out``; on success it replaces ``out`` whole.
+
+    On an exception the temporary folder is removed and ``out`` is left as it was. The
+    old folder is renamed aside, the new one renamed in, then the old one removed: a
+    reader sees the old run or the new one, never a mixture.
+    """
+    if out.exists():
+        if not out.is_dir():
+            raise HarnessError(f"{out} is a file, not a folder: choose a folder for the run")
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in RUN_ENTRIES)
+        if foreign:
+            # replacing the folder whole would delete them
+            raise HarnessError(f"{out} holds files that are not a run's ({', '.join(foreign[:5])}"
+                               f"{', ...' if len(foreign) > 5 else ''}): choose an empty "
+                               "folder or the folder of an earlier run")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".run-tmp", dir=out.parent))
+    try:
+        yield tmp
+        os.chmod(tmp, 0o755)  # mkdtemp makes it 0700; a run's folder is for sharing
+        old = None
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".run-old",
+                                        dir=out.parent))
+            os.replace(out, old / out.name)
+        os.replace(tmp, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Path | None,
+         order: int | None, subset: str | int | list[int], progress: bool,
+         figures: bool) -> RunResult:
     t0 = time.perf_counter()
     _log(progress, f"[1/4] simulating {sc.name} ({sc.n} DOF, {sc.n_samples} samples, "
                    f"noise {noise:g}, seed {seed})")
     exp = simulate_experiment(sc, noise=noise, seed=seed)
     files: dict[str, Path] = {}
     if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
         files["mcap"] = write_experiment(out / "data.mcap", exp)
         exp = read_experiment(out / "data.mcap")
-        _log(progress, f"[2/4] wrote and read back {out / 'data.mcap'}")
+        _log(progress, "[2/4] wrote and read back data.mcap")
     _log(progress, "[3/4] identifying: ERA -> complex modes -> CBSI -> correction")
     ident = identify(exp, order=order, sensors=sensors, subset=subset)
     scores = score_experiment(ident, exp, noise)
@@ -82,7 +141,7 @@ def run(
     scores["wall_time_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
         _log(progress, "[4/4] writing scores, figures and report")
-        files.update(write_report(out, sc, exp, ident, scores))
+        files.update(write_report(out, sc, exp, ident, scores, figures=figures))
     return RunResult(sc, exp, ident, scores, files)
 
 
@@ -127,24 +186,27 @@ def modal_table(scores: dict) -> str:
 
 
 def write_report(out: Path, sc: Scene, exp: Experiment, ident: Identification,
-                 scores: dict) -> dict[str, Path]:
-    """scores.json, scores.csv, figures/*.png and report.md in ``out``."""
+                 scores: dict, figures: bool = True) -> dict[str, Path]:
+    """scores.json, scores.csv, figures/*.png (unless ``figures`` is False) and report.md."""
     files: dict[str, Path] = {}
     files["scores.json"] = write_text(out / "scores.json", json.dumps(scores, indent=2) + "\n")
     files["scores.csv"] = write_text(out / "scores.csv", scores_csv(scores))
+    if not figures:
+        files["report"] = write_text(out / "report.md", _report_text(sc, exp, scores, files, out))
+        return files
     fig = out / "figures"
     ex = exact_modes(exp.truth)
     cb, cm = ident.cbsi, ident.corrected
     labels = list(exp.outputs)
     vmax = float(np.abs(ex.Xi).max())
-    files["fig_xi_exact"] = figures.damping_matrix(
+    files["fig_xi_exact"] = plots.damping_matrix(
         ex.Xi, f"{sc.name}: exact modal damping Phi^T D Phi", fig / "xi_exact.png", vmax)
     if cm is not None:
-        files["fig_xi_corrected"] = figures.damping_matrix(
+        files["fig_xi_corrected"] = plots.damping_matrix(
             cm.Xi, "corrected modal damping Xi", fig / "xi_corrected.png", vmax)
     k = int(np.argmin(ident.mpc[ident.physical]))
     f_k = ident.frequencies_hz[k]
-    files["fig_polar"] = figures.polar_mode(
+    files["fig_polar"] = plots.polar_mode(
         ident.modes.c[:, k], labels,
         f"most complex mode: {f_k:.2f} Hz, MPC {ident.mpc[ident.physical][k]:.3f}",
         fig / "polar_most_complex.png")
@@ -156,12 +218,12 @@ def write_report(out: Path, sc: Scene, exp: Experiment, ident: Identification,
         if cm is not None:
             pc = pair_modes(cm.phi_y, np.sqrt(cm.omega2), ex)
             corrected = cm.phi_y[:, pc[e]] if e in pc else None
-        files["fig_shape"] = figures.mode_shapes(
+        files["fig_shape"] = plots.mode_shapes(
             ex.phi_s[:, e], cb.phi_y[:, k], corrected, labels,
             f"mode {e + 1} ({f_k:.2f} Hz): exact, CBSI and corrected shape",
             fig / "shape_most_complex.png")
     if cm is not None:
-        files["fig_mac"] = figures.mac_matrix(
+        files["fig_mac"] = plots.mac_matrix(
             ex.phi_s, cm.phi_y, "corrected mode", "exact mode", "MAC: exact vs corrected",
             fig / "mac_corrected.png")
     files.update(_stabilization_figure(ident, sc.name, fig))
@@ -179,7 +241,7 @@ def _stabilization_figure(ident: Identification, name: str, fig: Path) -> dict[s
         top = ident.era.order
         d = idn.stabilization(ident.markov, ident.era.dt, list(range(2, top + 9, 2)),
                               rows=ident.era.rows, cols=ident.era.cols)
-    path = figures.stabilization([lv.order for lv in d.levels],
+    path = plots.stabilization([lv.order for lv in d.levels],
                                  [lv.frequency for lv in d.levels],
                                  [lv.stable for lv in d.levels], d.singular_values,
                                  f"{name}: Hankel singular values and stabilization",
