@@ -127,3 +127,29 @@ def test_run_without_figures_writes_the_same_scores(truss_run, tmp_path):
     drop = lambda s: {k: v for k, v in s.items() if k != "wall_time_s"}  # noqa: E731
     assert drop(lean.scores) == drop(result.scores)
     assert (tmp_path / "lean" / "scores.csv").read_bytes() == (out / "scores.csv").read_bytes()
+
+
+def test_typed_scores_round_trip_the_pinned_dict(truss_run):
+    from harness.pipeline.scoring import Scores
+
+    result, out = truss_run
+    typed = Scores.from_dict(result.scores)
+    assert typed.to_dict() == result.scores
+    assert list(typed.to_dict()) == list(result.scores)  # same key order: same bytes
+    assert json.dumps(typed.to_dict(), indent=2) + "\n" == (out / "scores.json").read_text()
+    low = typed.low_mpc_modes()
+    assert low and all(m.mpc_exact < 0.85 for m in low)
+    assert {m.exact for m in low} < {m.exact for m in typed.modes}
+
+
+def test_one_threshold_per_meaning():
+    import harness.pipeline.identify as ident
+    from harness.config.pipeline import MPC_COMPLEX, PIPELINE
+    from harness.studies import dataset, regress
+
+    t = PIPELINE.identify
+    assert (ident.EMAC_MIN, ident.ZETA_MAX, ident.MPC_COMPLEX, ident.ORDER_MARGIN,
+            ident.CLUSTER_GAP, ident.STABLE_ORDERS) == (
+        t.emac_min, t.zeta_max, t.mpc_complex, t.order_margin, t.cluster_gap,
+        t.stable_orders)
+    assert dataset.COMPLEX_MPC is regress.LOW_MPC is MPC_COMPLEX

@@ -10,20 +10,22 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 import identification as idn
+from harness.config.pipeline import MPC_COMPLEX, PIPELINE
 from harness.data.experiment import Experiment, TruthRecord
 from harness.pipeline.identify import Identification
 from scenes.truth import compute_truth
 
-#: A pair needs at least this MAC ...
-PAIR_MAC_MIN = 0.5
+#: A pair needs at least this MAC ... (:class:`harness.config.pipeline.ScoringThresholds`)
+PAIR_MAC_MIN = PIPELINE.scoring.pair_mac_min
 #: ... and natural frequencies within this relative distance.
-PAIR_FREQ_TOL = 0.3
+PAIR_FREQ_TOL = PIPELINE.scoring.pair_freq_tol
 
 
 @dataclass(frozen=True)
@@ -84,8 +86,205 @@ def _clean(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+# --------------------------------------------------------------------------- typed scores
+
+METHODS = ("standard", "cbsi", "corrected")
+
+
+@dataclass(frozen=True)
+class ModeScore:
+    """One paired exact mode (``scores["modes"][i]``; see :func:`score` for the meaning).
+
+    Frequencies in Hz of the undamped normal mode; ``zeta_*`` of the complex mode; ``mpc``
+    of the identified mode and ``mpc_exact`` of the exact one, at the sensors; MAC against
+    the exact normal mode at the sensors (``mac_corrected`` None when the correction
+    failed or its mode did not pair).
+    """
+
+    exact: int
+    freq_exact_hz: float
+    freq_identified_hz: float
+    freq_cbsi_hz: float
+    zeta_exact: float
+    zeta_identified: float
+    mpc: float
+    mpc_exact: float | None
+    mac_standard: float
+    mac_cbsi: float
+    mac_corrected: float | None
+
+    def mac(self, method: str) -> float | None:
+        """The MAC of ``method`` ("standard", "cbsi" or "corrected")."""
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        return getattr(self, f"mac_{method}")
+
+    def is_low_mpc(self, threshold: float = MPC_COMPLEX) -> bool:
+        """Whether the exact mode is complex (MPC below ``threshold``): a property of the
+        structure, so the set does not move with the noise (the identified MPC where an
+        old record lacks the exact one)."""
+        mpc = self.mpc if self.mpc_exact is None else self.mpc_exact
+        return mpc is not None and mpc < threshold
+
+    def to_dict(self) -> dict:
+        d = {"exact": self.exact,
+             "freq_hz": {"exact": self.freq_exact_hz, "identified": self.freq_identified_hz,
+                         "cbsi": self.freq_cbsi_hz},
+             "zeta": {"exact": self.zeta_exact, "identified": self.zeta_identified},
+             "mpc": self.mpc}
+        if self.mpc_exact is not None:
+            d["mpc_exact"] = self.mpc_exact
+        d["mac"] = {"standard": self.mac_standard, "cbsi": self.mac_cbsi,
+                    "corrected": self.mac_corrected}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> ModeScore:
+        f, z, m = d["freq_hz"], d["zeta"], d["mac"]
+        return cls(int(d["exact"]), f["exact"], f["identified"], f["cbsi"], z["exact"],
+                   z["identified"], d["mpc"], d.get("mpc_exact"), m["standard"], m["cbsi"],
+                   m.get("corrected"))
+
+
+@dataclass(frozen=True)
+class MethodErrors:
+    """A relative Frobenius error of the modal damping matrix per method (None: undefined)."""
+
+    cbsi: float | None
+    corrected: float | None
+
+    def to_dict(self) -> dict:
+        return {"cbsi": self.cbsi, "corrected": self.corrected}
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None) -> MethodErrors:
+        d = d or {}
+        return cls(d.get("cbsi"), d.get("corrected"))
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """The correction's residuals: Eq. 22 (theta_y, theta_u), Eq. 29 (consistency), the
+    case it solved and the definiteness of the corrected K, M, D."""
+
+    theta_y: float
+    theta_u: float
+    consistency: float
+    case: str
+    k_positive_definite: bool
+    m_positive_definite: bool
+    d_positive_semidefinite: bool
+
+    def to_dict(self) -> dict:
+        return {"theta_y": self.theta_y, "theta_u": self.theta_u,
+                "consistency": self.consistency, "case": self.case,
+                "k_positive_definite": self.k_positive_definite,
+                "m_positive_definite": self.m_positive_definite,
+                "d_positive_semidefinite": self.d_positive_semidefinite}
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None) -> Residuals | None:
+        return None if d is None else cls(**{k: d[k] for k in cls.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class Unpaired:
+    """A mode left without a partner: an exact one (``exact`` set) or an identified one
+    (``identified`` set, a CBSI mode index), with its frequency in Hz."""
+
+    freq_hz: float
+    exact: int | None = None
+    identified: int | None = None
+
+    def to_dict(self) -> dict:
+        if self.exact is not None:
+            return {"exact": self.exact, "freq_hz": self.freq_hz}
+        return {"identified": self.identified, "freq_hz": self.freq_hz}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Unpaired:
+        return cls(d["freq_hz"], d.get("exact"), d.get("identified"))
+
+
+@dataclass(frozen=True)
+class Scores:
+    """The scores of one identification; :meth:`to_dict` is the pinned ``scores.json``
+    layout (same keys, same order, same values) and ``extra`` holds keys a caller added
+    after scoring (``seed``, ``wall_time_s``), kept at the end in their order."""
+
+    scene: str
+    noise: float
+    modes: tuple[ModeScore, ...]
+    xi_error: MethodErrors
+    xi_error_offdiag: MethodErrors
+    xi_error_subset: MethodErrors
+    residuals: Residuals | None
+    unpaired: tuple[Unpaired, ...]
+    n_identified: int
+    n_exact: int
+    era_order: int
+    subset: tuple[int, ...]
+    correction_error: str | None
+    extra: Mapping = field(default_factory=dict)
+
+    def low_mpc_modes(self, threshold: float = MPC_COMPLEX) -> tuple[ModeScore, ...]:
+        """The paired modes whose exact mode is complex (:meth:`ModeScore.is_low_mpc`)."""
+        return tuple(m for m in self.modes if m.is_low_mpc(threshold))
+
+    def by_exact(self) -> dict[int, ModeScore]:
+        """The paired modes keyed by exact mode index."""
+        return {m.exact: m for m in self.modes}
+
+    @property
+    def unpaired_exact(self) -> tuple[Unpaired, ...]:
+        return tuple(u for u in self.unpaired if u.exact is not None)
+
+    @property
+    def unpaired_identified(self) -> tuple[Unpaired, ...]:
+        return tuple(u for u in self.unpaired if u.exact is None)
+
+    def to_dict(self) -> dict:
+        """The ``scores.json`` dictionary."""
+        return {
+            "scene": self.scene, "noise": self.noise,
+            "modes": [m.to_dict() for m in self.modes],
+            "xi_error": self.xi_error.to_dict(),
+            "xi_error_offdiag": self.xi_error_offdiag.to_dict(),
+            "xi_error_subset": self.xi_error_subset.to_dict(),
+            "residuals": None if self.residuals is None else self.residuals.to_dict(),
+            "unpaired": [u.to_dict() for u in self.unpaired],
+            "n_identified": self.n_identified, "n_exact": self.n_exact,
+            "era_order": self.era_order, "subset": list(self.subset),
+            "correction_error": self.correction_error, **dict(self.extra),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Scores:
+        """The typed view of a ``scores.json`` dictionary (unknown keys go to ``extra``)."""
+        known = set(cls.__dataclass_fields__) - {"extra"}
+        return cls(
+            scene=d.get("scene", "unknown"), noise=d.get("noise", 0.0),
+            modes=tuple(ModeScore.from_dict(m) for m in d.get("modes", [])),
+            xi_error=MethodErrors.from_dict(d.get("xi_error")),
+            xi_error_offdiag=MethodErrors.from_dict(d.get("xi_error_offdiag")),
+            xi_error_subset=MethodErrors.from_dict(d.get("xi_error_subset")),
+            residuals=Residuals.from_dict(d.get("residuals")),
+            unpaired=tuple(Unpaired.from_dict(u) for u in d.get("unpaired", [])),
+            n_identified=d.get("n_identified", 0), n_exact=d.get("n_exact", 0),
+            era_order=d.get("era_order", 0), subset=tuple(d.get("subset", ())),
+            correction_error=d.get("correction_error"),
+            extra={k: v for k, v in d.items() if k not in known})
+
+
 def score(ident: Identification, truth: TruthRecord, scene: str, noise: float) -> dict:
-    """The scores dictionary (the pinned ``scores.json`` layout, plus extra keys).
+    """The scores dictionary (the pinned ``scores.json`` layout):
+    ``score_typed(...).to_dict()``."""
+    return score_typed(ident, truth, scene, noise).to_dict()
+
+
+def score_typed(ident: Identification, truth: TruthRecord, scene: str,
+                noise: float) -> Scores:
+    """The :class:`Scores` of an identification against the truth.
 
     Per paired exact mode: ``exact`` (index in the truth's undamped ordering),
     ``freq_hz`` {exact, identified (corrected, else CBSI), cbsi} of the undamped normal
@@ -110,18 +309,14 @@ def score(ident: Identification, truth: TruthRecord, scene: str, noise: float) -
         k = pairs_cb[e]
         c = pairs_cm.get(e)
         f_id = math.sqrt(cm.omega2[c]) if c is not None else f_cb[k]
-        modes.append({
-            "exact": e,
-            "freq_hz": {"exact": math.sqrt(ex.omega2[e]) / (2 * math.pi),
-                        "identified": f_id / (2 * math.pi),
-                        "cbsi": f_cb[k] / (2 * math.pi)},
-            "zeta": {"exact": float(ex.zeta_complex[e]),
-                     "identified": float(ident.damping_ratios[k])},
-            "mpc": float(idn.mpc(ident.modes.c[:, k])),
-            "mpc_exact": float(ex.mpc[e]),
-            "mac": {"standard": float(mac_std[e, k]), "cbsi": float(mac_cb[e, k]),
-                    "corrected": _clean(float(mac_cm[e, c])) if c is not None else None},
-        })
+        modes.append(ModeScore(
+            exact=e, freq_exact_hz=math.sqrt(ex.omega2[e]) / (2 * math.pi),
+            freq_identified_hz=f_id / (2 * math.pi), freq_cbsi_hz=f_cb[k] / (2 * math.pi),
+            zeta_exact=float(ex.zeta_complex[e]),
+            zeta_identified=float(ident.damping_ratios[k]),
+            mpc=float(idn.mpc(ident.modes.c[:, k])), mpc_exact=float(ex.mpc[e]),
+            mac_standard=float(mac_std[e, k]), mac_cbsi=float(mac_cb[e, k]),
+            mac_corrected=_clean(float(mac_cm[e, c])) if c is not None else None))
     both = [e for e in sorted(pairs_cb) if e in pairs_cm]
     xi_ref = ex.Xi[np.ix_(both, both)]
     xi_cb = np.diag(cb.xi[[pairs_cb[e] for e in both]])
@@ -142,41 +337,42 @@ def score(ident: Identification, truth: TruthRecord, scene: str, noise: float) -
         xi_sub["cbsi"] = _rel_fro(xi_cb[np.ix_(pos, pos)], ref_s)
         xi_sub["corrected"] = _rel_fro(xi_cm[np.ix_(pos, pos)], ref_s)
     f_exact_hz = np.sqrt(ex.omega2) / (2 * np.pi)
-    unpaired = [{"exact": int(e), "freq_hz": float(f_exact_hz[e])}
+    unpaired = [Unpaired(float(f_exact_hz[e]), exact=int(e))
                 for e in range(ex.omega2.size) if e not in pairs_cb]
-    unpaired += [{"identified": int(k), "freq_hz": float(f_cb[k] / (2 * np.pi))}
+    unpaired += [Unpaired(float(f_cb[k] / (2 * np.pi)), identified=int(k))
                  for k in range(cb.n_modes) if k not in pairs_cb.values()]
     residuals = None
     if cm is not None:
-        residuals = {"theta_y": cm.residual_theta_y, "theta_u": cm.residual_theta_u,
-                     "consistency": cm.residual_consistency, "case": cm.case,
-                     "k_positive_definite": bool(cm.definiteness.k_positive_definite),
-                     "m_positive_definite": bool(cm.definiteness.m_positive_definite),
-                     "d_positive_semidefinite": bool(cm.definiteness.d_positive_semidefinite)}
-    return {
-        "scene": scene,
-        "noise": float(noise),
-        "modes": modes,
-        "xi_error": {k: _clean(v) for k, v in xi_err.items()},
-        "xi_error_offdiag": {k: _clean(v) for k, v in xi_off.items()},
-        "xi_error_subset": {k: _clean(v) for k, v in xi_sub.items()},
-        "residuals": residuals,
-        "unpaired": unpaired,
-        "n_identified": int(cb.n_modes),
-        "n_exact": int(ex.omega2.size),
-        "era_order": int(ident.era.order),
-        "subset": list(ident.subset),
-        "correction_error": ident.correction_error,
-    }
+        residuals = Residuals(cm.residual_theta_y, cm.residual_theta_u,
+                              cm.residual_consistency, cm.case,
+                              bool(cm.definiteness.k_positive_definite),
+                              bool(cm.definiteness.m_positive_definite),
+                              bool(cm.definiteness.d_positive_semidefinite))
+
+    def errors(d: dict) -> MethodErrors:
+        return MethodErrors(_clean(d["cbsi"]), _clean(d["corrected"]))
+
+    return Scores(scene=scene, noise=float(noise), modes=tuple(modes),
+                  xi_error=errors(xi_err), xi_error_offdiag=errors(xi_off),
+                  xi_error_subset=errors(xi_sub), residuals=residuals,
+                  unpaired=tuple(unpaired), n_identified=int(cb.n_modes),
+                  n_exact=int(ex.omega2.size), era_order=int(ident.era.order),
+                  subset=tuple(ident.subset), correction_error=ident.correction_error)
 
 
 def score_experiment(ident: Identification, exp: Experiment, noise: float | None = None) -> dict:
     """:func:`score` with the truth, scene name and noise read from the experiment."""
+    return score_typed_experiment(ident, exp, noise).to_dict()
+
+
+def score_typed_experiment(ident: Identification, exp: Experiment,
+                           noise: float | None = None) -> Scores:
+    """:func:`score_typed` with the truth, scene name and noise read from the experiment."""
     if exp.truth is None:
         raise ValueError("the experiment has no truth record: only simulated data can be scored")
     if noise is None:
         noise = float(exp.truth.noise.get("measurement_rms_fraction", 0.0))
-    return score(ident, exp.truth, exp.scene or "unknown", noise)
+    return score_typed(ident, exp.truth, exp.scene or "unknown", noise)
 
 
 CSV_COLUMNS = ("exact", "freq_exact_hz", "freq_identified_hz", "freq_cbsi_hz", "zeta_exact",

@@ -25,6 +25,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from harness import runner
+from harness.config.pipeline import MPC_COMPLEX
+from harness.config.studies import STUDIES
 from harness.data.atomic import write_text
 from harness.runner import Progress, sha256_file
 
@@ -33,13 +35,13 @@ MANIFEST_CSV = "manifest.csv"
 #: Layout version of the manifest (independent of the MCAP format version of the files).
 MANIFEST_VERSION = 1
 MANIFEST_KIND = "modal_harness.dataset"
-#: Most files one task writes: bounds the work lost to an interruption.
-MAX_FILES_PER_TASK = 16
+#: Most files one task writes (:attr:`harness.config.studies.TaskSizing.dataset_files`).
+MAX_FILES_PER_TASK = STUDIES.tasks.dataset_files
 #: Fewest tasks per worker where there are files enough (see ``_tasks``).
-TASKS_PER_WORKER = 4
-#: Exact modes below this MPC count as complex in the truth summary (the identification's
-#: own threshold, harness.pipeline.identify.MPC_COMPLEX).
-COMPLEX_MPC = 0.85
+TASKS_PER_WORKER = STUDIES.tasks.tasks_per_worker
+#: Exact modes below this MPC count as complex in the truth summary (the one low-MPC
+#: threshold, :data:`harness.config.pipeline.MPC_COMPLEX`).
+COMPLEX_MPC = MPC_COMPLEX
 
 
 class DatasetError(ValueError):

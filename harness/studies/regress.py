@@ -23,15 +23,16 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from harness.config.pipeline import MPC_COMPLEX
 from harness.data.atomic import write_text
 
 #: Where the committed baselines live (package data, see pyproject.toml).
 BASELINE_DIR = Path(__file__).parent / "baselines"
 #: Baseline file layout version (bump when the metric definitions change meaning).
 BASELINE_VERSION = 1
-#: Exact modes below this MPC count as "complex" (the identification's own threshold,
-#: :data:`harness.pipeline.identify.MPC_COMPLEX`): the modes the paper's correction is about.
-LOW_MPC = 0.85
+#: Exact modes below this MPC count as "complex" (the one low-MPC threshold,
+#: :data:`harness.config.pipeline.MPC_COMPLEX`): the modes the paper's correction is about.
+LOW_MPC = MPC_COMPLEX
 METHODS = ("standard", "cbsi", "corrected")
 
 HIGHER, LOWER = "higher", "lower"
@@ -89,16 +90,13 @@ def _modes(scores: dict) -> list[dict]:
 
 
 def _mode_values(scores: dict, method: str, low_mpc: bool = False) -> list[float]:
-    vals = []
-    for m in _modes(scores):
-        # the exact MPC selects the low-MPC modes: the set must not move with the noise
-        mpc = m.get("mpc_exact", m.get("mpc"))
-        if low_mpc and not (mpc is not None and mpc < LOW_MPC):
-            continue
-        v = m["mac"].get(method)
-        if v is not None and math.isfinite(v):
-            vals.append(float(v))
-    return vals
+    from harness.pipeline.scoring import Scores
+
+    typed = Scores.from_dict(scores)
+    # the exact MPC selects the low-MPC modes: the set must not move with the noise
+    modes = typed.low_mpc_modes(LOW_MPC) if low_mpc else typed.modes
+    vals = [m.mac(method) for m in modes]
+    return [float(v) for v in vals if v is not None and math.isfinite(v)]
 
 
 def _min(vals: Sequence[float]) -> float | None:

@@ -39,17 +39,18 @@ import numpy as np
 
 import scenes
 from harness import runner
+from harness.config.pipeline import MPC_COMPLEX
+from harness.config.studies import STUDIES
 from harness.data.atomic import write_text
 from harness.runner import Progress, RecordStore
 from scenes import Scene
 
 #: Identifies the chunk files of this layout; files of another format are ignored.
 CHUNK_FORMAT = "modal-harness sweep chunk v1"
-#: Most seeds per task: ~10 identifications (seconds), so the Dask overhead is negligible
-#: and an interruption loses at most one chunk per worker.
-DEFAULT_CHUNK = 10
+#: Most seeds per task (:attr:`harness.config.studies.TaskSizing.sweep_chunk`).
+DEFAULT_CHUNK = STUDIES.tasks.sweep_chunk
 #: Fewest tasks per worker when the chunk is chosen automatically (:func:`task_size`).
-TASKS_PER_WORKER = 4
+TASKS_PER_WORKER = STUDIES.tasks.tasks_per_worker
 #: The three ways to get normal modes the sweep compares.
 METHODS = ("standard", "cbsi", "corrected")
 
@@ -194,47 +195,48 @@ def _median(values: Sequence[float | None]) -> float | None:
     return float(np.median(v)) if v else None
 
 
-def trial_metrics(ident, exp, scores: Mapping) -> tuple[dict[str, float | None], tuple[int, ...]]:
+def trial_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[int, ...]]:
     """The :data:`METRICS` of one scored identification, and the coupled exact modes.
 
-    The coupled modes (``ident.subset``, indices into the CBSI modes) are mapped to exact
-    modes with the scorer's own pairing, so "low-MPC modes" means the same modes in the
-    MAC and the Xi-block metrics.
+    ``scores`` is a :class:`harness.pipeline.scoring.Scores` or its ``scores.json`` dict.
+    The coupled modes (``ident.subset``, indices into the CBSI modes: the modes the
+    correction coupled, chosen by the identified MPC) are mapped to exact modes with the
+    scorer's own pairing, so the MAC and the Xi-block metrics are over the same modes.
+    (The regression's "low-MPC" metrics average instead over the modes whose *exact* MPC
+    is low, :meth:`~harness.pipeline.scoring.Scores.low_mpc_modes`.)
     """
-    from harness.pipeline.scoring import exact_modes, pair_modes
+    from harness.pipeline.scoring import Scores, exact_modes, pair_modes
 
+    sc = scores if isinstance(scores, Scores) else Scores.from_dict(scores)
     cb = ident.cbsi
     pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact_modes(exp.truth))
     exact_of = {k: e for e, k in pairs.items()}
     coupled = tuple(sorted(exact_of[k] for k in ident.subset if k in exact_of))
-    by_exact = {m["exact"]: m for m in scores["modes"]}
+    by_exact = sc.by_exact()
     low = [by_exact[e] for e in coupled if e in by_exact]
-    modes = scores["modes"]
     m: dict[str, float | None] = {}
     for method in METHODS:
-        m[f"mac_low_{method}"] = _mean([x["mac"][method] for x in low])
-        m[f"mac_all_{method}"] = _mean([x["mac"][method] for x in modes])
+        m[f"mac_low_{method}"] = _mean([x.mac(method) for x in low])
+        m[f"mac_all_{method}"] = _mean([x.mac(method) for x in sc.modes])
     for method in ("cbsi", "corrected"):
-        m[f"xi_error_{method}"] = scores["xi_error"][method]
-        m[f"xi_error_subset_{method}"] = scores["xi_error_subset"][method]
+        m[f"xi_error_{method}"] = getattr(sc.xi_error, method)
+        m[f"xi_error_subset_{method}"] = getattr(sc.xi_error_subset, method)
 
     def rel(a: float, b: float) -> float:
         return abs(a / b - 1.0) if b else float("nan")
 
-    m["freq_error_cbsi"] = _median([rel(x["freq_hz"]["cbsi"], x["freq_hz"]["exact"])
-                                    for x in modes])
+    m["freq_error_cbsi"] = _median([rel(x.freq_cbsi_hz, x.freq_exact_hz) for x in sc.modes])
     # "identified" is the corrected frequency when the corrected mode paired, else CBSI's
     m["freq_error_corrected"] = (
         None if ident.corrected is None else
-        _median([rel(x["freq_hz"]["identified"], x["freq_hz"]["exact"]) for x in modes]))
-    m["zeta_error"] = _median([rel(x["zeta"]["identified"], x["zeta"]["exact"])
-                               for x in modes])
-    m["n_paired"] = len(modes)
-    m["n_unpaired_exact"] = sum(1 for u in scores["unpaired"] if "exact" in u)
-    m["n_unpaired_identified"] = sum(1 for u in scores["unpaired"] if "identified" in u)
+        _median([rel(x.freq_identified_hz, x.freq_exact_hz) for x in sc.modes]))
+    m["zeta_error"] = _median([rel(x.zeta_identified, x.zeta_exact) for x in sc.modes])
+    m["n_paired"] = len(sc.modes)
+    m["n_unpaired_exact"] = len(sc.unpaired_exact)
+    m["n_unpaired_identified"] = len(sc.unpaired_identified)
     m["n_coupled"] = len(ident.subset)
     m["n_low"] = len(low)
-    m["era_order"] = int(scores["era_order"])
+    m["era_order"] = int(sc.era_order)
     m["correction_failed"] = int(ident.corrected is None)
     return m, coupled
 
@@ -253,13 +255,13 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
     failures in the report rather than disappearing.
     """
     from harness.pipeline.identify import identify
-    from harness.pipeline.scoring import score_experiment
+    from harness.pipeline.scoring import score_typed_experiment
 
     fn = identify if identify_fn is None else identify_fn
     t0 = time.perf_counter()
     try:
         ident = fn(exp, **dict(identify_kw or {}))
-        scores = score_experiment(ident, exp, noise)
+        scores = score_typed_experiment(ident, exp, noise)
         metrics, coupled = trial_metrics(ident, exp, scores)
     except Exception as exc:  # noqa: BLE001 - recorded, see the docstring
         return TrialResult(noise, seed, _empty_metrics(), f"{type(exc).__name__}: {exc}",
@@ -610,8 +612,8 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
         f"{len(res.noise_levels)} noise levels x {len(res.seeds)} seeds (seeds "
         f"{res.seeds[0]}..{res.seeds[-1]}); measurement noise std as a fraction of each "
         "channel's RMS. Medians over the trials, [10th, 90th percentile] in brackets. "
-        "'low' = the modes the correction coupled (MPC < 0.85), matched to exact modes by "
-        "the scorer's pairing; 'Xi blk' = relative Frobenius error of the modal damping "
+        f"'low' = the modes the correction coupled (MPC < {MPC_COMPLEX:g}), matched to exact "
+        "modes by the scorer's pairing; 'Xi blk' = relative Frobenius error of the modal damping "
         "matrix on the block of those modes; 'Xi' = on every mode paired by both methods. "
         "Trials whose correction failed have no corrected values: the corrected medians "
         "skip them (counts in 'correction failed' below), the per-trial counts in the "
