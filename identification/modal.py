@@ -52,6 +52,18 @@ class ComplexModes:
     def n_modes(self) -> int:
         return self.lam.shape[0]
 
+    def subset(self, idx) -> ComplexModes:
+        """The modes ``idx`` (indices or a boolean mask over the modes), in that order;
+        ``d`` and ``excluded`` are kept (the one way to select modes: no field is
+        forgotten when a field is added)."""
+        idx = np.asarray(idx)
+        if idx.dtype == bool:
+            if idx.shape != (self.n_modes,):
+                raise ValueError(f"a mode mask needs {self.n_modes} entries, got {idx.shape}")
+            idx = np.flatnonzero(idx)
+        return ComplexModes(lam=self.lam[idx], b=self.b[idx], c=self.c[:, idx], d=self.d,
+                            excluded=self.excluded)
+
     @property
     def natural_frequency(self) -> np.ndarray:
         """Undamped-equivalent natural frequency ``|lam|``, rad/s (the paper's Eq. 9)."""

@@ -153,3 +153,16 @@ def test_one_threshold_per_meaning():
         t.emac_min, t.zeta_max, t.mpc_complex, t.order_margin, t.cluster_gap,
         t.stable_orders)
     assert dataset.COMPLEX_MPC is regress.LOW_MPC is MPC_COMPLEX
+
+
+def test_complex_modes_subset_keeps_every_field(truss_run):
+    result, _ = truss_run
+    m = result.identification.modes
+    s = m.subset([2, 0])
+    assert np.array_equal(s.lam, m.lam[[2, 0]]) and np.array_equal(s.b, m.b[[2, 0]])
+    assert np.array_equal(s.c, m.c[:, [2, 0]]) and s.d is m.d and s.excluded == m.excluded
+    mask = np.zeros(m.n_modes, dtype=bool)
+    mask[[0, 2]] = True
+    assert np.array_equal(m.subset(mask).lam, m.lam[[0, 2]])
+    with pytest.raises(ValueError, match="mode mask"):
+        m.subset(mask[:-1])

@@ -25,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes (default: CPU count, at most 2; 1 = in-process)")
     p.add_argument("--scheduler", default=None,
-                   help="Dask scheduler address (tcp://host:8786) or 'local' for a Dask "
-                        "LocalCluster (default: a local process pool)")
+                   help="Dask scheduler address (tcp://host:8786), 'local' for a Dask "
+                        "LocalCluster or 'processes' (default: a local process pool)")
 
 
 def _floats(text: str, flag: str) -> list[float]:

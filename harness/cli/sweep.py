@@ -20,8 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", default="50",
                    help="seeds per noise level (default 50)")
     p.add_argument("--scheduler", default=None, metavar="ADDR",
-                   help="address of an existing Dask scheduler, e.g. tcp://host:8786 "
-                        "(default: start a local cluster)")
+                   help="address of an existing Dask scheduler, e.g. tcp://host:8786, "
+                        "'local' for a local Dask cluster or 'processes' for a local process "
+                        "pool (default: local)")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder; an interrupted sweep resumes from it "
                         "(default runs/sweep-SCENE)")
@@ -71,9 +72,9 @@ def run(args: argparse.Namespace) -> int:
     chunk = _int("--chunk", args.chunk, 1)
     if args.scene not in scenes.names():
         raise ValueError(f"unknown scene {args.scene!r}; scenes: {', '.join(scenes.names())}")
-    if args.scheduler is not None and "://" not in args.scheduler:
-        raise ValueError(f"--scheduler must be an address like tcp://host:8786, "
-                         f"got {args.scheduler!r}")
+    if args.scheduler not in (None, "local", "processes") and "://" not in args.scheduler:
+        raise ValueError(f"--scheduler must be an address like tcp://host:8786, 'local' or "
+                         f"'processes', got {args.scheduler!r}")
     identify_kw = {k: v for k, v in (("order", _int("--order", args.order, 2)),
                                      ("rows", _int("--rows", args.rows, 1)),
                                      ("cols", _int("--cols", args.cols, 1))) if v is not None}
@@ -96,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
           f"wall time {wall:.1f} s")
     print(f"report: {res.files['sweep.md']}")
     print(f"table:  {res.files['sweep.csv']} and {res.files['sweep.json']}")
-    print(f"plot:   {res.files['sweep.png']}")
+    if "sweep.png" in res.files:
+        print(f"plot:   {res.files['sweep.png']}")
     n_failed = sum(lv.failed for lv in res.summary)
     if n_failed:
         print(f"{n_failed} trial(s) failed: see the report", file=sys.stderr)

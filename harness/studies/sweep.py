@@ -622,8 +622,9 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
         "## Where the correction stops beating CBSI", "",
     ]
     lines += [f"* {v.text}" for v in res.verdicts]
-    lines += ["", "## Summary", "", "```", summary_table(res.summary, spread=True), "```", "",
-              "![error vs noise](sweep.png)", ""]
+    lines += ["", "## Summary", "", "```", summary_table(res.summary, spread=True), "```", ""]
+    if "sweep.png" in res.files:
+        lines += ["![error vs noise](sweep.png)", ""]
     lines += ["## Other metrics (medians)", "", "| noise | mac_all std / CBSI / corr | "
               "freq err CBSI / corr | zeta err | paired | unpaired exact / ident | coupled "
               "| ERA order | correction failed | coupled exact modes (most common set) |",
@@ -876,7 +877,8 @@ def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping
     files["trials.csv"] = write_text(out / "trials.csv", trials_csv(res.trials))
     if figures:
         files["sweep.png"] = _plot(res.summary, res.scene, len(res.seeds), out / "sweep.png")
-    files["sweep.md"] = write_text(out / "sweep.md", _report(res, config, timing, command))
+    files["sweep.md"] = write_text(out / "sweep.md", _report(replace(res, files=files), config,
+                                                             timing, command))
     return files
 
 
