@@ -1,0 +1,403 @@
+"""What a sweep found: per-trial results, per-level statistics, verdicts, and the files
+that report them (``sweep.json``, ``sweep.csv``, ``trials.csv``, ``sweep.png``, ``sweep.md``).
+
+Pure functions of the trial results (nothing here runs a trial); :mod:`harness.studies.sweep`
+runs the trials and re-exports these names.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from harness.config.pipeline import MPC_COMPLEX
+from harness.data.atomic import write_text
+
+#: The three ways to get normal modes the sweep compares.
+METHODS = ("standard", "cbsi", "corrected")
+
+#: Per-trial metrics, in the order of ``trials.csv`` and the summary.
+METRICS: tuple[str, ...] = (
+    # mean MAC against the exact normal modes over the modes the correction coupled
+    # (the low-MPC modes), matched to exact modes by the scorer's pairing
+    "mac_low_standard", "mac_low_cbsi", "mac_low_corrected",
+    # mean MAC over every paired mode
+    "mac_all_standard", "mac_all_cbsi", "mac_all_corrected",
+    # relative Frobenius error of Xi: whole model and the block of the coupled modes
+    "xi_error_cbsi", "xi_error_corrected",
+    "xi_error_subset_cbsi", "xi_error_subset_corrected",
+    # median over paired modes of |f_id / f_exact - 1| and |zeta_id / zeta_exact - 1|
+    "freq_error_cbsi", "freq_error_corrected", "zeta_error",
+    "n_paired", "n_unpaired_exact", "n_unpaired_identified", "n_coupled", "n_low",
+    "era_order", "correction_failed",
+)
+
+#: (metric, higher is better) pairs the report uses to decide whether the correction
+#: beats CBSI at a noise level.
+VERDICT_METRICS: tuple[tuple[str, str, bool], ...] = (
+    ("mac_low", "MAC on the low-MPC (coupled) modes", True),
+    ("xi_error_subset", "Xi error on the coupled block", False),
+)
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """The metrics of one (noise, seed) trial, or the message of its failure.
+
+    ``metrics`` has every key of :data:`METRICS` (None where undefined: a failed trial,
+    or corrected metrics when the correction failed); ``coupled_exact`` are the exact
+    modes the correction coupled; ``seconds`` is the identification + scoring time.
+    """
+
+    noise: float
+    seed: int
+    metrics: Mapping[str, float | None]
+    error: str | None = None
+    coupled_exact: tuple[int, ...] = ()
+    seconds: float = 0.0
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["metrics"] = dict(self.metrics)
+        d["coupled_exact"] = list(self.coupled_exact)
+        return d
+
+    @classmethod
+    def from_json(cls, d: Mapping) -> TrialResult:
+        return cls(noise=float(d["noise"]), seed=int(d["seed"]), metrics=dict(d["metrics"]),
+                   error=d.get("error"), coupled_exact=tuple(d.get("coupled_exact", ())),
+                   seconds=float(d.get("seconds", 0.0)))
+
+
+@dataclass(frozen=True)
+class Stat:
+    """Median and the 10th / 90th percentiles over the trials where a metric is defined."""
+
+    median: float | None
+    p10: float | None
+    p90: float | None
+    n: int
+
+
+@dataclass(frozen=True)
+class LevelSummary:
+    """One noise level: trials asked for, trials failed, correction failures, statistics,
+    per-trial wins of the correction over CBSI."""
+
+    noise: float
+    trials: int
+    failed: int
+    correction_failed: int
+    stats: Mapping[str, Stat]
+    #: per verdict metric: trials (not failed) where the corrected value is strictly better
+    #: than CBSI's; a failed correction counts as not better (the medians skip it instead)
+    wins: Mapping[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Where the correction stops beating CBSI on one metric (None: it beats it everywhere)."""
+
+    metric: str
+    label: str
+    stops_at: float | None
+    beats_at: tuple[float, ...]
+    text: str
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What :func:`run_sweep` did and found.
+
+    ``trials`` holds the requested trials found on disk (finished now or earlier);
+    ``computed`` counts those run by this call, ``resumed`` those found finished,
+    ``missing`` those still missing (a task lost to a worker failure: rerun to resume).
+    """
+
+    scene: str
+    noise_levels: tuple[float, ...]
+    seeds: tuple[int, ...]
+    trials: tuple[TrialResult, ...]
+    summary: tuple[LevelSummary, ...]
+    verdicts: tuple[Verdict, ...]
+    computed: int
+    resumed: int
+    missing: int
+    wall_time_s: float
+    files: Mapping[str, Path] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- aggregation
+
+def _stat(values: Sequence[float | None]) -> Stat:
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return Stat(None, None, None, 0)
+    p10, med, p90 = np.percentile(v, [10, 50, 90])
+    return Stat(float(med), float(p10), float(p90), int(v.size))
+
+
+def _better(corrected: float | None, cbsi: float | None, higher: bool) -> bool:
+    """Whether the corrected value is strictly better; a missing value never is."""
+    if corrected is None or cbsi is None:
+        return False
+    return corrected > cbsi if higher else corrected < cbsi
+
+
+def summarize(trials: Sequence[TrialResult], noise_levels: Sequence[float],
+              n_trials: int) -> tuple[LevelSummary, ...]:
+    """Per noise level and metric: median, 10th and 90th percentiles, failure counts."""
+    out = []
+    for nz in noise_levels:
+        ts = [t for t in trials if t.noise == nz]
+        ok = [t for t in ts if not t.failed]
+        stats = {k: _stat([t.metrics.get(k) for t in ok]) for k in METRICS}
+        wins = {key: sum(_better(t.metrics.get(f"{key}_corrected"),
+                                 t.metrics.get(f"{key}_cbsi"), higher) for t in ok)
+                for key, _, higher in VERDICT_METRICS}
+        out.append(LevelSummary(nz, n_trials, sum(t.failed for t in ts),
+                                sum(1 for t in ok if t.metrics.get("correction_failed")),
+                                stats, wins))
+    return tuple(out)
+
+
+def verdicts(summary: Sequence[LevelSummary]) -> tuple[Verdict, ...]:
+    """At which noise level the median corrected metric stops being better than CBSI's.
+
+    "Stops" is the first level where it is not strictly better (no corrected value at
+    all counts as not better); levels after it where it is better again are listed.
+    """
+    out = []
+    for key, label, higher in VERDICT_METRICS:
+        beats, medians = [], []
+        for lv in summary:
+            c, b = lv.stats[f"{key}_corrected"].median, lv.stats[f"{key}_cbsi"].median
+            beats.append(_better(c, b, higher))
+            medians.append((c, b))
+        levels = [lv.noise for lv in summary]
+        won = tuple(nz for nz, ok in zip(levels, beats, strict=True) if ok)
+        if all(beats):
+            stop, text = None, (f"{label}: the correction beats CBSI at every level tested "
+                                f"(noise {', '.join(f'{x:g}' for x in levels)}).")
+        else:
+            i = beats.index(False)
+            stop, (c, b) = levels[i], medians[i]
+            later = [nz for nz in won if nz > stop]
+            why = ("no corrected value there (correction failed or no coupled mode paired)"
+                   if c is None else f"median corrected {c:.4g} vs CBSI {_g(b, 4)}")
+            text = (f"{label}: the correction stops beating CBSI at noise {stop:g} (first "
+                    f"level where its median is not better: {why})")
+            text += (f"; it is better again at {', '.join(f'{x:g}' for x in later)}."
+                     if later else ".")
+        if any(lv.wins for lv in summary):
+            text += (" Per trial (a failed correction counts as not better) it is better in "
+                     + ", ".join(f"{lv.wins.get(key, 0)}/{lv.trials - lv.failed}"
+                                 for lv in summary)
+                     + " trials at those levels.")
+        out.append(Verdict(key, label, stop, won, text))
+    return tuple(out)
+
+
+#: Columns of the printed and reported summary table: (header, metric, transform).
+TABLE = (
+    ("1-MAC low std", "mac_low_standard", True),
+    ("1-MAC low CBSI", "mac_low_cbsi", True),
+    ("1-MAC low corr", "mac_low_corrected", True),
+    ("Xi blk CBSI", "xi_error_subset_cbsi", False),
+    ("Xi blk corr", "xi_error_subset_corrected", False),
+    ("Xi CBSI", "xi_error_cbsi", False),
+    ("Xi corr", "xi_error_corrected", False),
+)
+
+
+def _err_stat(st: Stat, one_minus: bool) -> tuple[float | None, float | None, float | None]:
+    """(median, low, high) of the metric or of 1 - metric (then p90 gives the low end)."""
+    if not one_minus:
+        return st.median, st.p10, st.p90
+    f = lambda x: None if x is None else 1.0 - x  # noqa: E731
+    return f(st.median), f(st.p90), f(st.p10)
+
+
+def _g(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}g}"
+
+
+def summary_table(summary: Sequence[LevelSummary], spread: bool = False) -> str:
+    """Plain-text table: one row per noise level, medians (optionally [p10, p90])."""
+    heads = ["noise", "trials", "failed"] + [h for h, _, _ in TABLE]
+    rows = []
+    for lv in summary:
+        row = [f"{lv.noise:g}", str(lv.trials), str(lv.failed)]
+        for _, key, om in TABLE:
+            med, lo, hi = _err_stat(lv.stats[key], om)
+            row.append(_g(med) + (f" [{_g(lo, 2)}, {_g(hi, 2)}]" if spread else ""))
+        rows.append(row)
+    w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(heads)]
+    line = lambda cells: "  ".join(c.rjust(w[i]) for i, c in enumerate(cells))  # noqa: E731
+    return "\n".join([line(heads), "-" * (sum(w) + 2 * (len(w) - 1))] + [line(r) for r in rows])
+
+
+def summary_csv(summary: Sequence[LevelSummary]) -> str:
+    """Long format: one row per (noise level, metric)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["noise", "metric", "median", "p10", "p90", "n", "trials", "failed",
+                "correction_failed"])
+    for lv in summary:
+        for k in METRICS:
+            st = lv.stats[k]
+            w.writerow([lv.noise, k, *("" if v is None else v for v in (st.median, st.p10,
+                                                                         st.p90)),
+                        st.n, lv.trials, lv.failed, lv.correction_failed])
+    return buf.getvalue()
+
+
+def trials_csv(trials: Sequence[TrialResult]) -> str:
+    """One row per trial: noise, seed, every metric, error."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["noise", "seed", *METRICS, "seconds", "error"])
+    for t in trials:
+        w.writerow([t.noise, t.seed, *("" if t.metrics.get(k) is None else t.metrics[k]
+                                       for k in METRICS), f"{t.seconds:.3f}", t.error or ""])
+    return buf.getvalue()
+
+
+def _plot(summary: Sequence[LevelSummary], scene: str, n_trials: int, path: Path) -> Path:
+    from harness.pipeline import figures
+
+    x = np.array([lv.noise for lv in summary])
+    series = {}
+    for label, key, om in (("1 - MAC, low-MPC modes: standard", "mac_low_standard", True),
+                           ("1 - MAC, low-MPC modes: CBSI", "mac_low_cbsi", True),
+                           ("1 - MAC, low-MPC modes: corrected", "mac_low_corrected", True),
+                           ("Xi error, coupled block: CBSI", "xi_error_subset_cbsi", False),
+                           ("Xi error, coupled block: corrected", "xi_error_subset_corrected",
+                            False)):
+        cols = [_err_stat(lv.stats[key], om) for lv in summary]
+        # a log axis cannot show 0 or a missing value: NaN leaves a gap
+        arr = np.array([[np.nan if v is None or v <= 0 else v for v in c] for c in cols])
+        if np.isfinite(arr[:, 0]).any():
+            series[label] = (arr[:, 0], arr[:, 1], arr[:, 2])
+    if not series:  # every trial failed: a labelled empty plot (log of nothing fails)
+        nan = np.full(x.size, np.nan)
+        series["no successful trial"] = (nan, nan, nan)
+    return figures.curves(x, series, "measurement noise (fraction of channel RMS)",
+                          "error (median, 10-90 % band)",
+                          f"{scene}: error vs noise ({n_trials} seeds per level)", path,
+                          logy="no successful trial" not in series)
+
+
+def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | None) -> str:
+    lines = [f"# Noise-robustness sweep: {res.scene}", ""]
+    if command:
+        lines += [f"Command: `{command}`", ""]
+    lines += [
+        f"{len(res.noise_levels)} noise levels x {len(res.seeds)} seeds (seeds "
+        f"{res.seeds[0]}..{res.seeds[-1]}); measurement noise std as a fraction of each "
+        "channel's RMS. Medians over the trials, [10th, 90th percentile] in brackets. "
+        f"'low' = the modes the correction coupled (MPC < {MPC_COMPLEX:g}), matched to exact "
+        "modes by the scorer's pairing; 'Xi blk' = relative Frobenius error of the modal damping "
+        "matrix on the block of those modes; 'Xi' = on every mode paired by both methods. "
+        "Trials whose correction failed have no corrected values: the corrected medians "
+        "skip them (counts in 'correction failed' below), the per-trial counts in the "
+        "verdicts count them as not better.",
+        "",
+        "## Where the correction stops beating CBSI", "",
+    ]
+    lines += [f"* {v.text}" for v in res.verdicts]
+    lines += ["", "## Summary", "", "```", summary_table(res.summary, spread=True), "```", ""]
+    if "sweep.png" in res.files:
+        lines += ["![error vs noise](sweep.png)", ""]
+    lines += ["## Other metrics (medians)", "", "| noise | mac_all std / CBSI / corr | "
+              "freq err CBSI / corr | zeta err | paired | unpaired exact / ident | coupled "
+              "| ERA order | correction failed | coupled exact modes (most common set) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for lv in res.summary:
+        s = lv.stats
+        sets = Counter(t.coupled_exact for t in res.trials if t.noise == lv.noise
+                       and not t.failed)
+        common = "-"
+        if sets:
+            modes, k = sets.most_common(1)[0]
+            names = ", ".join(str(e + 1) for e in modes) or "none"
+            common = f"{names} ({k} of {sum(sets.values())})"
+        lines.append(
+            f"| {lv.noise:g} | {_g(s['mac_all_standard'].median, 4)} / "
+            f"{_g(s['mac_all_cbsi'].median, 4)} / {_g(s['mac_all_corrected'].median, 4)} | "
+            f"{_g(s['freq_error_cbsi'].median)} / {_g(s['freq_error_corrected'].median)} | "
+            f"{_g(s['zeta_error'].median)} | {_g(s['n_paired'].median)} | "
+            f"{_g(s['n_unpaired_exact'].median)} / {_g(s['n_unpaired_identified'].median)} | "
+            f"{_g(s['n_coupled'].median)} | {_g(s['era_order'].median)} | "
+            f"{lv.correction_failed} | {common} |")
+    failures = [t for t in res.trials if t.failed]
+    lines += ["", "## Failures", ""]
+    if not failures:
+        lines.append("No trial failed.")
+    else:
+        counts: dict[str, int] = {}
+        for t in failures:
+            counts[t.error] = counts.get(t.error, 0) + 1
+        lines.append(f"{len(failures)} trial(s) failed (recorded, not retried):")
+        lines += [f"* {n} x `{msg}`" for msg, n in sorted(counts.items(), key=lambda x: -x[1])]
+    lines += ["", "## Run", "",
+              f"* this run computed {res.computed} trial(s), found {res.resumed} finished on "
+              f"disk (resume), {res.missing} missing; wall time {res.wall_time_s:.1f} s",
+              f"* time in tasks (this run, summed over workers): {timing['task_s']:.1f} s "
+              f"wall, {timing['cpu_s']:.1f} s CPU"
+              + (" (wall well above CPU: the workers waited for cores held by other "
+                 "processes)" if timing["task_s"] > 1.5 * timing["cpu_s"] else "")
+              + f"; simulation {timing['simulate_s']:.1f} s, "
+              f"identification + scoring {timing['identify_s']:.1f} s wall "
+              f"({timing['per_trial_s']:.2f} s per identified trial)",
+              f"* configuration: `{json.dumps(dict(config))}`",
+              "* per-trial metrics: `trials.csv`; per-level statistics: `sweep.csv`, "
+              "`sweep.json`; raw task records: `trials/*.json`", ""]
+    return "\n".join(lines)
+
+
+def write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
+                   command: str | None, figures: bool = True) -> dict[str, Path]:
+    files: dict[str, Path] = {}
+    doc = {
+        "scene": res.scene, "config": dict(config), "noise_levels": list(res.noise_levels),
+        "seeds": [res.seeds[0], res.seeds[-1]], "trials_per_level": len(res.seeds),
+        "summary": [{"noise": lv.noise, "trials": lv.trials, "failed": lv.failed,
+                     "correction_failed": lv.correction_failed,
+                     "metrics": {k: asdict(st) for k, st in lv.stats.items()}}
+                    for lv in res.summary],
+        "verdicts": [asdict(v) for v in res.verdicts],
+        "failures": [{"noise": t.noise, "seed": t.seed, "error": t.error}
+                     for t in res.trials if t.failed],
+        "run": {"computed": res.computed, "resumed": res.resumed, "missing": res.missing,
+                "wall_time_s": round(res.wall_time_s, 3),
+                "task_wall_s": round(timing["task_s"], 3),
+                "task_cpu_s": round(timing["cpu_s"], 3),
+                "simulate_wall_s": round(timing["simulate_s"], 3),
+                "identify_wall_s": round(timing["identify_s"], 3)},
+    }
+    files["sweep.json"] = write_text(out / "sweep.json", json.dumps(doc, indent=2) + "\n")
+    files["sweep.csv"] = write_text(out / "sweep.csv", summary_csv(res.summary))
+    files["trials.csv"] = write_text(out / "trials.csv", trials_csv(res.trials))
+    if figures:
+        files["sweep.png"] = _plot(res.summary, res.scene, len(res.seeds), out / "sweep.png")
+    files["sweep.md"] = write_text(out / "sweep.md", _report(replace(res, files=files), config,
+                                                             timing, command))
+    return files
+
+
+__all__ = ["LevelSummary", "METHODS", "METRICS", "Stat", "SweepResult", "TrialResult",
+           "VERDICT_METRICS", "Verdict", "summarize", "summary_csv", "summary_table",
+           "trials_csv", "verdicts", "write_outputs"]
