@@ -491,7 +491,7 @@ def load_dataset(path: str | os.PathLike, verify: bool = True) -> Dataset:
     root = Path(path)
     if not (root / MANIFEST_JSON).exists():
         raise DatasetError(f"{root} has no {MANIFEST_JSON}; generate it with "
-                           f"'modal-harness dataset --out {root} ...'")
+                           "generate_dataset(..., out=root) or the dataset command")
     doc = _read_manifest(root)
     if not doc.get("complete"):
         raise DatasetError(f"{root}: dataset incomplete ({len(doc['files'])} of "

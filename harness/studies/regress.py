@@ -266,8 +266,8 @@ def load_baseline(case: Case, directory: str | os.PathLike | None = None) -> dic
     data = json.loads(path.read_text(encoding="utf-8"))
     if data.get("version") != BASELINE_VERSION:
         raise ValueError(f"{path}: baseline version {data.get('version')!r}, this code "
-                         f"expects {BASELINE_VERSION}; regenerate with 'modal-harness regress "
-                         "--update'")
+                         f"expects {BASELINE_VERSION}; regenerate the baselines "
+                         "(run_suite(..., update=True))")
     return data
 
 
@@ -376,8 +376,8 @@ def evaluate(case: Case, scores: dict, seconds: float = 0.0,
     baseline = load_baseline(case, directory)
     if baseline is None:
         return CaseReport(case, metrics, (), seconds,
-                          error=f"no baseline {baseline_path(case, directory)}; create it "
-                                "with 'modal-harness regress --update'")
+                          error=f"no baseline {baseline_path(case, directory)}; record it "
+                                "(run_suite(..., update=True))")
     rows, notes = _judge_against(baseline, scores)
     return CaseReport(case, metrics, rows, seconds, notes=notes)
 
