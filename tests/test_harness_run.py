@@ -166,3 +166,12 @@ def test_complex_modes_subset_keeps_every_field(truss_run):
     assert np.array_equal(m.subset(mask).lam, m.lam[[0, 2]])
     with pytest.raises(ValueError, match="mode mask"):
         m.subset(mask[:-1])
+
+
+def test_progress_is_a_callback_or_a_bool(capsys):
+    lines: list[str] = []
+    hr.run("spring_mass_3dof", progress=lines.append)
+    assert [line[:5] for line in lines] == ["[1/4]", "[3/4]"]  # no folder: no [2/4], [4/4]
+    assert capsys.readouterr().err == ""
+    hr.run("spring_mass_3dof", progress=True)
+    assert capsys.readouterr().err.splitlines()[0] == lines[0]

@@ -7,7 +7,6 @@ import dataclasses
 import json
 import os
 import shutil
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from harness.errors import HarnessError
 from harness.pipeline import figures as plots
 from harness.pipeline.identify import Identification, identify
 from harness.pipeline.scoring import exact_modes, pair_modes, score_experiment, scores_csv
+from harness.runner import Progress, as_progress
 from harness.simulation.mujoco_tests import simulate_experiment
 from scenes.scene import Scene
 
@@ -43,9 +43,8 @@ class RunResult:
     files: dict[str, Path]
 
 
-def _log(progress: bool, msg: str) -> None:
-    if progress:
-        print(msg, file=sys.stderr, flush=True)
+def _log(progress, msg: str) -> None:
+    as_progress(progress)(msg)
 
 
 def run(
@@ -56,7 +55,7 @@ def run(
     out: str | Path | None = None,
     order: int | None = None,
     subset: str | int | list[int] = "auto",
-    progress: bool = False,
+    progress: Progress | bool = False,
     figures: bool = True,
 ) -> RunResult:
     """Run one end-to-end test of the identification on a scene.
@@ -71,7 +70,8 @@ def run(
         ``figures/*.png``; None keeps everything in memory (the MCAP round trip is skipped).
         It is replaced as a whole when the run succeeds and left as it was when it fails.
     order, subset : see :func:`harness.pipeline.identify.identify`.
-    progress : print the steps on stderr.
+    progress : a callback taking one line per step (:data:`harness.runner.Progress`), or
+        True to print the steps on stderr.
     figures : draw ``figures/*.png`` (about 0.8 s of a truss run); the report lists those
         drawn.
     """
@@ -123,7 +123,7 @@ def replaced_folder(out: Path):
 
 
 def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Path | None,
-         order: int | None, subset: str | int | list[int], progress: bool,
+         order: int | None, subset: str | int | list[int], progress: Progress | bool,
          figures: bool) -> RunResult:
     t0 = time.perf_counter()
     _log(progress, f"[1/4] simulating {sc.name} ({sc.n} DOF, {sc.n_samples} samples, "
