@@ -98,3 +98,80 @@ def test_table1_ordering_on_the_truss(truss_run, tmp_path):
     files = write_table1(t, tmp_path)
     assert json.loads(files["json"].read_text())["rows"][0]["mode"] == t.rows[0]["mode"]
     assert "over-det" in format_table1(t)
+
+
+def test_a_failing_run_leaves_the_previous_folder_whole(tmp_path, capsys):
+    out = tmp_path / "R"
+    assert main(["run", "spring_mass_3dof", "--out", str(out)]) == 0
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    # 5 x RMS noise: the identification fails after the data were simulated
+    assert main(["run", "spring_mass_3dof", "--noise", "5", "--out", str(out)]) == 2
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    assert [p.name for p in tmp_path.iterdir()] == ["R"]  # no temporary folder left
+    capsys.readouterr()
+
+
+def test_a_run_does_not_replace_a_folder_of_other_files(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not a run's .notes.txt"):
+        hr.run("spring_mass_3dof", out=tmp_path)
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_run_without_figures_writes_the_same_scores(truss_run, tmp_path):
+    result, out = truss_run
+    lean = hr.run("planar_truss_36dof", noise=0.0, seed=0, out=tmp_path / "lean",
+                  figures=False)
+    assert not (tmp_path / "lean" / "figures").exists()
+    drop = lambda s: {k: v for k, v in s.items() if k != "wall_time_s"}  # noqa: E731
+    assert drop(lean.scores) == drop(result.scores)
+    assert (tmp_path / "lean" / "scores.csv").read_bytes() == (out / "scores.csv").read_bytes()
+
+
+def test_typed_scores_round_trip_the_pinned_dict(truss_run):
+    from harness.pipeline.scoring import Scores
+
+    result, out = truss_run
+    typed = Scores.from_dict(result.scores)
+    assert typed.to_dict() == result.scores
+    assert list(typed.to_dict()) == list(result.scores)  # same key order: same bytes
+    assert json.dumps(typed.to_dict(), indent=2) + "\n" == (out / "scores.json").read_text()
+    low = typed.low_mpc_modes()
+    assert low and all(m.mpc_exact < 0.85 for m in low)
+    assert {m.exact for m in low} < {m.exact for m in typed.modes}
+
+
+def test_one_threshold_per_meaning():
+    import harness.pipeline.identify as ident
+    from harness.config.pipeline import MPC_COMPLEX, PIPELINE
+    from harness.studies import dataset, regress
+
+    t = PIPELINE.identify
+    assert (ident.EMAC_MIN, ident.ZETA_MAX, ident.MPC_COMPLEX, ident.ORDER_MARGIN,
+            ident.CLUSTER_GAP, ident.STABLE_ORDERS) == (
+        t.emac_min, t.zeta_max, t.mpc_complex, t.order_margin, t.cluster_gap,
+        t.stable_orders)
+    assert dataset.COMPLEX_MPC is regress.LOW_MPC is MPC_COMPLEX
+
+
+def test_complex_modes_subset_keeps_every_field(truss_run):
+    result, _ = truss_run
+    m = result.identification.modes
+    s = m.subset([2, 0])
+    assert np.array_equal(s.lam, m.lam[[2, 0]]) and np.array_equal(s.b, m.b[[2, 0]])
+    assert np.array_equal(s.c, m.c[:, [2, 0]]) and s.d is m.d and s.excluded == m.excluded
+    mask = np.zeros(m.n_modes, dtype=bool)
+    mask[[0, 2]] = True
+    assert np.array_equal(m.subset(mask).lam, m.lam[[0, 2]])
+    with pytest.raises(ValueError, match="mode mask"):
+        m.subset(mask[:-1])
+
+
+def test_progress_is_a_callback_or_a_bool(capsys):
+    lines: list[str] = []
+    hr.run("spring_mass_3dof", progress=lines.append)
+    assert [line[:5] for line in lines] == ["[1/4]", "[3/4]"]  # no folder: no [2/4], [4/4]
+    assert capsys.readouterr().err == ""
+    hr.run("spring_mass_3dof", progress=True)
+    assert capsys.readouterr().err.splitlines()[0] == lines[0]

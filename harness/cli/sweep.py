@@ -20,8 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", default="50",
                    help="seeds per noise level (default 50)")
     p.add_argument("--scheduler", default=None, metavar="ADDR",
-                   help="address of an existing Dask scheduler, e.g. tcp://host:8786 "
-                        "(default: start a local cluster)")
+                   help="address of an existing Dask scheduler, e.g. tcp://host:8786, "
+                        "'local' for a local Dask cluster or 'processes' for a local process "
+                        "pool (default: local)")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder; an interrupted sweep resumes from it "
                         "(default runs/sweep-SCENE)")
@@ -30,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local worker processes (default one per core; ignored with "
                         "--scheduler)")
     p.add_argument("--chunk", default=None,
-                   help="seeds per Dask task, each simulated once (default 10)")
+                   help="seeds per task (default: sized to keep every worker busy, at most "
+                        "10); the scene is simulated once for the whole sweep")
     p.add_argument("--order", default=None,
                    help="ERA state dimension passed to identify (default: chosen from the "
                         "data)")
@@ -55,19 +57,24 @@ def _int(name: str, text: str | None, minimum: int) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     import scenes
-    from harness.studies.sweep import DEFAULT_CHUNK, parse_noise_levels, run_sweep, summary_table
+    from harness.errors import UserError
+    from harness.runner import to_stderr
+    from harness.studies.sweep import parse_noise_levels, run_sweep, summary_table
 
     # validate everything before a cluster starts: bad input fails at once
-    levels = parse_noise_levels(args.noise)
+    try:
+        levels = parse_noise_levels(args.noise)
+    except ValueError as exc:
+        raise UserError(f"--noise: {exc}") from None
     trials = _int("--trials", args.trials, 1)
     seed0 = _int("--seed0", args.seed0, 0)
     workers = _int("--workers", args.workers, 1)
-    chunk = _int("--chunk", args.chunk, 1) or DEFAULT_CHUNK
+    chunk = _int("--chunk", args.chunk, 1)
     if args.scene not in scenes.names():
         raise ValueError(f"unknown scene {args.scene!r}; scenes: {', '.join(scenes.names())}")
-    if args.scheduler is not None and "://" not in args.scheduler:
-        raise ValueError(f"--scheduler must be an address like tcp://host:8786, "
-                         f"got {args.scheduler!r}")
+    if args.scheduler not in (None, "local", "processes") and "://" not in args.scheduler:
+        raise ValueError(f"--scheduler must be an address like tcp://host:8786, 'local' or "
+                         f"'processes', got {args.scheduler!r}")
     identify_kw = {k: v for k, v in (("order", _int("--order", args.order, 2)),
                                      ("rows", _int("--rows", args.rows, 1)),
                                      ("cols", _int("--cols", args.cols, 1))) if v is not None}
@@ -76,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         if sys.argv and sys.argv[0].endswith("modal-harness") else None
     t0 = time.perf_counter()
     res = run_sweep(args.scene, levels, trials, out, scheduler=args.scheduler, seed0=seed0,
-                    n_workers=workers, progress=True, chunk=chunk, identify_kw=identify_kw,
+                    n_workers=workers, progress=to_stderr, chunk=chunk, identify_kw=identify_kw,
                     command=command)
     wall = time.perf_counter() - t0
     print(summary_table(res.summary))
@@ -90,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
           f"wall time {wall:.1f} s")
     print(f"report: {res.files['sweep.md']}")
     print(f"table:  {res.files['sweep.csv']} and {res.files['sweep.json']}")
-    print(f"plot:   {res.files['sweep.png']}")
+    if "sweep.png" in res.files:
+        print(f"plot:   {res.files['sweep.png']}")
     n_failed = sum(lv.failed for lv in res.summary)
     if n_failed:
         print(f"{n_failed} trial(s) failed: see the report", file=sys.stderr)

@@ -22,59 +22,46 @@ package importable (it is installed editable in the project's venv).
 from __future__ import annotations
 
 import contextlib
-import csv
 import functools
 import hashlib
-import io
 import json
-import logging
 import math
 import os
-import sys
 import time
-from collections import Counter
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 import scenes
-from harness.data.atomic import write_text
+from harness import runner
+from harness.config.studies import STUDIES
+from harness.runner import Progress, RecordStore
+from harness.studies.sweep_results import (
+    METHODS,
+    METRICS,
+    VERDICT_METRICS,
+    LevelSummary,
+    Stat,
+    SweepResult,
+    TrialResult,
+    Verdict,
+    summarize,
+    summary_csv,
+    summary_table,
+    trials_csv,
+    verdicts,
+    write_outputs,
+)
 from scenes import Scene
 
 #: Identifies the chunk files of this layout; files of another format are ignored.
 CHUNK_FORMAT = "modal-harness sweep chunk v1"
-#: Seeds per task: one simulation and ~10 identifications (seconds), so the Dask overhead
-#: is negligible and an interruption loses at most one chunk per worker.
-DEFAULT_CHUNK = 10
-#: The three ways to get normal modes the sweep compares.
-METHODS = ("standard", "cbsi", "corrected")
-
-#: Per-trial metrics, in the order of ``trials.csv`` and the summary.
-METRICS: tuple[str, ...] = (
-    # mean MAC against the exact normal modes over the modes the correction coupled
-    # (the low-MPC modes), matched to exact modes by the scorer's pairing
-    "mac_low_standard", "mac_low_cbsi", "mac_low_corrected",
-    # mean MAC over every paired mode
-    "mac_all_standard", "mac_all_cbsi", "mac_all_corrected",
-    # relative Frobenius error of Xi: whole model and the block of the coupled modes
-    "xi_error_cbsi", "xi_error_corrected",
-    "xi_error_subset_cbsi", "xi_error_subset_corrected",
-    # median over paired modes of |f_id / f_exact - 1| and |zeta_id / zeta_exact - 1|
-    "freq_error_cbsi", "freq_error_corrected", "zeta_error",
-    "n_paired", "n_unpaired_exact", "n_unpaired_identified", "n_coupled", "n_low",
-    "era_order", "correction_failed",
-)
-
-#: (metric, higher is better) pairs the report uses to decide whether the correction
-#: beats CBSI at a noise level.
-VERDICT_METRICS: tuple[tuple[str, str, bool], ...] = (
-    ("mac_low", "MAC on the low-MPC (coupled) modes", True),
-    ("xi_error_subset", "Xi error on the coupled block", False),
-)
-
-
+#: Most seeds per task (:attr:`harness.config.studies.TaskSizing.sweep_chunk`).
+DEFAULT_CHUNK = STUDIES.tasks.sweep_chunk
+#: Fewest tasks per worker when the chunk is chosen automatically (:func:`task_size`).
+TASKS_PER_WORKER = STUDIES.tasks.tasks_per_worker
 @dataclass(frozen=True)
 class Chunk:
     """One task: the seeds of one noise level that share a simulation."""
@@ -89,97 +76,6 @@ class Chunk:
         return f"noise{self.noise:g}_seeds{self.seeds[0]}-{self.seeds[-1]}_{digest[:8]}"
 
 
-@dataclass(frozen=True)
-class TrialResult:
-    """The metrics of one (noise, seed) trial, or the message of its failure.
-
-    ``metrics`` has every key of :data:`METRICS` (None where undefined: a failed trial,
-    or corrected metrics when the correction failed); ``coupled_exact`` are the exact
-    modes the correction coupled; ``seconds`` is the identification + scoring time.
-    """
-
-    noise: float
-    seed: int
-    metrics: Mapping[str, float | None]
-    error: str | None = None
-    coupled_exact: tuple[int, ...] = ()
-    seconds: float = 0.0
-
-    @property
-    def failed(self) -> bool:
-        return self.error is not None
-
-    def to_json(self) -> dict:
-        d = asdict(self)
-        d["metrics"] = dict(self.metrics)
-        d["coupled_exact"] = list(self.coupled_exact)
-        return d
-
-    @classmethod
-    def from_json(cls, d: Mapping) -> TrialResult:
-        return cls(noise=float(d["noise"]), seed=int(d["seed"]), metrics=dict(d["metrics"]),
-                   error=d.get("error"), coupled_exact=tuple(d.get("coupled_exact", ())),
-                   seconds=float(d.get("seconds", 0.0)))
-
-
-@dataclass(frozen=True)
-class Stat:
-    """Median and the 10th / 90th percentiles over the trials where a metric is defined."""
-
-    median: float | None
-    p10: float | None
-    p90: float | None
-    n: int
-
-
-@dataclass(frozen=True)
-class LevelSummary:
-    """One noise level: trials asked for, trials failed, correction failures, statistics,
-    per-trial wins of the correction over CBSI."""
-
-    noise: float
-    trials: int
-    failed: int
-    correction_failed: int
-    stats: Mapping[str, Stat]
-    #: per verdict metric: trials (not failed) where the corrected value is strictly better
-    #: than CBSI's; a failed correction counts as not better (the medians skip it instead)
-    wins: Mapping[str, int] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """Where the correction stops beating CBSI on one metric (None: it beats it everywhere)."""
-
-    metric: str
-    label: str
-    stops_at: float | None
-    beats_at: tuple[float, ...]
-    text: str
-
-
-@dataclass(frozen=True)
-class SweepResult:
-    """What :func:`run_sweep` did and found.
-
-    ``trials`` holds the requested trials found on disk (finished now or earlier);
-    ``computed`` counts those run by this call, ``resumed`` those found finished,
-    ``missing`` those still missing (a task lost to a worker failure: rerun to resume).
-    """
-
-    scene: str
-    noise_levels: tuple[float, ...]
-    seeds: tuple[int, ...]
-    trials: tuple[TrialResult, ...]
-    summary: tuple[LevelSummary, ...]
-    verdicts: tuple[Verdict, ...]
-    computed: int
-    resumed: int
-    missing: int
-    wall_time_s: float
-    files: Mapping[str, Path] = field(default_factory=dict)
-
-
 # --------------------------------------------------------------------------- trial metrics
 
 def _mean(values: Sequence[float | None]) -> float | None:
@@ -192,47 +88,48 @@ def _median(values: Sequence[float | None]) -> float | None:
     return float(np.median(v)) if v else None
 
 
-def trial_metrics(ident, exp, scores: Mapping) -> tuple[dict[str, float | None], tuple[int, ...]]:
+def trial_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[int, ...]]:
     """The :data:`METRICS` of one scored identification, and the coupled exact modes.
 
-    The coupled modes (``ident.subset``, indices into the CBSI modes) are mapped to exact
-    modes with the scorer's own pairing, so "low-MPC modes" means the same modes in the
-    MAC and the Xi-block metrics.
+    ``scores`` is a :class:`harness.pipeline.scoring.Scores` or its ``scores.json`` dict.
+    The coupled modes (``ident.subset``, indices into the CBSI modes: the modes the
+    correction coupled, chosen by the identified MPC) are mapped to exact modes with the
+    scorer's own pairing, so the MAC and the Xi-block metrics are over the same modes.
+    (The regression's "low-MPC" metrics average instead over the modes whose *exact* MPC
+    is low, :meth:`~harness.pipeline.scoring.Scores.low_mpc_modes`.)
     """
-    from harness.pipeline.scoring import exact_modes, pair_modes
+    from harness.pipeline.scoring import Scores, exact_modes, pair_modes
 
+    sc = scores if isinstance(scores, Scores) else Scores.from_dict(scores)
     cb = ident.cbsi
     pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact_modes(exp.truth))
     exact_of = {k: e for e, k in pairs.items()}
     coupled = tuple(sorted(exact_of[k] for k in ident.subset if k in exact_of))
-    by_exact = {m["exact"]: m for m in scores["modes"]}
+    by_exact = sc.by_exact()
     low = [by_exact[e] for e in coupled if e in by_exact]
-    modes = scores["modes"]
     m: dict[str, float | None] = {}
     for method in METHODS:
-        m[f"mac_low_{method}"] = _mean([x["mac"][method] for x in low])
-        m[f"mac_all_{method}"] = _mean([x["mac"][method] for x in modes])
+        m[f"mac_low_{method}"] = _mean([x.mac(method) for x in low])
+        m[f"mac_all_{method}"] = _mean([x.mac(method) for x in sc.modes])
     for method in ("cbsi", "corrected"):
-        m[f"xi_error_{method}"] = scores["xi_error"][method]
-        m[f"xi_error_subset_{method}"] = scores["xi_error_subset"][method]
+        m[f"xi_error_{method}"] = getattr(sc.xi_error, method)
+        m[f"xi_error_subset_{method}"] = getattr(sc.xi_error_subset, method)
 
     def rel(a: float, b: float) -> float:
         return abs(a / b - 1.0) if b else float("nan")
 
-    m["freq_error_cbsi"] = _median([rel(x["freq_hz"]["cbsi"], x["freq_hz"]["exact"])
-                                    for x in modes])
+    m["freq_error_cbsi"] = _median([rel(x.freq_cbsi_hz, x.freq_exact_hz) for x in sc.modes])
     # "identified" is the corrected frequency when the corrected mode paired, else CBSI's
     m["freq_error_corrected"] = (
         None if ident.corrected is None else
-        _median([rel(x["freq_hz"]["identified"], x["freq_hz"]["exact"]) for x in modes]))
-    m["zeta_error"] = _median([rel(x["zeta"]["identified"], x["zeta"]["exact"])
-                               for x in modes])
-    m["n_paired"] = len(modes)
-    m["n_unpaired_exact"] = sum(1 for u in scores["unpaired"] if "exact" in u)
-    m["n_unpaired_identified"] = sum(1 for u in scores["unpaired"] if "identified" in u)
+        _median([rel(x.freq_identified_hz, x.freq_exact_hz) for x in sc.modes]))
+    m["zeta_error"] = _median([rel(x.zeta_identified, x.zeta_exact) for x in sc.modes])
+    m["n_paired"] = len(sc.modes)
+    m["n_unpaired_exact"] = len(sc.unpaired_exact)
+    m["n_unpaired_identified"] = len(sc.unpaired_identified)
     m["n_coupled"] = len(ident.subset)
     m["n_low"] = len(low)
-    m["era_order"] = int(scores["era_order"])
+    m["era_order"] = int(sc.era_order)
     m["correction_failed"] = int(ident.corrected is None)
     return m, coupled
 
@@ -251,13 +148,13 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
     failures in the report rather than disappearing.
     """
     from harness.pipeline.identify import identify
-    from harness.pipeline.scoring import score_experiment
+    from harness.pipeline.scoring import score_typed_experiment
 
     fn = identify if identify_fn is None else identify_fn
     t0 = time.perf_counter()
     try:
         ident = fn(exp, **dict(identify_kw or {}))
-        scores = score_experiment(ident, exp, noise)
+        scores = score_typed_experiment(ident, exp, noise)
         metrics, coupled = trial_metrics(ident, exp, scores)
     except Exception as exc:  # noqa: BLE001 - recorded, see the docstring
         return TrialResult(noise, seed, _empty_metrics(), f"{type(exc).__name__}: {exc}",
@@ -267,12 +164,15 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
 
 def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
               identify_kw: Mapping | None = None,
-              simulate_kw: Mapping | None = None) -> dict:
-    """One task (runs on a worker): simulate the chunk's seeds once, identify and score each.
+              simulate_kw: Mapping | None = None, clean=None) -> dict:
+    """One task (runs on a worker): identify and score each seed of the chunk.
 
-    Without noise (and without process noise or effects) the seeds are the same
-    experiment: it is identified once and its metrics recorded for every seed (``seconds``
-    0 on the copies).
+    ``clean`` is the noise-free run the seeds share (:func:`harness.studies.trials.clean_run`):
+    each seed's experiment is it plus that seed's measurement noise, the same values as
+    simulating the seed. Without it (process noise: the dynamics differ per seed) the
+    chunk's seeds are simulated in one ``simulate_batch``. Without noise (and without
+    process noise or effects) the seeds are the same experiment: it is identified once and
+    its metrics recorded for every seed (``seconds`` 0 on the copies).
 
     Returns the JSON-ready chunk record (``trials``: one :meth:`TrialResult.to_json` per
     seed; ``simulate_s``, ``seconds`` (wall), ``cpu_s`` (this process, all threads),
@@ -283,21 +183,27 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
     from threadpoolctl import threadpool_limits
 
     from harness.simulation.mujoco_tests import simulate_batch
+    from harness.studies.trials import with_noise
 
     t0, c0 = time.perf_counter(), time.process_time()
+    simulate_kw = dict(simulate_kw or {})
     with threadpool_limits(limits=1, user_api="blas"):
-        try:
-            exps = simulate_batch(scene, list(seeds), noise=noise, **dict(simulate_kw or {}))
-        except Exception as exc:  # noqa: BLE001 - every seed of the chunk fails with it
-            exps, sim_error = None, f"simulation: {type(exc).__name__}: {exc}"
+        sim_error = None
+        if clean is not None:
+            # one seed's experiment at a time: a truss experiment is ~10 MB
+            exps = (with_noise(clean, noise, s) for s in seeds)
+        else:
+            try:
+                exps = simulate_batch(scene, list(seeds), noise=noise, **simulate_kw)
+            except Exception as exc:  # noqa: BLE001 - every seed of the chunk fails with it
+                exps, sim_error = None, f"simulation: {type(exc).__name__}: {exc}"
         t_sim = time.perf_counter() - t0
         if exps is None:
             trials = [TrialResult(noise, s, _empty_metrics(), sim_error) for s in seeds]
-        elif noise == 0 and not any(dict(simulate_kw or {}).get(k)
-                                    for k in ("process_noise", "effects")):
+        elif noise == 0 and not any(simulate_kw.get(k) for k in ("process_noise", "effects")):
             # no randomness at all: every seed is the same experiment and identification
             # is deterministic, so identify once (a fifth of a 5-level sweep otherwise)
-            first = run_trial(exps[0], noise, seeds[0], identify_kw)
+            first = run_trial(next(iter(exps)), noise, seeds[0], identify_kw)
             trials = [first] + [replace(first, seed=s, seconds=0.0) for s in seeds[1:]]
         else:
             trials = [run_trial(e, noise, s, identify_kw) for e, s in zip(exps, seeds,
@@ -307,6 +213,12 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
             "seconds": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
             "host": os.uname().nodename,
             "pid": os.getpid(), "code": code_fingerprint()}
+
+
+def _chunk_task(c: Chunk, *, scene: Scene, identify_kw: Mapping, simulate_kw: Mapping,
+                clean) -> dict:
+    """The runner's task: :func:`run_chunk` of one :class:`Chunk`."""
+    return run_chunk(scene, c.noise, c.seeds, identify_kw, simulate_kw, clean)
 
 
 # --------------------------------------------------------------------------- storage
@@ -325,7 +237,8 @@ def scene_fingerprint(scene: Scene) -> str:
 _CODE_PACKAGES = ("identification", "scenes", "harness.effects")  # effects: one module a kind
 _CODE_MODULES = ("harness.pipeline.identify", "harness.pipeline.scoring",
                  "harness.simulation.mujoco_tests", "harness.simulation.effect_injection",
-                 "harness.pipeline.markov", "harness.data.experiment", "harness.studies.sweep")
+                 "harness.pipeline.markov", "harness.data.experiment", "harness.studies.sweep",
+                 "harness.studies.trials", "harness.studies.sweep_results")
 
 
 @functools.lru_cache(maxsize=1)
@@ -365,30 +278,23 @@ def sweep_config(scene: Scene, identify_kw: Mapping, simulate_kw: Mapping) -> di
     return json.loads(json.dumps(cfg))
 
 
+def _store(out: Path, config: Mapping) -> RecordStore:
+    return RecordStore(out / "trials", CHUNK_FORMAT, config)
+
+
 def load_finished(out: Path, config: Mapping) -> dict[tuple[float, int], TrialResult]:
     """Trials stored in ``out/trials``, keyed by (noise, seed).
 
-    Raises ValueError when the folder holds trials of another sweep configuration (mixing
-    them would silently average different experiments). Unreadable files are skipped
-    with a warning: their trials are simply run again.
+    Raises HarnessError (a ValueError) when the folder holds trials of another sweep
+    configuration (mixing them would silently average different experiments). Unreadable
+    files and records whose checksum fails are skipped with a warning: their trials are
+    simply run again.
     """
     found: dict[tuple[float, int], TrialResult] = {}
-    folder = out / "trials"
-    if not folder.is_dir():
-        return found
-    for path in sorted(folder.glob("*.json")):
-        try:
-            rec = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            print(f"sweep: ignoring unreadable {path}: {exc}", file=sys.stderr)
-            continue
-        if not isinstance(rec, dict) or rec.get("format") != CHUNK_FORMAT:
-            continue
-        if rec.get("config") != dict(config):
-            raise ValueError(
-                f"{out} holds trials of another sweep ({path.name}: {rec.get('config')}; "
-                f"this one: {dict(config)}; 'code' differs when the identification code "
-                "changed): choose another --out or remove that folder")
+    for _path, rec in _store(out, config).load(
+            "trials of another sweep",
+            "; 'code' differs when the identification code changed): choose another output "
+            "folder or remove that one"):
         for t in rec["trials"]:
             tr = TrialResult.from_json(t)
             found[(tr.noise, tr.seed)] = tr
@@ -405,344 +311,29 @@ def plan_chunks(noise_levels: Sequence[float], seeds: Sequence[int],
     return out
 
 
-# --------------------------------------------------------------------------- execution
+def task_size(n_todo: int, workers: int, most: int = DEFAULT_CHUNK) -> int:
+    """Seeds per task that keep every worker busy to the end.
 
-@contextlib.contextmanager
-def dask_client(scheduler: str | None = None, n_workers: int | None = None) -> Iterator:
-    """A ``distributed.Client``: on a new ``LocalCluster`` (closed on exit) or ``scheduler``.
-
-    The local cluster uses worker processes with one thread each: part of identification
-    is Python-level (EMAC, pairing, the SQP) and holds the GIL, so threads would
-    serialize, and one single-threaded process per core leaves no BLAS contention (BLAS
-    is pinned to one thread in each task; MuJoCo's rollout keeps its own threads).
+    At least :data:`TASKS_PER_WORKER` tasks per worker, so the last tasks are short and
+    no worker idles while another finishes a long one (one of two workers idled 39 % of a
+    12-trial sweep with one chunk of 10 and one of 2), and at most ``most`` seeds (the work
+    an interruption loses). The simulation is shared, so small tasks cost only the
+    runner's per-task overhead (milliseconds against seconds of identification).
     """
-    from distributed import Client, LocalCluster
-
-    if scheduler is None:
-        n = n_workers or default_workers()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                          # a random port: 8787 may be taken by another cluster, and the
-                          # scheduler's HTTP server binds it even with the dashboard off
-                          dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
-                Client(cluster) as client:
-            yield client
-        return
-    try:
-        client = Client(scheduler, timeout="15s")
-    except (OSError, TimeoutError) as exc:
-        raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
-    with client:
-        if not client.scheduler_info().get("workers"):
-            try:
-                client.wait_for_workers(1, timeout=60)
-            except TimeoutError as exc:
-                raise ValueError(f"the Dask scheduler at {scheduler!r} has no workers "
-                                 "(none joined within 60 s)") from exc
-        yield client
+    return max(1, min(int(most), math.ceil(n_todo / (TASKS_PER_WORKER * max(1, workers)))))
 
 
-@contextlib.contextmanager
-def folder_lock(out: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``out/.sweep.lock`` (released when the process ends,
-    however it ends, so an interrupted sweep leaves no stale lock)."""
-    import fcntl
-
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / ".sweep.lock", "a+") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ValueError(f"another sweep is running in {out}: wait for it, or use "
-                             "another --out") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+def folder_lock(out: Path) -> contextlib.AbstractContextManager:
+    """One sweep at a time per folder (:func:`harness.runner.folder_lock`)."""
+    return runner.folder_lock(out, "sweep")
 
 
-def default_workers() -> int:
-    """One worker per core this process may use (2 on the project's machine)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
+default_workers = runner.default_workers
 
 
 def _fmt_s(seconds: float) -> str:
     m, s = divmod(int(round(seconds)), 60)
     return f"{m}m{s:02d}s" if m else f"{s}s"
-
-
-def _execute(client, scene: Scene, chunks: Sequence[Chunk], identify_kw: Mapping,
-             simulate_kw: Mapping, on_done: Callable[[Chunk, dict], None],
-             progress: bool) -> int:
-    """Submit every chunk, hand each finished record to ``on_done``; returns the number of
-    tasks lost (a worker died): they stay missing and a rerun resumes them."""
-    from distributed import as_completed
-
-    # one copy of the scene on the cluster instead of one per task
-    scene_f = client.scatter(scene, broadcast=True, hash=False)
-    futures = {}
-    for i, c in enumerate(chunks):
-        # earlier noise levels first, so partial results fill whole levels
-        fut = client.submit(run_chunk, scene_f, c.noise, c.seeds, dict(identify_kw),
-                            dict(simulate_kw), pure=False, priority=-i,
-                            key=f"sweep-{c.name}-{os.getpid()}-{time.monotonic_ns()}")
-        futures[fut] = c
-    t0, done, lost, n_trials = time.perf_counter(), 0, 0, 0
-    total = sum(len(c.seeds) for c in chunks)
-    for fut in as_completed(futures):
-        c = futures[fut]
-        try:
-            rec = fut.result()
-        except Exception as exc:  # noqa: BLE001 - a lost worker; the chunk stays missing
-            lost += 1
-            print(f"sweep: task noise {c.noise:g} seeds {c.seeds[0]}-{c.seeds[-1]} was "
-                  f"lost ({type(exc).__name__}: {exc}); rerun the sweep to resume it",
-                  file=sys.stderr, flush=True)
-            continue
-        on_done(c, rec)
-        done += 1
-        n_trials += len(c.seeds)
-        if progress:
-            el = time.perf_counter() - t0
-            eta = el / n_trials * (total - n_trials)
-            nf = sum(1 for t in rec["trials"] if t["error"])
-            print(f"[{done:>3}/{len(chunks)}] noise {c.noise:g} seeds {c.seeds[0]}-"
-                  f"{c.seeds[-1]}: {len(c.seeds) - nf} ok, {nf} failed, "
-                  f"simulate {rec['simulate_s']:.1f} s + identify "
-                  f"{rec['seconds'] - rec['simulate_s']:.1f} s; "
-                  f"elapsed {_fmt_s(el)}, ETA {_fmt_s(eta)}", file=sys.stderr, flush=True)
-    del scene_f
-    return lost
-
-
-# --------------------------------------------------------------------------- aggregation
-
-def _stat(values: Sequence[float | None]) -> Stat:
-    v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=float)
-    if v.size == 0:
-        return Stat(None, None, None, 0)
-    p10, med, p90 = np.percentile(v, [10, 50, 90])
-    return Stat(float(med), float(p10), float(p90), int(v.size))
-
-
-def _better(corrected: float | None, cbsi: float | None, higher: bool) -> bool:
-    """Whether the corrected value is strictly better; a missing value never is."""
-    if corrected is None or cbsi is None:
-        return False
-    return corrected > cbsi if higher else corrected < cbsi
-
-
-def summarize(trials: Sequence[TrialResult], noise_levels: Sequence[float],
-              n_trials: int) -> tuple[LevelSummary, ...]:
-    """Per noise level and metric: median, 10th and 90th percentiles, failure counts."""
-    out = []
-    for nz in noise_levels:
-        ts = [t for t in trials if t.noise == nz]
-        ok = [t for t in ts if not t.failed]
-        stats = {k: _stat([t.metrics.get(k) for t in ok]) for k in METRICS}
-        wins = {key: sum(_better(t.metrics.get(f"{key}_corrected"),
-                                 t.metrics.get(f"{key}_cbsi"), higher) for t in ok)
-                for key, _, higher in VERDICT_METRICS}
-        out.append(LevelSummary(nz, n_trials, sum(t.failed for t in ts),
-                                sum(1 for t in ok if t.metrics.get("correction_failed")),
-                                stats, wins))
-    return tuple(out)
-
-
-def verdicts(summary: Sequence[LevelSummary]) -> tuple[Verdict, ...]:
-    """At which noise level the median corrected metric stops being better than CBSI's.
-
-    "Stops" is the first level where it is not strictly better (no corrected value at
-    all counts as not better); levels after it where it is better again are listed.
-    """
-    out = []
-    for key, label, higher in VERDICT_METRICS:
-        beats, medians = [], []
-        for lv in summary:
-            c, b = lv.stats[f"{key}_corrected"].median, lv.stats[f"{key}_cbsi"].median
-            beats.append(_better(c, b, higher))
-            medians.append((c, b))
-        levels = [lv.noise for lv in summary]
-        won = tuple(nz for nz, ok in zip(levels, beats, strict=True) if ok)
-        if all(beats):
-            stop, text = None, (f"{label}: the correction beats CBSI at every level tested "
-                                f"(noise {', '.join(f'{x:g}' for x in levels)}).")
-        else:
-            i = beats.index(False)
-            stop, (c, b) = levels[i], medians[i]
-            later = [nz for nz in won if nz > stop]
-            why = ("no corrected value there (correction failed or no coupled mode paired)"
-                   if c is None else f"median corrected {c:.4g} vs CBSI {_g(b, 4)}")
-            text = (f"{label}: the correction stops beating CBSI at noise {stop:g} (first "
-                    f"level where its median is not better: {why})")
-            text += (f"; it is better again at {', '.join(f'{x:g}' for x in later)}."
-                     if later else ".")
-        if any(lv.wins for lv in summary):
-            text += (" Per trial (a failed correction counts as not better) it is better in "
-                     + ", ".join(f"{lv.wins.get(key, 0)}/{lv.trials - lv.failed}"
-                                 for lv in summary)
-                     + " trials at those levels.")
-        out.append(Verdict(key, label, stop, won, text))
-    return tuple(out)
-
-
-#: Columns of the printed and reported summary table: (header, metric, transform).
-TABLE = (
-    ("1-MAC low std", "mac_low_standard", True),
-    ("1-MAC low CBSI", "mac_low_cbsi", True),
-    ("1-MAC low corr", "mac_low_corrected", True),
-    ("Xi blk CBSI", "xi_error_subset_cbsi", False),
-    ("Xi blk corr", "xi_error_subset_corrected", False),
-    ("Xi CBSI", "xi_error_cbsi", False),
-    ("Xi corr", "xi_error_corrected", False),
-)
-
-
-def _err_stat(st: Stat, one_minus: bool) -> tuple[float | None, float | None, float | None]:
-    """(median, low, high) of the metric or of 1 - metric (then p90 gives the low end)."""
-    if not one_minus:
-        return st.median, st.p10, st.p90
-    f = lambda x: None if x is None else 1.0 - x  # noqa: E731
-    return f(st.median), f(st.p90), f(st.p10)
-
-
-def _g(x: float | None, digits: int = 3) -> str:
-    return "-" if x is None else f"{x:.{digits}g}"
-
-
-def summary_table(summary: Sequence[LevelSummary], spread: bool = False) -> str:
-    """Plain-text table: one row per noise level, medians (optionally [p10, p90])."""
-    heads = ["noise", "trials", "failed"] + [h for h, _, _ in TABLE]
-    rows = []
-    for lv in summary:
-        row = [f"{lv.noise:g}", str(lv.trials), str(lv.failed)]
-        for _, key, om in TABLE:
-            med, lo, hi = _err_stat(lv.stats[key], om)
-            row.append(_g(med) + (f" [{_g(lo, 2)}, {_g(hi, 2)}]" if spread else ""))
-        rows.append(row)
-    w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(heads)]
-    line = lambda cells: "  ".join(c.rjust(w[i]) for i, c in enumerate(cells))  # noqa: E731
-    return "\n".join([line(heads), "-" * (sum(w) + 2 * (len(w) - 1))] + [line(r) for r in rows])
-
-
-def summary_csv(summary: Sequence[LevelSummary]) -> str:
-    """Long format: one row per (noise level, metric)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["noise", "metric", "median", "p10", "p90", "n", "trials", "failed",
-                "correction_failed"])
-    for lv in summary:
-        for k in METRICS:
-            st = lv.stats[k]
-            w.writerow([lv.noise, k, *("" if v is None else v for v in (st.median, st.p10,
-                                                                         st.p90)),
-                        st.n, lv.trials, lv.failed, lv.correction_failed])
-    return buf.getvalue()
-
-
-def trials_csv(trials: Sequence[TrialResult]) -> str:
-    """One row per trial: noise, seed, every metric, error."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["noise", "seed", *METRICS, "seconds", "error"])
-    for t in trials:
-        w.writerow([t.noise, t.seed, *("" if t.metrics.get(k) is None else t.metrics[k]
-                                       for k in METRICS), f"{t.seconds:.3f}", t.error or ""])
-    return buf.getvalue()
-
-
-def _plot(summary: Sequence[LevelSummary], scene: str, n_trials: int, path: Path) -> Path:
-    from harness.pipeline import figures
-
-    x = np.array([lv.noise for lv in summary])
-    series = {}
-    for label, key, om in (("1 - MAC, low-MPC modes: standard", "mac_low_standard", True),
-                           ("1 - MAC, low-MPC modes: CBSI", "mac_low_cbsi", True),
-                           ("1 - MAC, low-MPC modes: corrected", "mac_low_corrected", True),
-                           ("Xi error, coupled block: CBSI", "xi_error_subset_cbsi", False),
-                           ("Xi error, coupled block: corrected", "xi_error_subset_corrected",
-                            False)):
-        cols = [_err_stat(lv.stats[key], om) for lv in summary]
-        # a log axis cannot show 0 or a missing value: NaN leaves a gap
-        arr = np.array([[np.nan if v is None or v <= 0 else v for v in c] for c in cols])
-        if np.isfinite(arr[:, 0]).any():
-            series[label] = (arr[:, 0], arr[:, 1], arr[:, 2])
-    if not series:  # every trial failed: a labelled empty plot (log of nothing fails)
-        nan = np.full(x.size, np.nan)
-        series["no successful trial"] = (nan, nan, nan)
-    return figures.curves(x, series, "measurement noise (fraction of channel RMS)",
-                          "error (median, 10-90 % band)",
-                          f"{scene}: error vs noise ({n_trials} seeds per level)", path,
-                          logy="no successful trial" not in series)
-
-
-def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | None) -> str:
-    lines = [f"# Noise-robustness sweep: {res.scene}", ""]
-    if command:
-        lines += [f"Command: `{command}`", ""]
-    lines += [
-        f"{len(res.noise_levels)} noise levels x {len(res.seeds)} seeds (seeds "
-        f"{res.seeds[0]}..{res.seeds[-1]}); measurement noise std as a fraction of each "
-        "channel's RMS. Medians over the trials, [10th, 90th percentile] in brackets. "
-        "'low' = the modes the correction coupled (MPC < 0.85), matched to exact modes by "
-        "the scorer's pairing; 'Xi blk' = relative Frobenius error of the modal damping "
-        "matrix on the block of those modes; 'Xi' = on every mode paired by both methods. "
-        "Trials whose correction failed have no corrected values: the corrected medians "
-        "skip them (counts in 'correction failed' below), the per-trial counts in the "
-        "verdicts count them as not better.",
-        "",
-        "## Where the correction stops beating CBSI", "",
-    ]
-    lines += [f"* {v.text}" for v in res.verdicts]
-    lines += ["", "## Summary", "", "```", summary_table(res.summary, spread=True), "```", "",
-              "![error vs noise](sweep.png)", ""]
-    lines += ["## Other metrics (medians)", "", "| noise | mac_all std / CBSI / corr | "
-              "freq err CBSI / corr | zeta err | paired | unpaired exact / ident | coupled "
-              "| ERA order | correction failed | coupled exact modes (most common set) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-    for lv in res.summary:
-        s = lv.stats
-        sets = Counter(t.coupled_exact for t in res.trials if t.noise == lv.noise
-                       and not t.failed)
-        common = "-"
-        if sets:
-            modes, k = sets.most_common(1)[0]
-            names = ", ".join(str(e + 1) for e in modes) or "none"
-            common = f"{names} ({k} of {sum(sets.values())})"
-        lines.append(
-            f"| {lv.noise:g} | {_g(s['mac_all_standard'].median, 4)} / "
-            f"{_g(s['mac_all_cbsi'].median, 4)} / {_g(s['mac_all_corrected'].median, 4)} | "
-            f"{_g(s['freq_error_cbsi'].median)} / {_g(s['freq_error_corrected'].median)} | "
-            f"{_g(s['zeta_error'].median)} | {_g(s['n_paired'].median)} | "
-            f"{_g(s['n_unpaired_exact'].median)} / {_g(s['n_unpaired_identified'].median)} | "
-            f"{_g(s['n_coupled'].median)} | {_g(s['era_order'].median)} | "
-            f"{lv.correction_failed} | {common} |")
-    failures = [t for t in res.trials if t.failed]
-    lines += ["", "## Failures", ""]
-    if not failures:
-        lines.append("No trial failed.")
-    else:
-        counts: dict[str, int] = {}
-        for t in failures:
-            counts[t.error] = counts.get(t.error, 0) + 1
-        lines.append(f"{len(failures)} trial(s) failed (recorded, not retried):")
-        lines += [f"* {n} x `{msg}`" for msg, n in sorted(counts.items(), key=lambda x: -x[1])]
-    lines += ["", "## Run", "",
-              f"* this run computed {res.computed} trial(s), found {res.resumed} finished on "
-              f"disk (resume), {res.missing} missing; wall time {res.wall_time_s:.1f} s",
-              f"* time in tasks (this run, summed over workers): {timing['task_s']:.1f} s "
-              f"wall, {timing['cpu_s']:.1f} s CPU"
-              + (" (wall well above CPU: the workers waited for cores held by other "
-                 "processes)" if timing["task_s"] > 1.5 * timing["cpu_s"] else "")
-              + f"; simulation {timing['simulate_s']:.1f} s, "
-              f"identification + scoring {timing['identify_s']:.1f} s wall "
-              f"({timing['per_trial_s']:.2f} s per identified trial)",
-              f"* configuration: `{json.dumps(dict(config))}`",
-              "* per-trial metrics: `trials.csv`; per-level statistics: `sweep.csv`, "
-              "`sweep.json`; raw task records: `trials/*.json`", ""]
-    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -756,7 +347,7 @@ def parse_noise_levels(text: str) -> tuple[float, ...]:
         try:
             v = float(tok)
         except ValueError:
-            raise ValueError(f"--noise: {tok!r} is not a number (expected a comma-separated "
+            raise ValueError(f"noise levels: {tok!r} is not a number (expected a comma-separated "
                              "list such as 0,0.005,0.01)") from None
         out.append(v)
     return validate_noise_levels(out)
@@ -766,12 +357,12 @@ def validate_noise_levels(levels: Sequence[float]) -> tuple[float, ...]:
     """Finite, non-negative, distinct levels, sorted ascending."""
     levels = [float(x) for x in levels]
     if not levels:
-        raise ValueError("--noise: give at least one noise level")
+        raise ValueError("noise levels: give at least one noise level")
     bad = [x for x in levels if not (math.isfinite(x) and x >= 0)]
     if bad:
-        raise ValueError(f"--noise: levels must be finite fractions >= 0, got {bad}")
+        raise ValueError(f"noise levels: levels must be finite fractions >= 0, got {bad}")
     if len(set(levels)) != len(levels):
-        raise ValueError(f"--noise: levels repeat: {levels}")
+        raise ValueError(f"noise levels: levels repeat: {levels}")
     return tuple(sorted(levels))
 
 
@@ -783,12 +374,13 @@ def run_sweep(
     scheduler: str | None = None,
     seed0: int = 0,
     n_workers: int | None = None,
-    progress: bool = True,
-    chunk: int = DEFAULT_CHUNK,
+    progress: Progress | bool = True,
+    chunk: int | None = None,
     identify_kw: Mapping | None = None,
     simulate_kw: Mapping | None = None,
     scene_kw: Mapping | None = None,
     command: str | None = None,
+    figures: bool = True,
 ) -> SweepResult:
     """Monte Carlo over noise seeds: error statistics of each method per noise level.
 
@@ -799,28 +391,38 @@ def run_sweep(
     trials : seeds per level: ``seed0 .. seed0 + trials - 1``.
     out : folder for ``trials/*.json`` (the resumable store), ``trials.csv``,
         ``sweep.csv``, ``sweep.json``, ``sweep.png`` and ``sweep.md``.
-    scheduler : address of an existing Dask scheduler (``tcp://host:8786``); None starts
-        a ``LocalCluster`` of ``n_workers`` single-threaded worker processes.
-    n_workers : local workers (default one per core); ignored with ``scheduler``.
-    chunk : seeds per task (one simulation each).
+    scheduler : None or ``"local"``: a local Dask ``LocalCluster`` of ``n_workers``
+        single-threaded worker processes; ``"processes"``: a local process pool (less
+        overhead per task); or the address of an existing Dask scheduler
+        (``tcp://host:8786``). See :func:`harness.runner.choose_backend`.
+    n_workers : local workers (default one per core); ignored with an address.
+    progress : a callback taking one line per finished task (:data:`harness.runner.Progress`),
+        or True (stderr) / False.
+    chunk : most seeds per task; None chooses them to keep every worker busy
+        (:func:`task_size`, at most :data:`DEFAULT_CHUNK`).
     identify_kw : keyword arguments of :func:`harness.pipeline.identify.identify` (e.g. rows, cols).
     simulate_kw : keyword arguments of :func:`harness.simulation.mujoco_tests.simulate_batch`.
+        Without process noise the scene is simulated once for the whole sweep and each
+        trial adds its measurement noise (seeded as a simulation of that seed would be).
     command : the command line, quoted in the report.
+    figures : write ``sweep.png`` (the report links it).
 
     Returns
     -------
     SweepResult; the trials already in ``out`` are not recomputed (resume).
     """
+    from harness.studies.trials import clean_run, shares_simulation
+
     t0 = time.perf_counter()
+    say = runner.as_progress(progress)
     levels = validate_noise_levels(noise_levels)
     if isinstance(trials, bool) or int(trials) != trials or trials < 1:
         raise ValueError(f"trials must be a positive integer, got {trials!r}")
-    if int(chunk) < 1:
+    if chunk is not None and int(chunk) < 1:
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
-    if n_workers is not None and int(n_workers) < 1:
-        raise ValueError(f"workers must be a positive integer, got {n_workers!r}")
     if int(seed0) < 0:
         raise ValueError(f"seed0 must be >= 0 (numpy seeds are non-negative), got {seed0!r}")
+    backend = runner.choose_backend(scheduler, n_workers, default="local")
     sc = scenes.load(scene, **dict(scene_kw or {})) if isinstance(scene, str) else scene
     identify_kw, simulate_kw = dict(identify_kw or {}), dict(simulate_kw or {})
     if "noise" in simulate_kw or "seeds" in simulate_kw:
@@ -831,39 +433,20 @@ def run_sweep(
     # one sweep at a time per folder: two would compute the same trials twice
     with folder_lock(out):
         found = load_finished(out, config)
-        chunks = plan_chunks(levels, seeds, found, int(chunk))
         resumed = sum(1 for nz in levels for s in seeds if (nz, s) in found)
+        n_todo = len(levels) * len(seeds) - resumed
         timing = {"simulate_s": 0.0, "identify_s": 0.0, "task_s": 0.0, "cpu_s": 0.0, "n": 0,
                   "identified": 0}
-        if progress:
-            n_todo = sum(len(c.seeds) for c in chunks)
-            where = (f"scheduler {scheduler}" if scheduler else
-                     f"a LocalCluster of {n_workers or default_workers()} worker process(es)")
-            print(f"sweep {sc.name}: {len(levels)} noise level(s) x {len(seeds)} trial(s); "
-                  f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
-                  f"{where}", file=sys.stderr, flush=True)
-
-        def on_done(c: Chunk, rec: dict) -> None:
-            if rec.get("code") != config["code"]:
-                raise ValueError(
-                    f"worker {rec.get('host')} (pid {rec.get('pid')}) runs other code than this "
-                    f"client (fingerprint {rec.get('code')} vs {config['code']}): install the "
-                    "same version of the package on the workers")
-            rec = {**rec, "config": config}
-            write_text(out / "trials" / f"{c.name}.json", json.dumps(rec) + "\n")
-            for t in rec["trials"]:
-                tr = TrialResult.from_json(t)
-                found[(tr.noise, tr.seed)] = tr
-                timing["identify_s"] += tr.seconds
-                timing["identified"] += tr.seconds > 0  # noise-free copies took no time
-            timing["simulate_s"] += rec["simulate_s"]
-            timing["task_s"] += rec["seconds"]
-            timing["cpu_s"] += rec.get("cpu_s", 0.0)
-            timing["n"] += len(rec["trials"])
-
-        if chunks:
-            with dask_client(scheduler, n_workers) as client:
-                _execute(client, sc, chunks, identify_kw, simulate_kw, on_done, progress)
+        if n_todo:
+            # no cluster is contacted when everything is on disk
+            with runner.open_runner(backend) as r:
+                size = int(chunk) if chunk is not None else task_size(n_todo, r.workers)
+                chunks = plan_chunks(levels, seeds, found, size)
+                say(f"sweep {sc.name}: {len(levels)} noise level(s) x {len(seeds)} trial(s); "
+                    f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
+                    f"{backend.description}")
+                _execute(r, sc, chunks, identify_kw, simulate_kw, found, config, out, timing,
+                         say, shared_run=shares_simulation(simulate_kw) and clean_run)
         trial_list = tuple(found[(nz, s)] for nz in levels for s in seeds if (nz, s) in found)
         summary = summarize(trial_list, levels, len(seeds))
         vs = verdicts(summary)
@@ -872,40 +455,69 @@ def run_sweep(
         missing = len(levels) * len(seeds) - len(trial_list)
         res = SweepResult(sc.name, levels, seeds, trial_list, summary, vs, computed, resumed,
                           missing, time.perf_counter() - t0)
-        files = _write_outputs(out, res, config, timing, command)
+        files = write_outputs(out, res, config, timing, command, figures)
         return replace(res, files=files, wall_time_s=time.perf_counter() - t0)
 
 
-def _write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
-                   command: str | None) -> dict[str, Path]:
-    files: dict[str, Path] = {}
-    doc = {
-        "scene": res.scene, "config": dict(config), "noise_levels": list(res.noise_levels),
-        "seeds": [res.seeds[0], res.seeds[-1]], "trials_per_level": len(res.seeds),
-        "summary": [{"noise": lv.noise, "trials": lv.trials, "failed": lv.failed,
-                     "correction_failed": lv.correction_failed,
-                     "metrics": {k: asdict(st) for k, st in lv.stats.items()}}
-                    for lv in res.summary],
-        "verdicts": [asdict(v) for v in res.verdicts],
-        "failures": [{"noise": t.noise, "seed": t.seed, "error": t.error}
-                     for t in res.trials if t.failed],
-        "run": {"computed": res.computed, "resumed": res.resumed, "missing": res.missing,
-                "wall_time_s": round(res.wall_time_s, 3),
-                "task_wall_s": round(timing["task_s"], 3),
-                "task_cpu_s": round(timing["cpu_s"], 3),
-                "simulate_wall_s": round(timing["simulate_s"], 3),
-                "identify_wall_s": round(timing["identify_s"], 3)},
-    }
-    files["sweep.json"] = write_text(out / "sweep.json", json.dumps(doc, indent=2) + "\n")
-    files["sweep.csv"] = write_text(out / "sweep.csv", summary_csv(res.summary))
-    files["trials.csv"] = write_text(out / "trials.csv", trials_csv(res.trials))
-    files["sweep.png"] = _plot(res.summary, res.scene, len(res.seeds), out / "sweep.png")
-    files["sweep.md"] = write_text(out / "sweep.md", _report(res, config, timing, command))
-    return files
+def _execute(r: runner.Runner, sc: Scene, chunks: Sequence[Chunk], identify_kw: Mapping,
+             simulate_kw: Mapping, found: dict, config: Mapping, out: Path, timing: dict,
+             say: Progress, shared_run) -> None:
+    """Run the chunks on ``r``; the client stores each finished record at once (resume).
+
+    A lost task (worker died, or a bug) is reported and its trials stay missing: a rerun
+    resumes them.
+    """
+    store = _store(out, config)
+    clean = None
+    if shared_run:
+        t_sim = time.perf_counter()
+        try:
+            clean = r.call(shared_run, sc, simulate_kw)
+        except Exception:  # noqa: BLE001 - the chunks simulate and record the error per trial
+            clean = None
+        timing["simulate_s"] += time.perf_counter() - t_sim
+    # one copy of the scene and the shared run per worker instead of one per task
+    shared = {"scene": r.share(sc), "clean": None if clean is None else r.share(clean),
+              "identify_kw": dict(identify_kw), "simulate_kw": dict(simulate_kw)}
+    t0, done = time.perf_counter(), {"tasks": 0, "trials": 0}
+    total = sum(len(c.seeds) for c in chunks)
+
+    def on_result(c: Chunk, rec: dict) -> None:
+        if rec.get("code") != config["code"]:
+            raise ValueError(
+                f"worker {rec.get('host')} (pid {rec.get('pid')}) runs other code than this "
+                f"client (fingerprint {rec.get('code')} vs {config['code']}): install the "
+                "same version of the package on the workers")
+        store.save(c.name, rec)
+        for t in rec["trials"]:
+            tr = TrialResult.from_json(t)
+            found[(tr.noise, tr.seed)] = tr
+            timing["identify_s"] += tr.seconds
+            timing["identified"] += tr.seconds > 0  # noise-free copies took no time
+        timing["simulate_s"] += rec["simulate_s"]
+        timing["task_s"] += rec["seconds"]
+        timing["cpu_s"] += rec.get("cpu_s", 0.0)
+        timing["n"] += len(rec["trials"])
+        done["tasks"] += 1
+        done["trials"] += len(c.seeds)
+        el = time.perf_counter() - t0
+        eta = el / done["trials"] * (total - done["trials"])
+        nf = sum(1 for t in rec["trials"] if t["error"])
+        say(f"[{done['tasks']:>3}/{len(chunks)}] noise {c.noise:g} seeds {c.seeds[0]}-"
+            f"{c.seeds[-1]}: {len(c.seeds) - nf} ok, {nf} failed, "
+            f"simulate {rec['simulate_s']:.1f} s + identify "
+            f"{rec['seconds'] - rec['simulate_s']:.1f} s; "
+            f"elapsed {_fmt_s(el)}, ETA {_fmt_s(eta)}")
+
+    def on_error(c: Chunk, exc: BaseException) -> None:
+        say(f"sweep: task noise {c.noise:g} seeds {c.seeds[0]}-{c.seeds[-1]} was lost "
+            f"({type(exc).__name__}: {exc}); rerun the sweep to resume it")
+
+    r.map(_chunk_task, chunks, on_result, shared=shared, on_error=on_error)
 
 
 __all__ = ["Chunk", "LevelSummary", "METRICS", "Stat", "SweepResult", "TrialResult",
-           "Verdict", "code_fingerprint", "dask_client", "folder_lock", "load_finished",
+           "Verdict", "code_fingerprint", "folder_lock", "load_finished", "task_size",
            "parse_noise_levels", "plan_chunks", "run_chunk", "run_sweep", "run_trial",
            "summarize", "summary_table", "trial_metrics", "validate_noise_levels",
-           "verdicts"]
+           "verdicts", "summary_csv", "trials_csv", "METHODS", "VERDICT_METRICS"]
