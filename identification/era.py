@@ -248,6 +248,209 @@ def _check_markov(markov: object, dt: object) -> tuple[np.ndarray, float]:
     return y, positive_float(dt, "dt")
 
 
+#: States :func:`factorize` computes beyond the order the singular values suggest, so that a
+#: stabilization diagram can over-specify (identify's margin is 48) with room to spare.
+_STATES_MARGIN = 64
+
+
+def _resolve_blocks(
+    n_markov: int, p: int, m: int, guess: int, rows: int | None, cols: int | None
+) -> tuple[int, int]:
+    if rows is None or cols is None:
+        r0, c0 = _default_blocks(n_markov, p, m, max(guess, 2))
+        rows = r0 if rows is None else rows
+        cols = c0 if cols is None else cols
+    for name, val in (("rows", rows), ("cols", cols)):
+        if not isinstance(val, (int, np.integer)) or val < 1:
+            raise IdentificationError(f"{name} must be a positive integer, got {val!r}")
+    rows, cols = int(rows), int(cols)
+    if rows + cols + 1 > n_markov:
+        raise IdentificationError(
+            f"rows + cols + 1 = {rows + cols + 1} Markov parameters are needed for a "
+            f"{rows} x {cols} block Hankel and its shift, got {n_markov}: "
+            "use fewer block rows/columns or a longer record"
+        )
+    return rows, cols
+
+
+def _default_guess(n_markov: int) -> int:
+    """Order used to size the default Hankel when none is given (the first states the
+    SVD computes): what the record can carry, at most 200. It is a start, not a cap:
+    :func:`_leading_svd_sized` computes more states, and :func:`_sized_hankel` more
+    block rows/columns, when the singular values ask for them."""
+    return min(2 * (n_markov // 4), 200)
+
+
+def _spectrum_complete(s: np.ndarray, k: int) -> bool:
+    """Whether the ``k`` leading singular values computed show where the signal ends: the
+    suggested order plus :data:`_STATES_MARGIN` fits, and the last values are either at
+    round-off (exact data, 1e-10 of the first) or on a flat noise floor (the last quarter
+    spans less than a factor 2). A spectrum still decaying at ``k`` has more signal."""
+    s = s[:k]
+    if suggest_order(s) + _STATES_MARGIN > k:
+        return False
+    if s[-1] <= 1e-10 * s[0]:
+        return True
+    return bool(s[(3 * k) // 4] <= 2.0 * s[-1])
+
+
+def _leading_svd_sized(h0: np.ndarray, seed: int, start: int) -> HankelSVD:
+    """Leading triplets of ``h0``, as many as the data need: start at ``start`` states and
+    double until :func:`_spectrum_complete` (the thin SVD returns them all at once)."""
+    small = min(h0.shape)
+    k = min(small, max(start, 2))
+    while True:
+        svd = leading_svd(h0, k, seed=seed)
+        if svd.method == "thin" or k >= small or _spectrum_complete(svd.s, k):
+            return svd
+        k = min(small, 2 * k)
+
+
+def _sized_svd(
+    y: np.ndarray, rows: int | None, cols: int | None, seed: int
+) -> tuple[int, int, HankelSVD]:
+    """H(0) blocks and triplets sized from the data when no order is given: the default
+    blocks for the first guess, then, while the suggested order plus the margin needs
+    more rank than H(0) has and the record allows a larger Hankel, the blocks for that
+    order (no fixed cap on the states)."""
+    n_markov, p, m = y.shape
+    guess = _default_guess(n_markov)
+    fixed = rows is not None and cols is not None
+    while True:
+        r, c = _resolve_blocks(n_markov, p, m, guess, rows, cols)
+        h0 = block_hankel(y, r, c)
+        small = min(h0.shape)
+        svd = _leading_svd_sized(h0, seed, min(small, max(guess, 2)))
+        need = suggest_order(svd.s) + _STATES_MARGIN
+        if fixed or need <= small or _spectrum_complete(svd.s, min(small, svd.s.size)):
+            return r, c, svd
+        r2, c2 = _resolve_blocks(n_markov, p, m, max(need, 2 * guess), rows, cols)
+        if min(r2 * p, c2 * m) <= small:
+            return r, c, svd  # the record allows no larger Hankel
+        guess = max(need, 2 * guess)
+
+
+@dataclass(frozen=True)
+class HankelFactorization:
+    """One SVD of H(0) and the projection ``G = U^T H(1) V`` over all its triplets: every
+    ERA realization of order up to ``n_states`` follows from it without another SVD
+    (Juang & Pappa 1985, Eqs. 20-26: the order-r realization uses the first r triplets,
+    and its ``U_r^T H(1) V_r`` is the leading (r, r) block of G).
+
+    Attributes
+    ----------
+    markov : (N, p, m) Markov parameters.
+    dt : sampling interval, s.
+    rows, cols : block rows and columns of H(0).
+    svd : the leading triplets of H(0).
+    g : (n_states, n_states) ``U^T H(1) V``.
+    suggested_order : :func:`suggest_order` on the singular values.
+    """
+
+    markov: np.ndarray
+    dt: float
+    rows: int
+    cols: int
+    svd: HankelSVD
+    g: np.ndarray
+    suggested_order: int
+
+    @property
+    def n_states(self) -> int:
+        """The largest order this factorization realizes."""
+        return int(self.g.shape[0])
+
+    @property
+    def max_order(self) -> int:
+        """The rank H(0) can have: ``min(rows p, cols m)``."""
+        _, p, m = self.markov.shape
+        return min(self.rows * p, self.cols * m)
+
+    def realization(self, order: int) -> EraResult:
+        """The ERA realization of state dimension ``order`` (<= ``n_states``)."""
+        if not isinstance(order, (int, np.integer)) or not 1 <= order <= self.n_states:
+            raise IdentificationError(
+                f"order must be an integer in 1..{self.n_states} (the triplets computed), "
+                f"got {order!r}"
+            )
+        order = int(order)
+        s = self.svd.s[:order]
+        if s[-1] <= 1e-14 * s[0]:
+            raise IdentificationError(
+                f"order {order} is beyond the numerical rank of the Hankel matrix "
+                f"(singular value {order} is {s[-1] / s[0]:.1e} of the first): "
+                f"use order <= {self.suggested_order} (the suggested order)"
+            )
+        return self.realization_unchecked(order)
+
+    def realization_unchecked(self, order: int) -> EraResult:
+        """As :meth:`realization` without the numerical-rank check (the stabilization
+        diagram realizes orders past the rank of exact data on purpose)."""
+        _, p, m = self.markov.shape
+        A, B, C, obs, ctrl = _realize(self.g, self.svd, order, p, m)
+        return EraResult(
+            A=A, B=B, C=C, D=self.markov[0].copy(), dt=self.dt,
+            singular_values=self.svd.s.copy(), suggested_order=self.suggested_order,
+            rows=self.rows, cols=self.cols, svd_method=self.svd.method,
+            observability=obs, controllability=ctrl,
+        )
+
+
+def factorization_from_svd(
+    markov: np.ndarray, dt: float, rows: int, cols: int, svd: HankelSVD,
+    states: int | None = None,
+) -> HankelFactorization:
+    """A :class:`HankelFactorization` from triplets already computed for H(0) of
+    ``rows`` x ``cols`` blocks (``states``: how many of them to project, default all)."""
+    y, dt = _check_markov(markov, dt)
+    k = svd.s.size if states is None else min(int(states), svd.s.size)
+    g = _shifted_projection(y, rows, cols, svd, k)
+    return HankelFactorization(y, dt, rows, cols, svd, g, suggest_order(svd.s))
+
+
+def factorize(
+    markov: np.ndarray,
+    dt: float,
+    rows: int | None = None,
+    cols: int | None = None,
+    states: int | None = None,
+    seed: int = 0,
+) -> HankelFactorization:
+    """One SVD of the ERA Hankel H(0), for realizations of every order up to ``states``.
+
+    Parameters
+    ----------
+    markov : (N, p, m) Markov parameters, as for :func:`era`.
+    dt : sampling interval, s.
+    rows, cols : block rows/columns of H(0); default as :func:`era` with ``order=None``.
+    states : triplets to compute at least. ``None``: sized from the data: the thin SVD
+        when it is cheap (all triplets), else the randomized one, doubled until the
+        suggested order plus a margin of 64 states fits (no fixed cap).
+    seed : seed of the randomized SVD.
+
+    Returns
+    -------
+    HankelFactorization; ``.realization(order)`` equals :func:`era` at that order on the
+    same Hankel when the SVD is the thin one.
+    """
+    y, dt = _check_markov(markov, dt)
+    n_markov, p, m = y.shape
+    if states is not None and (not isinstance(states, (int, np.integer)) or states < 1):
+        raise IdentificationError(f"states must be a positive integer, got {states!r}")
+    if states is None:
+        rows, cols, svd = _sized_svd(y, rows, cols, seed)
+        return factorization_from_svd(y, dt, rows, cols, svd)
+    rows, cols = _resolve_blocks(n_markov, p, m, int(states), rows, cols)
+    h0 = block_hankel(y, rows, cols)
+    if states > min(h0.shape):
+        raise IdentificationError(
+            f"{states} states exceed the rank a {h0.shape[0]} x {h0.shape[1]} Hankel can "
+            f"have ({min(h0.shape)}): use more block rows/columns or fewer states"
+        )
+    svd = leading_svd(h0, int(states), seed=seed)
+    return factorization_from_svd(y, dt, rows, cols, svd)
+
+
 def era(
     markov: np.ndarray,
     dt: float,
@@ -267,7 +470,8 @@ def era(
         for a unit pulse held over one sample, in output units per input unit.
     dt : sampling interval, seconds.
     order : state dimension (twice the number of modes). ``None``: the order suggested
-        by :func:`suggest_order` from the Hankel singular values.
+        by :func:`suggest_order` from the Hankel singular values (as many singular
+        values are computed as the data need: no fixed cap).
     rows, cols : block rows and columns of H(0). ``None``: at least 10x the order on each
         side and half the record when that fits in 8e6 entries, within the record.
     method : "era" (Juang & Pappa 1985) or "era/dc" (data correlations, Juang, Cooper &
@@ -296,26 +500,19 @@ def era(
         if not isinstance(order, (int, np.integer)) or order < 1:
             raise IdentificationError(f"order must be a positive integer, got {order!r}")
         order = int(order)
-    guess = order if order is not None else min(2 * (n_markov // 4), 200)
-    if rows is None or cols is None:
-        r0, c0 = _default_blocks(n_markov, p, m, max(guess, 2))
-        rows = r0 if rows is None else rows
-        cols = c0 if cols is None else cols
-    for name, val in (("rows", rows), ("cols", cols)):
-        if not isinstance(val, (int, np.integer)) or val < 1:
-            raise IdentificationError(f"{name} must be a positive integer, got {val!r}")
-    rows, cols = int(rows), int(cols)
+    guess = order if order is not None else _default_guess(n_markov)
+    if method == "era" and order is None:
+        rows, cols, svd = _sized_svd(y, rows, cols, seed)
+        top = min(suggest_order(svd.s), rows * p, cols * m)
+        return factorization_from_svd(y, dt, rows, cols, svd, states=top).realization(top)
     if method == "era":
-        if rows + cols + 1 > n_markov:
-            raise IdentificationError(
-                f"rows + cols + 1 = {rows + cols + 1} Markov parameters are needed for a "
-                f"{rows} x {cols} block Hankel and its shift, got {n_markov}: "
-                "use fewer block rows/columns or a longer record"
-            )
-        bases = (block_hankel(y, rows, cols),)
+        rows, cols = _resolve_blocks(n_markov, p, m, guess, rows, cols)
+        h0 = block_hankel(y, rows, cols)
+        bases: tuple = (h0,)
     else:
+        rows, cols = _resolve_blocks(n_markov, p, m, guess, rows, cols)
         bases = _dc_matrices(y, rows, cols, dc_lags, dc_tau)
-    h0 = bases[0]
+        h0 = bases[0]
     max_order = min(h0.shape)
     if order is not None and order > max_order:
         raise IdentificationError(
@@ -323,11 +520,16 @@ def era(
             f"({max_order}): use more block rows/columns (rows={rows}, cols={cols}) or a "
             "lower order"
         )
-    k = order if order is not None else min(max_order, max(guess, 2))
-    svd = leading_svd(h0, k, seed=seed)
+    if order is not None:
+        svd = leading_svd(h0, order, seed=seed)
+    else:
+        svd = _leading_svd_sized(h0, seed, min(max_order, max(guess, 2)))
     suggested = suggest_order(svd.s)
     if order is None:
         order = min(suggested, max_order)
+    if method == "era":
+        fac = factorization_from_svd(y, dt, rows, cols, svd, states=order)
+        return fac.realization(order)
     s = svd.s[:order]
     if s[-1] <= 1e-14 * s[0]:
         raise IdentificationError(
@@ -335,13 +537,9 @@ def era(
             f"(singular value {order} is {s[-1] / s[0]:.1e} of the first): "
             f"use order <= {suggested} (the suggested order)"
         )
-    if method == "era":
-        g = _shifted_projection(y, rows, cols, svd, order)
-        A, B, C, obs, ctrl = _realize(g, svd, order, p, m)
-    else:
-        U = svd.U[:, :order]
-        V = svd.Vt[:order].T
-        A, B, C, obs, ctrl = _dc_realization(bases, U, V, s, p, m)
+    U = svd.U[:, :order]
+    V = svd.Vt[:order].T
+    A, B, C, obs, ctrl = _dc_realization(bases, U, V, s, p, m)
     return EraResult(
         A=A,
         B=B,

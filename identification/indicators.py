@@ -114,35 +114,69 @@ def emac(r: EraResult, modes: ComplexModes, decay_floor: float = 1e-3) -> np.nda
     """
     if r.observability.size == 0:
         raise IdentificationError("emac needs an EraResult from identification.era")
-    p, m = r.C.shape[0], r.B.shape[1]
     z, W = np.linalg.eig(r.A)
     Winv = np.linalg.inv(W)
     lam_all = np.log(z.astype(complex)) / r.dt
-    obs = r.observability @ W  # (rows p, order): block k is c z^k
-    ctrl = Winv @ r.controllability  # (order, cols m): block k is b z^k
-    n_rows, n_cols = obs.shape[0] // p, ctrl.shape[1] // m
-    out = np.zeros(modes.n_modes)
-    for i, lam in enumerate(modes.lam):
-        k = int(np.argmin(np.abs(lam_all - lam)))
-        decay = abs(z[k])
-        reach = int(np.log(decay_floor) / np.log(decay)) if 0 < decay < 1 else 10**9
-        kr, kc = min(n_rows - 1, reach), min(n_cols - 1, reach)
-        out[i] = _coherence(obs[kr * p : (kr + 1) * p, k], obs[:p, k] * z[k] ** kr) * _coherence(
-            ctrl[k, kc * m : (kc + 1) * m], ctrl[k, :m] * z[k] ** kc
-        )
-    return out
+    lam = np.asarray(modes.lam)
+    if lam.size == 0:
+        return np.zeros(0)
+    # The eigenvalue of each mode (nearest: modes come from the same A).
+    k = np.argmin(np.abs(lam_all[:, None] - lam[None, :]), axis=0)
+    return emac_from_eig(r, z, W, Winv, k, decay_floor)
 
 
-def _coherence(actual: np.ndarray, predicted: np.ndarray) -> float:
+def emac_from_eig(
+    r: EraResult, z: np.ndarray, W: np.ndarray, Winv: np.ndarray, which: np.ndarray,
+    decay_floor: float = 1e-3,
+) -> np.ndarray:
+    """EMAC (see :func:`emac`) of the eigenvectors ``which`` of an eigendecomposition
+    ``A = W diag(z) Winv`` of ``r.A`` already computed, all modes at once.
+
+    Parameters
+    ----------
+    r : the ERA result (observability and controllability matrices).
+    z, W, Winv : eigenvalues, right eigenvectors and their inverse.
+    which : (n,) indices of the eigenvalues to score.
+    decay_floor : as for :func:`emac`.
+    """
+    p, m = r.C.shape[0], r.B.shape[1]
+    which = np.asarray(which, dtype=int)
+    zk = z[which]
+    n_rows, n_cols = r.observability.shape[0] // p, r.controllability.shape[1] // m
+    decay = np.abs(zk)
+    inside = (decay > 0) & (decay < 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        reach_f = np.log(decay_floor) / np.log(np.where(inside, decay, 0.5))
+    # As int() in the per-mode form: truncation of a positive number.
+    reach = np.where(inside, np.floor(reach_f), 10**9).astype(np.int64)
+    kr = np.minimum(n_rows - 1, reach)
+    kc = np.minimum(n_cols - 1, reach)
+    # Only block 0 and block k of each mode are read: (p, order) and (order, m) slices,
+    # not the whole (rows p, order) x (order, n) products.
+    order = r.A.shape[0]
+    obs_b = r.observability.reshape(n_rows, p, order)
+    ctrl_b = r.controllability.reshape(order, n_cols, m)
+    w = W[:, which]  # (order, n)
+    wi = Winv[which]  # (n, order)
+    out_a = np.einsum("npo,on->np", obs_b[kr], w)  # block kr: c z^kr
+    out_p = (obs_b[0] @ w).T * (zk**kr)[:, None]
+    in_a = np.einsum("no,onm->nm", wi, ctrl_b[:, kc, :])  # block kc: b z^kc
+    in_p = (wi @ ctrl_b[:, 0, :]) * (zk**kc)[:, None]
+    return _coherence(out_a, out_p) * _coherence(in_a, in_p)
+
+
+def _coherence(actual: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    """Row-wise amplitude-and-phase coherence of (n, q) arrays, in [0, 1]."""
     amp_a, amp_p = np.abs(actual), np.abs(predicted)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where((amp_a > 0) & (amp_p > 0), np.minimum(amp_a / amp_p, amp_p / amp_a), 0.0)
         dphi = np.abs(np.angle(actual / predicted))
     weight = np.clip(1 - np.nan_to_num(dphi, nan=np.pi) / (np.pi / 4), 0.0, 1.0)
     w = amp_p**2
-    if w.sum() == 0:
-        return 0.0
-    return float(np.sum(ratio * weight * w) / w.sum())
+    tot = w.sum(axis=1)
+    num = np.sum(ratio * weight * w, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(tot > 0, num / np.where(tot > 0, tot, 1.0), 0.0)
 
 
 def select_modes_by_mpc(

@@ -22,17 +22,16 @@ import numpy as np
 from ._validate import positive_float
 from .era import (
     EraResult,
+    HankelFactorization,
     _check_markov,
     _default_blocks,
-    _realize,
-    _shifted_projection,
     block_hankel,
+    factorization_from_svd,
     leading_svd,
-    suggest_order,
 )
 from .errors import IdentificationError
-from .indicators import emac, mpc
-from .modal import ComplexModes, complex_modes_discrete
+from .indicators import emac_from_eig, mpc
+from .modal import ComplexModes, _eig_modes, _select_modes
 
 
 @dataclass(frozen=True)
@@ -227,8 +226,46 @@ def stabilization(
             "use more block rows/columns or lower orders"
         )
     svd = leading_svd(h0, kmax, seed=seed)
-    s = svd.s
-    g = _shifted_projection(y, rows, cols, svd, kmax)
+    del h0
+    fac = factorization_from_svd(y, dt, rows, cols, svd, states=kmax)
+    return diagram_from_factorization(fac, wanted, *tols)
+
+
+def _modes_and_emac(r: EraResult, pair_tol: float = 1e-6) -> tuple[ComplexModes, np.ndarray]:
+    """:func:`identification.complex_modes_discrete` of ``r`` and the EMAC of its modes from
+    one eigendecomposition of A (EMAC reads the same eigenvectors)."""
+    z, W, Winv = _eig_modes(r.A)
+    bd = Winv @ r.B
+    c = r.C @ W
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = np.log(z.astype(complex)) / r.dt
+    gain = np.where(np.abs(z - 1) > 0, lam / (z - 1), 1.0)
+    modes = _select_modes(z, lam, gain[:, None] * bd, c, np.asarray(r.D, dtype=float), pair_tol)
+    if modes.n_modes == 0:
+        return modes, np.zeros(0)
+    which = np.argmin(np.abs(lam[:, None] - modes.lam[None, :]), axis=0)
+    return modes, emac_from_eig(r, z, W, Winv, which)
+
+
+def diagram_from_factorization(
+    fac: HankelFactorization,
+    orders: Sequence[int],
+    freq_tol: float = 0.01,
+    damp_tol: float = 0.05,
+    mac_tol: float = 0.02,
+) -> StabilizationDiagram:
+    """The stabilization diagram over ``orders`` from a factorization already computed
+    (see :func:`stabilization` for the criteria): no SVD at all. Orders above
+    ``fac.n_states`` are an error."""
+    wanted = _check_orders(orders)
+    tols = [positive_float(v, name) for v, name in
+            ((freq_tol, "freq_tol"), (damp_tol, "damp_tol"), (mac_tol, "mac_tol"))]
+    if wanted[-1] > fac.n_states:
+        raise IdentificationError(
+            f"order {wanted[-1]} exceeds the {fac.n_states} states of the factorization: "
+            "factorize with more states or ask for lower orders"
+        )
+    s = fac.svd.s
     levels: list[StabilizationOrder] = []
     skipped: list[tuple[int, str]] = []
     prev: StabilizationOrder | None = None
@@ -236,13 +273,9 @@ def stabilization(
         if not s[order - 1] > 0:
             skipped.append((order, f"singular value {order} is zero: H(0) has lower rank"))
             continue
-        A, B, C, obs, ctrl = _realize(g, svd, order, p, m)
-        r = EraResult(
-            A=A, B=B, C=C, D=y[0].copy(), dt=dt, singular_values=s, rows=rows, cols=cols,
-            svd_method=svd.method, observability=obs, controllability=ctrl,
-        )
+        r = fac.realization_unchecked(order)
         try:
-            modes = complex_modes_discrete(r)
+            modes, lv_emac = _modes_and_emac(r)
         except IdentificationError as exc:
             skipped.append((order, str(exc)))
             continue
@@ -250,7 +283,6 @@ def stabilization(
         z = modes.damping_ratio
         n = modes.n_modes
         lv_mpc = np.atleast_1d(np.asarray(mpc(modes.c), dtype=float)) if n else np.zeros(0)
-        lv_emac = emac(r, modes) if n else np.zeros(0)
         previous, ok_f, ok_d, ok_s = _match(modes, f, z, prev, *tols)
         prev = StabilizationOrder(
             order=order, modes=modes, frequency=f, damping=z, mpc=lv_mpc, emac=lv_emac,
@@ -262,9 +294,9 @@ def stabilization(
             f"no order could be realized: {skipped[0][1]} (order {skipped[0][0]})"
         )
     return StabilizationDiagram(
-        levels=tuple(levels), skipped=tuple(skipped), dt=dt, singular_values=s.copy(),
-        suggested_order=suggest_order(s), rows=rows, cols=cols, svd_method=svd.method,
-        freq_tol=tols[0], damp_tol=tols[1], mac_tol=tols[2],
+        levels=tuple(levels), skipped=tuple(skipped), dt=fac.dt, singular_values=s.copy(),
+        suggested_order=fac.suggested_order, rows=fac.rows, cols=fac.cols,
+        svd_method=fac.svd.method, freq_tol=tols[0], damp_tol=tols[1], mac_tol=tols[2],
     )
 
 

@@ -24,7 +24,12 @@ import numpy as np
 import identification as idn
 from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.markov import Periodic, markov_estimate
-from identification.stabilization import StabilizationDiagram, physical_modes, stabilization
+from identification.era import factorize
+from identification.stabilization import (
+    StabilizationDiagram,
+    diagram_from_factorization,
+    physical_modes,
+)
 
 #: Modes below this EMAC are treated as noise (Pappa et al. 1993 use 0.5 .. 0.8).
 EMAC_MIN = 0.5
@@ -151,28 +156,25 @@ def _stabilized_order(markov: np.ndarray, dt: float, rows: int | None, cols: int
     """The stabilization diagram up to the suggested order plus a margin, and ERA at the
     order where most poles are stable; on data with no noise (the singular values fall
     to round-off right after the suggested order) the suggested order itself, and no
-    diagram."""
-    probe = idn.era(markov, dt=dt, order=None, rows=rows, cols=cols)
-    p, m = markov.shape[1:]
-    max_order = min(probe.rows * p, probe.cols * m)
-    sv = probe.singular_values
+    diagram. One SVD of H(0) serves the order probe, the diagram and the realization."""
+    fac = factorize(markov, dt, rows=rows, cols=cols)
+    sv = fac.svd.s
+    suggested = fac.suggested_order
     # Orders past the numerical rank only add round-off poles (exact data).
     numerical_rank = 2 * (int(np.sum(sv > 1e-10 * sv[0])) // 2)
-    if numerical_rank <= probe.suggested_order:
-        notes.append(f"ERA order {probe.suggested_order}: the Hankel singular values fall to "
+    if numerical_rank <= suggested:
+        notes.append(f"ERA order {suggested}: the Hankel singular values fall to "
                      "round-off after it (noise-free data)")
-        return None, idn.era(markov, dt=dt, order=probe.suggested_order, rows=probe.rows,
-                             cols=probe.cols)
-    top = min(probe.suggested_order + ORDER_MARGIN, max_order, numerical_rank)
+        return None, fac.realization(min(suggested, fac.n_states))
+    top = min(suggested + ORDER_MARGIN, fac.max_order, numerical_rank, fac.n_states)
     step = 2 if top <= 60 else 4
     orders = list(range(step, top + 1, step))
-    diagram = stabilization(markov, dt, orders, rows=probe.rows, cols=probe.cols)
+    diagram = diagram_from_factorization(fac, orders)
     pm = physical_modes(diagram, min_count=STABLE_ORDERS, emac_min=0.0)
     notes.append(f"stabilization orders {orders[0]}..{orders[-1]} step {step}: "
                  f"{pm.indices.size} stable poles at order {pm.order} "
-                 f"(suggested from singular values: {probe.suggested_order})")
-    r = idn.era(markov, dt=dt, order=pm.order, rows=probe.rows, cols=probe.cols)
-    return diagram, r
+                 f"(suggested from singular values: {suggested})")
+    return diagram, fac.realization(pm.order)
 
 
 def _matching(lam: np.ndarray, wanted: np.ndarray) -> np.ndarray:
