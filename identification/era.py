@@ -26,9 +26,18 @@ from .realization import DiscreteRealization
 
 #: Extra columns of the randomized range finder beyond ``order``.
 _OVERSAMPLE = 16
-#: Power iterations of the randomized range finder. All but the last run in float32 (see
-#: :func:`_range_basis`); the last one and the projection run in float64.
+#: Oversampling as a fraction of the states asked for.
+_OVERSAMPLE_FRAC = 0.25
+#: Power iterations of the randomized range finder: at least ``_POWER_ITERATIONS``, then more
+#: until the ``k`` leading singular-value estimates change by less than
+#: ``_POWER_TOL`` (relative) from one iteration to the next, at most
+#: ``_POWER_ITERATIONS_MAX``. All but the last run in float32 (see :func:`_range_basis`);
+#: the last one and the projection run in float64. On exact data 3 suffice; on a noisy
+#: wide Hankel (2700 x 1800, 2 % noise, order 72) 3 left the tail singular values 4.6 %
+#: off the exact SVD's, which the adaptive count brings to < 1 % (benchmarks/bench_era.py).
 _POWER_ITERATIONS = 3
+_POWER_ITERATIONS_MAX = 24
+_POWER_TOL = 1e-3
 #: Below this many columns (of the smaller side) a thin LAPACK SVD is cheaper than the
 #: (2q + 2) passes over the matrix that the randomized finder makes. (At 2700 x 300 the thin
 #: SVD takes 55 ms on one thread, the float32 finder 30 ms, but the thin SVD also returns
@@ -52,9 +61,18 @@ def _orth(x: np.ndarray) -> np.ndarray:
     return sla.qr(x, mode="economic", overwrite_a=True, check_finite=False)[0]
 
 
-def _range_basis(a: np.ndarray, ell: int, rng: np.random.Generator) -> np.ndarray:
+def _range_basis(
+    a: np.ndarray, ell: int, rng: np.random.Generator, k: int | None = None
+) -> tuple[np.ndarray, int]:
     """Orthonormal (M, ell) basis Q of the leading range of ``a`` (M, N), M >= N, by the
-    randomized range finder with power iterations (Halko, Martinsson & Tropp 2011, Alg. 4.4).
+    randomized range finder with power iterations (Halko, Martinsson & Tropp 2011, Alg. 4.4),
+    and the number of power iterations made.
+
+    The iterations stop when the ``k`` (default ``ell``) leading singular values of
+    ``a^T Q`` (estimates of those of ``a``, from the triangular factor of its QR, almost
+    free) change by less than ``_POWER_TOL`` between iterations: on noisy data the tail
+    of the wanted values converges at the rate (s_{ell+1}/s_k)^2 per iteration, slowly
+    when the noise floor is flat, so a fixed count leaves them off.
 
     The Gaussian start and all but the last power iteration run in float32: they only have
     to steer Q towards the dominant subspace, and float32 halves the cost of the products
@@ -65,22 +83,36 @@ def _range_basis(a: np.ndarray, ell: int, rng: np.random.Generator) -> np.ndarra
     is damped by that last float64 iteration like any other start error, by
     (s_{ell+1}/s_k)^2; it is far below the noise.
     """
+    k = ell if k is None else min(k, ell)
     # float32 overflows above 3e38 and goes subnormal below 1e-38: scale to a unit maximum
     # when the data are anywhere near either (scaling costs an extra pass, the plain cast
     # does not).
     amax = max(float(a.max()), -float(a.min()))
     if amax == 0.0:
-        return _orth(np.eye(a.shape[0], ell))
+        return _orth(np.eye(a.shape[0], ell)), 0
     if 1e-30 < amax < 1e30:
         a32 = a.astype(np.float32)
     else:
         a32 = (a * (1.0 / amax)).astype(np.float32)
     omega = rng.standard_normal((a.shape[1], ell), dtype=np.float32)
     q = _orth(a32 @ omega)
-    for _ in range(_POWER_ITERATIONS - 1):
-        q = _orth(a32 @ _orth(a32.T @ q))
-    z = _orth(a32.T @ q).astype(np.float64)
-    return _orth(a @ z)
+    prev = None
+    it = 0
+    while True:
+        it += 1
+        z, rz = sla.qr(a32.T @ q, mode="economic", overwrite_a=True, check_finite=False)
+        if it >= _POWER_ITERATIONS_MAX:
+            break
+        if it >= _POWER_ITERATIONS - 1:
+            sv = sla.svd(rz, compute_uv=False, check_finite=False)[:k].astype(np.float64)
+            if it >= _POWER_ITERATIONS and (
+                sv[-1] <= 1e-6 * sv[0]  # numerically low rank within float32
+                or np.max(np.abs(sv - prev) / np.maximum(sv, 1e-300)) < _POWER_TOL
+            ):
+                break
+            prev = sv
+        q = _orth(a32 @ z)
+    return _orth(a @ z.astype(np.float64)), it
 
 
 def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
@@ -113,7 +145,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     small = min(M, N)
     if k > small:
         raise IdentificationError(f"asked for {k} singular values of a {M} x {N} matrix")
-    ell = min(small, k + max(_OVERSAMPLE, k // 4))
+    ell = min(small, k + max(_OVERSAMPLE, int(k * _OVERSAMPLE_FRAC)))
     if small <= _THIN_SVD_MAX_SIDE or ell >= small // 2:
         U, s, Vt = sla.svd(h, full_matrices=False, lapack_driver="gesdd", check_finite=False)
         return HankelSVD(U, s, Vt, "thin")
@@ -121,7 +153,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
     wide = N > M
     a = h.T if wide else h
-    q = _range_basis(a, ell, rng)
+    q, _ = _range_basis(a, ell, rng, k)
     # SVD of the short, wide projection b = Q^T a (ell, N) through the QR of b^T = Qb Rb:
     # b = Rb^T Qb^T, so b's triplets are those of the small Rb^T with Vt rotated by Qb^T.
     qb, rb = sla.qr((q.T @ a).T, mode="economic", overwrite_a=True, check_finite=False)
@@ -166,6 +198,12 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     s = np.asarray(singular_values, dtype=float)
     if s.size < 2 or s[0] <= 0:
         return max(2, 2 * (s.size // 2))
+    lowest = float(np.min(s)) / s[0]
+    if lowest < 1e-3 * floor:
+        # The values reach a round-off plateau far below the floor: the floor may sit
+        # above the weakest true modes (a 150-DOF chain's last modes are 5e-12 of the
+        # first, its round-off 1e-16), so it is lowered to 1000x the plateau.
+        floor = min(floor, max(1e3 * lowest, 1e-14))
     s = np.maximum(s, floor * s[0] * 1e-3)
     gaps = np.log10(s[:-1]) - np.log10(s[1:])  # gaps[i] separates order i+1 from i+2
     orders = np.arange(1, s.size)
@@ -285,13 +323,14 @@ def _spectrum_complete(s: np.ndarray, k: int) -> bool:
     """Whether the ``k`` leading singular values computed show where the signal ends: the
     suggested order plus :data:`_STATES_MARGIN` fits, and the last values are either at
     round-off (exact data, 1e-10 of the first) or on a flat noise floor (the last quarter
-    spans less than a factor 2). A spectrum still decaying at ``k`` has more signal."""
+    spans less than a factor 1.25: 1.07 on the truss at 1 % noise, 1.6 on a noise-free
+    150-DOF chain whose spectrum still decays). A spectrum still decaying at ``k`` has more signal."""
     s = s[:k]
     if suggest_order(s) + _STATES_MARGIN > k:
         return False
     if s[-1] <= 1e-10 * s[0]:
         return True
-    return bool(s[(3 * k) // 4] <= 2.0 * s[-1])
+    return bool(s[(3 * k) // 4] <= 1.25 * s[-1])
 
 
 def _leading_svd_sized(h0: np.ndarray, seed: int, start: int) -> HankelSVD:
