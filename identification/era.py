@@ -199,7 +199,8 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     if s.size < 2 or s[0] <= 0:
         return max(2, 2 * (s.size // 2))
     lowest = float(np.min(s)) / s[0]
-    if lowest < 1e-3 * floor:
+    plateau = lowest < 1e-3 * floor
+    if plateau:
         # The values reach a round-off plateau far below the floor: the floor may sit
         # above the weakest true modes (a 150-DOF chain's last modes are 5e-12 of the
         # first, its round-off 1e-16), so it is lowered to 1000x the plateau.
@@ -213,6 +214,12 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     best = int(np.argmax(np.where(candidates, gaps, -np.inf)))
     if gaps[best] >= 2.0 or s.size < 8:
         return int(orders[best])
+    if plateau:
+        # Exact data whose weakest modes roll off into round-off without a cliff (near-
+        # coincident modes of a 300-DOF chain fall a decade per pair from 1e-5 to 1e-16):
+        # every value above the lowered floor is signal.
+        count = int(np.sum(s > floor * s[0]))
+        return max(2, count - (count % 2))
     # Noise singular values decay slowly and evenly; the signal ends at the last drop that
     # stands out from that decay (20x the median step of the trailing half, and at least
     # 0.1 decade). Measured: 3-DOF at 1 % noise 6, chain (6 DOF) at 0.5 % 12, truss at 2 % 76.
@@ -232,10 +239,32 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
 _DEFAULT_MAX_ENTRIES = 8_000_000
 
 
+#: From this many outputs (and 4x as many outputs as inputs) a few block rows give H(0) the
+#: rank, and the entries go to the time span instead (see :func:`_wide_blocks`).
+_MANY_OUTPUTS = 64
+
+
+def _wide_blocks(n_markov: int, p: int, m: int, order: int) -> tuple[int, int]:
+    """Blocks for many outputs: the fewest block rows whose ``rows p`` is 1.5x the order
+    (at least 3), and block columns over the whole rest of the record (within
+    ``_DEFAULT_MAX_ENTRIES``, or 10x the order when that is more). Near-coincident
+    frequencies (a long chain's modes crowd below its cut-off frequency) separate only
+    over a long time span: on a noise-free 300-DOF chain, 9 x 2760 blocks hold 555 of its
+    600 states above 1e-12 of the first singular value, 3 x 8180 blocks hold 594."""
+    avail = n_markov - 1
+    rows = max(int(np.ceil(1.5 * order / p)), 3)
+    rows = min(rows, max(avail // 2, 1))
+    budget = max(_DEFAULT_MAX_ENTRIES // (rows * p * m), int(np.ceil(10 * order / m)))
+    cols = max(min(avail - rows, budget), 1)
+    return rows, cols
+
+
 def _default_blocks(n_markov: int, p: int, m: int, order: int) -> tuple[int, int]:
     """Default block rows/cols: each side at least 10x the order, spanning at least half
     the record when that fits in ``_DEFAULT_MAX_ENTRIES`` (short Hankels extrapolate poorly
     over long records), never more than the record allows."""
+    if p >= _MANY_OUTPUTS and p >= 4 * m:
+        return _wide_blocks(n_markov, p, m, order)
     rows = max(int(np.ceil(10 * order / p)), 2)
     cols = max(int(np.ceil(10 * order / m)), 2)
     span = (n_markov - 1) // 2
@@ -324,7 +353,7 @@ def _spectrum_complete(s: np.ndarray, k: int) -> bool:
     suggested order plus :data:`_STATES_MARGIN` fits, and the last values are either at
     round-off (exact data, 1e-10 of the first) or on a flat noise floor (the last quarter
     spans less than a factor 1.25: 1.07 on the truss at 1 % noise, 1.6 on a noise-free
-    150-DOF chain whose spectrum still decays). A spectrum still decaying at ``k`` has more signal."""
+    150-DOF chain whose spectrum still decays). A spectrum still decaying has more signal."""
     s = s[:k]
     if suggest_order(s) + _STATES_MARGIN > k:
         return False

@@ -1,0 +1,227 @@
+"""Cost growth of the identification with DOF, sensors and record length (noise-free chains).
+
+Each case runs in its own process (so its peak memory is its own): the chain scene
+(``scenes.load("chain", n=...)``) simulated exactly (``method="exact"``, no MuJoCo), then
+``harness.pipeline.identify.identify`` timed on one BLAS thread, its peak resident memory
+read from ``/proc/self/status`` (VmHWM, reset before the identification with
+``/proc/self/clear_refs``), and its modes scored (``harness.pipeline.scoring``: exact modes
+paired by MAC and frequency). Three sweeps: DOF with every DOF a sensor; sensors at a
+fixed DOF; record length at a fixed DOF. Exponents are least-squares slopes of log(time)
+and log(memory) against log(size). Times are in units of a thin LAPACK SVD of a random
+2700 x 300 matrix measured in the parent in the same run.
+
+Run: ``python -m benchmarks.bench_scaling [--quick] [--max-dof N] [--plot PATH]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: (n_dof, n_sensors or 0 for all, n_samples or 0 for the scene's default) per sweep.
+DOF_SWEEP = (25, 50, 100, 150, 200, 300, 500, 1000)
+SENSOR_SWEEP = (10, 25, 50, 100)  # at 100 DOF
+RECORD_SWEEP = (2048, 4096, 8192, 16384)  # at 100 DOF, all sensors
+QUICK_DOF = (25, 50, 100, 150)
+
+
+@dataclass(frozen=True)
+class Case:
+    n_dof: int
+    n_sensors: int
+    n_samples: int
+    seconds: float
+    peak_mb: float
+    base_mb: float
+    n_paired: int
+    order: int
+    hankel: tuple[int, int]
+    svd: str
+    error: str = ""
+
+
+def _rss_mb(field: str) -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return float(line.split()[1]) / 1024
+    return float("nan")
+
+
+def run_one(n_dof: int, n_sensors: int, n_samples: int) -> dict:
+    """One case in this process (the child side); returns a JSON-able dict."""
+    from threadpoolctl import threadpool_limits
+
+    import scenes
+    from harness.pipeline.identify import identify
+    from harness.pipeline.scoring import score_experiment
+    from harness.simulation.mujoco_tests import simulate_experiment
+
+    sensors = None
+    if n_sensors and n_sensors < n_dof:
+        # Evenly spread, always including the driven last mass (collocation for CBSI).
+        sensors = sorted({int(i) for i in np.linspace(0, n_dof - 1, n_sensors).round()})
+    scene = scenes.load("chain", n=n_dof, sensors=sensors)
+    exp = simulate_experiment(scene, method="exact",
+                              n_samples=n_samples or None)
+    with threadpool_limits(limits=1):
+        try:
+            Path("/proc/self/clear_refs").write_text("5")
+        except OSError:
+            pass
+        base = _rss_mb("VmRSS")
+        t0 = time.perf_counter()
+        err = ""
+        try:
+            ident = identify(exp)
+        except Exception as exc:  # noqa: BLE001 - a failing case is a result, not a crash
+            ident, err = None, f"{type(exc).__name__}: {exc}"
+        seconds = time.perf_counter() - t0
+        peak = _rss_mb("VmHWM")
+    out = {"n_dof": n_dof, "n_sensors": len(scene.sensors), "n_samples": exp.tests[0].y.shape[0],
+           "seconds": seconds, "peak_mb": peak, "base_mb": base, "error": err,
+           "n_paired": 0, "order": 0, "hankel": [0, 0], "svd": ""}
+    if ident is not None:
+        sc = score_experiment(ident, exp, 0.0)
+        p, m = ident.markov.shape[1:]
+        out.update(n_paired=len(sc["modes"]), order=int(ident.era.A.shape[0]),
+                   hankel=[ident.era.rows * p, ident.era.cols * m], svd=ident.era.svd_method)
+    return out
+
+
+def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float = 3600) -> Case:
+    """One case in a fresh process (its own peak memory)."""
+    cmd = [sys.executable, "-m", "benchmarks.bench_scaling", "--child",
+           f"{n_dof},{n_sensors},{n_samples}"]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        return Case(n_dof, n_sensors or n_dof, n_samples, float("nan"), float("nan"),
+                    float("nan"), 0, 0, (0, 0), "", f"timeout after {timeout:.0f} s")
+    lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
+    if res.returncode != 0 or not lines:
+        tail = (res.stderr.strip().splitlines() or ["no output"])[-1]
+        return Case(n_dof, n_sensors or n_dof, n_samples, float("nan"), float("nan"),
+                    float("nan"), 0, 0, (0, 0), "", f"exit {res.returncode}: {tail}")
+    d = json.loads(lines[-1])
+    return Case(d["n_dof"], d["n_sensors"], d["n_samples"], d["seconds"], d["peak_mb"],
+                d["base_mb"], d["n_paired"], d["order"], tuple(d["hankel"]), d["svd"], d["error"])
+
+
+def unit_seconds(repeats: int = 5) -> float:
+    """Median time of a thin LAPACK SVD of a random 2700 x 300 matrix, one BLAS thread."""
+    import scipy.linalg as sla
+    from threadpoolctl import threadpool_limits
+
+    a = np.random.default_rng(0).standard_normal((2700, 300))
+    ts = []
+    with threadpool_limits(limits=1):
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            sla.svd(a, full_matrices=False, lapack_driver="gesdd")
+            ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def exponent(x: list[float], y: list[float]) -> float:
+    """Least-squares slope of log y against log x (nan with fewer than 2 finite points)."""
+    xa, ya = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(xa) & np.isfinite(ya) & (xa > 0) & (ya > 0)
+    if ok.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(xa[ok]), np.log(ya[ok]), 1)[0])
+
+
+def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
+    lines = [title, f"{key:>8} {'DOF':>5} {'sensors':>7} {'samples':>7} {'H(0)':>11} {'svd':>10} "
+             f"{'order':>5} {'paired':>9} {'time s':>8} {'units':>7} {'peak MB':>8}  error"]
+    for c in cases:
+        val = {"DOF": c.n_dof, "sensors": c.n_sensors, "samples": c.n_samples}[key]
+        lines.append(
+            f"{val:>8} {c.n_dof:>5} {c.n_sensors:>7} {c.n_samples:>7} "
+            f"{c.hankel[0]:>5}x{c.hankel[1]:<5} {c.svd:>10} {c.order:>5} "
+            f"{c.n_paired:>4}/{c.n_dof:<4} {c.seconds:>8.2f} {c.seconds / unit:>7.1f} "
+            f"{c.peak_mb:>8.0f}  {c.error[:60]}")
+    return lines
+
+
+def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(sweeps), figsize=(4.2 * len(sweeps), 7), squeeze=False)
+    for j, (label, (key, cases)) in enumerate(sweeps.items()):
+        attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]
+        x = [getattr(c, attr) for c in cases]
+        for i, (what, unit_label) in enumerate((("seconds", "time, s"),
+                                                ("peak_mb", "peak memory, MB"))):
+            y = [getattr(c, what) for c in cases]
+            ax = axes[i, j]
+            ax.loglog(x, y, "o-")
+            for c, xv, yv in zip(cases, x, y, strict=True):
+                if c.error or c.n_paired < 0.95 * c.n_dof:
+                    ax.annotate(f"{c.n_paired}/{c.n_dof}", (xv, yv), fontsize=7)
+            ax.set_title(f"{label}: slope {exponent(x, y):.2f}", fontsize=9)
+            ax.set_xlabel(key)
+            ax.set_ylabel(unit_label)
+            ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle("identify() on noise-free chains, one BLAS thread", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the sweeps and print the tables (and the plot with ``--plot``)."""
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.bench_scaling", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="DOF sweep to 150 only, no others")
+    ap.add_argument("--max-dof", type=int, default=300,
+                    help="largest DOF of the DOF sweep (default 300; 1000 takes long)")
+    ap.add_argument("--plot", type=Path, default=None, help="write the figure here (PNG)")
+    ap.add_argument("--json", type=Path, default=None, help="write the cases here (JSON)")
+    ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args([] if argv is None else argv)
+    if args.child:
+        n, p, s = (int(v) for v in args.child.split(","))
+        print(json.dumps(run_one(n, p, s)), flush=True)
+        return 0
+    unit = unit_seconds()
+    dofs = QUICK_DOF if args.quick else tuple(n for n in DOF_SWEEP if n <= args.max_dof)
+    sweeps: dict[str, tuple[str, list[Case]]] = {}
+    sweeps["DOF (all sensors)"] = ("DOF", [run_case(n) for n in dofs])
+    if not args.quick:
+        sweeps["sensors (100 DOF)"] = ("sensors", [run_case(100, p) for p in SENSOR_SWEEP])
+        sweeps["record (100 DOF)"] = ("samples", [run_case(100, 0, s) for s in RECORD_SWEEP])
+    lines = [f"unit: thin SVD of a random 2700 x 300 matrix = {unit:.4f} s (one BLAS thread)"]
+    for label, (key, cases) in sweeps.items():
+        attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]
+        lines += [""] + table(label, key, cases, unit)
+        x = [getattr(c, attr) for c in cases]
+        lines.append(f"fitted exponents: time ~ {key}^{exponent(x, [c.seconds for c in cases]):.2f}"
+                     f", peak memory ~ {key}^{exponent(x, [c.peak_mb for c in cases]):.2f}")
+    print("\n".join(lines))
+    if args.plot:
+        print(f"figure: {plot(sweeps, args.plot)}")
+    if args.json:
+        data = {k: [c.__dict__ for c in cs] for k, (_, cs) in sweeps.items()}
+        args.json.write_text(json.dumps({"unit_s": unit, "sweeps": data}, indent=1))
+    ok = all(c.n_paired >= 0.95 * c.n_dof for _, cs in sweeps.values() for c in cs
+             if c.n_dof <= 300 and c.n_sensors == c.n_dof)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
