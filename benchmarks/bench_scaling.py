@@ -192,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="largest DOF of the DOF sweep (default 300; 1000 takes long)")
     ap.add_argument("--plot", type=Path, default=None, help="write the figure here (PNG)")
     ap.add_argument("--json", type=Path, default=None, help="write the cases here (JSON)")
+    ap.add_argument("--timeout", type=float, default=900.0,
+                    help="seconds per case before it is reported as a timeout")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args([] if argv is None else argv)
     if args.child:
@@ -201,10 +203,12 @@ def main(argv: list[str] | None = None) -> int:
     unit = unit_seconds()
     dofs = QUICK_DOF if args.quick else tuple(n for n in DOF_SWEEP if n <= args.max_dof)
     sweeps: dict[str, tuple[str, list[Case]]] = {}
-    sweeps["DOF (all sensors)"] = ("DOF", [run_case(n) for n in dofs])
+    sweeps["DOF (all sensors)"] = ("DOF", [run_case(n, timeout=args.timeout) for n in dofs])
     if not args.quick:
-        sweeps["sensors (100 DOF)"] = ("sensors", [run_case(100, p) for p in SENSOR_SWEEP])
-        sweeps["record (100 DOF)"] = ("samples", [run_case(100, 0, s) for s in RECORD_SWEEP])
+        sweeps["sensors (100 DOF)"] = ("sensors", [run_case(100, p, timeout=args.timeout)
+                                                   for p in SENSOR_SWEEP])
+        sweeps["record (100 DOF)"] = ("samples", [run_case(100, 0, s, timeout=args.timeout)
+                                                    for s in RECORD_SWEEP])
     lines = [f"unit: thin SVD of a random 2700 x 300 matrix = {unit:.4f} s (one BLAS thread)"]
     for label, (key, cases) in sweeps.items():
         attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]

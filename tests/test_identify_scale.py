@@ -1,0 +1,167 @@
+"""One SVD per identification, no fixed cap on the states, and structures with hundreds of
+modes (issue 12).
+
+Noise-free chains are simulated exactly (``method="exact"``, no MuJoCo) and scored with
+the harness scoring (exact modes paired by MAC and frequency). The chains keep one
+dashpot at the root (``dampers=(0,)``) plus the end dashpot: the default chain's extra
+dashpot at mid-span makes pairs of its highest complex modes coalesce within 2e-5 in
+frequency, which data from one input cannot separate (see docs/scaling.md).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from systems import random_system
+from threadpoolctl import threadpool_limits
+
+import identification as idn
+import scenes
+from harness.pipeline import identify as identify_module
+from harness.pipeline.identify import identify
+from harness.pipeline.scoring import score_experiment
+from harness.simulation.mujoco_tests import simulate_experiment
+from identification.era import factorization_from_svd, factorize
+from identification.stabilization import diagram_from_factorization, stabilization
+
+era_module = importlib.import_module("identification.era")
+DT = 0.05
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_blas_thread():
+    with threadpool_limits(limits=1):
+        yield
+
+
+def _paired_fraction(n: int) -> tuple[float, object]:
+    exp = simulate_experiment(scenes.load("chain", n=n, dampers=(0,)), method="exact")
+    ident = identify(exp)
+    scores = score_experiment(ident, exp, 0.0)
+    return len(scores["modes"]) / n, ident
+
+
+def test_chain_150_dof_noise_free_pairs_95_percent():
+    frac, ident = _paired_fraction(150)
+    assert frac >= 0.95
+    assert ident.era.A.shape[0] >= 2 * 142  # more than the former 200-state cap
+
+
+@pytest.mark.slow
+def test_chain_300_dof_noise_free_pairs_95_percent():
+    frac, _ = _paired_fraction(300)
+    assert frac >= 0.95
+
+
+def test_identify_computes_one_svd(monkeypatch):
+    """The order probe, the stabilization diagram and the final ERA share one SVD."""
+    calls = []
+    real = era_module.leading_svd
+
+    def counting(h, k, seed=0):
+        calls.append((h.shape, k))
+        return real(h, k, seed=seed)
+
+    monkeypatch.setattr(era_module, "leading_svd", counting)
+    # The thin SVD on both sides, so that the shared triplets are era()'s exactly.
+    monkeypatch.setattr(era_module, "_THIN_SVD_MAX_SIDE", 10**9)
+    s = random_system(2, 4, m=2)
+    y = s.markov(DT, 300)
+    rng = np.random.default_rng(7)
+    noisy = y + 0.01 * y[1:].std(axis=0, keepdims=True) * rng.standard_normal(y.shape)
+    notes: list[str] = []
+    diagram, r = identify_module._stabilized_order(noisy, DT, None, None, notes)
+    assert diagram is not None
+    assert len(calls) == 1
+    # The final realization is exactly era() at the chosen order on the same Hankel.
+    monkeypatch.setattr(era_module, "leading_svd", real)
+    ref = idn.era(noisy, DT, r.A.shape[0], rows=r.rows, cols=r.cols)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(r.A)),
+                               np.sort_complex(np.linalg.eigvals(ref.A)), rtol=1e-9, atol=1e-12)
+
+
+def test_diagram_from_factorization_equals_stabilization():
+    s = random_system(4, 4, m=2)
+    y = s.markov(DT, 600)
+    rng = np.random.default_rng(3)
+    noisy = y + 0.01 * y[1:].std(axis=0, keepdims=True) * rng.standard_normal(y.shape)
+    orders = list(range(2, 31, 2))
+    d1 = stabilization(noisy, DT, orders)
+    fac = factorize(noisy, DT, rows=d1.rows, cols=d1.cols, states=30)
+    d2 = diagram_from_factorization(fac, orders)
+    assert d1.orders == d2.orders
+    for a, b in zip(d1.levels, d2.levels, strict=True):
+        np.testing.assert_allclose(a.frequency, b.frequency, rtol=1e-12)
+        np.testing.assert_allclose(a.emac, b.emac, atol=1e-12)
+        np.testing.assert_array_equal(a.stable, b.stable)
+
+
+def test_factorization_rejects_orders_beyond_its_states():
+    s = random_system(3, 4, m=2)
+    y = s.markov(DT, 600)
+    svd = idn.leading_svd(idn.block_hankel(y, 40, 80), 10)
+    fac = factorization_from_svd(y, DT, 40, 80, svd, states=10)
+    with pytest.raises(idn.IdentificationError, match="1..10"):
+        fac.realization(12)
+    with pytest.raises(idn.IdentificationError, match="exceeds the 10 states"):
+        diagram_from_factorization(fac, [4, 12])
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), noise=st.floats(0.005, 0.05))
+def test_emac_matches_per_mode_definition(seed, noise):
+    """The vectorized EMAC equals the per-mode definition of Pappa et al. (1993)."""
+    s = random_system(seed % 50, 3, m=2)
+    y = s.markov(DT, 400)
+    rng = np.random.default_rng(seed)
+    y = y + noise * y[1:].std(axis=0, keepdims=True) * rng.standard_normal(y.shape)
+    r = idn.era(y, DT, 16)
+    modes = idn.complex_modes_discrete(r)
+    got = idn.emac(r, modes)
+    p, m = r.C.shape[0], r.B.shape[1]
+    z, W = np.linalg.eig(r.A)
+    Winv = np.linalg.inv(W)
+    lam_all = np.log(z.astype(complex)) / r.dt
+    obs, ctrl = r.observability @ W, Winv @ r.controllability
+    nr, nc = obs.shape[0] // p, ctrl.shape[1] // m
+
+    def coh(a, b):
+        aa, ab = np.abs(a), np.abs(b)
+        ratio = np.minimum(aa / ab, ab / aa)
+        wgt = np.clip(1 - np.abs(np.angle(a / b)) / (np.pi / 4), 0, 1)
+        return float(np.sum(ratio * wgt * ab**2) / np.sum(ab**2))
+
+    for i, lam in enumerate(modes.lam):
+        k = int(np.argmin(np.abs(lam_all - lam)))
+        reach = int(np.log(1e-3) / np.log(abs(z[k])))
+        kr, kc = min(nr - 1, reach), min(nc - 1, reach)
+        want = coh(obs[kr * p:(kr + 1) * p, k], obs[:p, k] * z[k] ** kr) * coh(
+            ctrl[k, kc * m:(kc + 1) * m], ctrl[k, :m] * z[k] ** kc)
+        assert got[i] == pytest.approx(want, abs=1e-10)
+
+
+def test_randomized_svd_tail_as_accurate_as_exact_on_noisy_data():
+    """Signal of rank 40 with a flat noise floor: the tail singular values (where the
+    order is chosen) within 1 % of an exact SVD's (3 fixed power iterations: ~5 %)."""
+    rng = np.random.default_rng(0)
+    M, N, k = 1600, 1200, 48
+    left = np.linalg.qr(rng.standard_normal((M, 40)))[0]
+    right = np.linalg.qr(rng.standard_normal((N, 40)))[0]
+    h = (left * np.logspace(0, -2.5, 40)) @ right.T
+    h += 2e-3 / np.sqrt(N) * rng.standard_normal((M, N))
+    r = idn.leading_svd(h, k)
+    assert r.method == "randomized"
+    exact = np.linalg.svd(h, compute_uv=False)
+    assert np.max(np.abs(r.s[:k] / exact[:k] - 1)) < 0.01
+
+
+def test_suggest_order_counts_a_roll_off_into_round_off():
+    """Exact data whose weakest values fall a decade per step into round-off, with no
+    single cliff, keep every value above the plateau."""
+    s = np.concatenate([np.logspace(0, -5, 500), np.logspace(-6, -12, 8),
+                        np.full(100, 1e-16)])
+    assert idn.suggest_order(s) == 508
