@@ -161,15 +161,17 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
     for j, (label, (key, cases)) in enumerate(sweeps.items()):
         attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]
         x = [getattr(c, attr) for c in cases]
+        good = [c for c in cases if not c.error]
         for i, (what, unit_label) in enumerate((("seconds", "time, s"),
                                                 ("peak_mb", "peak memory, MB"))):
             y = [getattr(c, what) for c in cases]
             ax = axes[i, j]
             ax.loglog(x, y, "o-")
+            slope = exponent([getattr(c, attr) for c in good], [getattr(c, what) for c in good])
             for c, xv, yv in zip(cases, x, y, strict=True):
                 if c.error or c.n_paired < 0.95 * c.n_dof:
                     ax.annotate(f"{c.n_paired}/{c.n_dof}", (xv, yv), fontsize=7)
-            ax.set_title(f"{label}: slope {exponent(x, y):.2f}", fontsize=9)
+            ax.set_title(f"{label}: slope {slope:.2f} (failed cases left out)", fontsize=9)
             ax.set_xlabel(key)
             ax.set_ylabel(unit_label)
             ax.grid(True, which="both", alpha=0.3)
@@ -194,12 +196,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write the cases here (JSON)")
     ap.add_argument("--timeout", type=float, default=900.0,
                     help="seconds per case before it is reported as a timeout")
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="re-print and re-plot the cases of an earlier --json run")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args([] if argv is None else argv)
     if args.child:
         n, p, s = (int(v) for v in args.child.split(","))
         print(json.dumps(run_one(n, p, s)), flush=True)
         return 0
+    if args.from_json:
+        data = json.loads(args.from_json.read_text())
+        unit = data["unit_s"]
+        keys = {"DOF (all sensors)": "DOF", "sensors (100 DOF)": "sensors",
+                "record (100 DOF)": "samples"}
+        sweeps = {k: (keys[k], [Case(**{**c, "hankel": tuple(c["hankel"])}) for c in cs])
+                  for k, cs in data["sweeps"].items()}
+        return _report(sweeps, unit, args)
     unit = unit_seconds()
     dofs = QUICK_DOF if args.quick else tuple(n for n in DOF_SWEEP if n <= args.max_dof)
     sweeps: dict[str, tuple[str, list[Case]]] = {}
@@ -209,17 +221,24 @@ def main(argv: list[str] | None = None) -> int:
                                                    for p in SENSOR_SWEEP])
         sweeps["record (100 DOF)"] = ("samples", [run_case(100, 0, s, timeout=args.timeout)
                                                     for s in RECORD_SWEEP])
+    return _report(sweeps, unit, args)
+
+
+def _report(sweeps: dict[str, tuple[str, list[Case]]], unit: float,
+            args: argparse.Namespace) -> int:
     lines = [f"unit: thin SVD of a random 2700 x 300 matrix = {unit:.4f} s (one BLAS thread)"]
     for label, (key, cases) in sweeps.items():
         attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]
         lines += [""] + table(label, key, cases, unit)
-        x = [getattr(c, attr) for c in cases]
-        lines.append(f"fitted exponents: time ~ {key}^{exponent(x, [c.seconds for c in cases]):.2f}"
-                     f", peak memory ~ {key}^{exponent(x, [c.peak_mb for c in cases]):.2f}")
+        good = [c for c in cases if not c.error]
+        x = [getattr(c, attr) for c in good]
+        lines.append(f"fitted exponents (failed cases left out): time ~ {key}^"
+                     f"{exponent(x, [c.seconds for c in good]):.2f}, peak memory ~ {key}^"
+                     f"{exponent(x, [c.peak_mb for c in good]):.2f}")
     print("\n".join(lines))
     if args.plot:
         print(f"figure: {plot(sweeps, args.plot)}")
-    if args.json:
+    if args.json and not args.from_json:
         data = {k: [c.__dict__ for c in cs] for k, (_, cs) in sweeps.items()}
         args.json.write_text(json.dumps({"unit_s": unit, "sweeps": data}, indent=1))
     ok = all(c.n_paired >= 0.95 * c.n_dof for _, cs in sweeps.values() for c in cs
