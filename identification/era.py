@@ -26,9 +26,18 @@ from .realization import DiscreteRealization
 
 #: Extra columns of the randomized range finder beyond ``order``.
 _OVERSAMPLE = 16
-#: Power iterations of the randomized range finder. All but the last run in float32 (see
-#: :func:`_range_basis`); the last one and the projection run in float64.
+#: Oversampling as a fraction of the states asked for.
+_OVERSAMPLE_FRAC = 0.25
+#: Power iterations of the randomized range finder: at least ``_POWER_ITERATIONS``, then more
+#: until the ``k`` leading singular-value estimates change by less than
+#: ``_POWER_TOL`` (relative) from one iteration to the next, at most
+#: ``_POWER_ITERATIONS_MAX``. All but the last run in float32 (see :func:`_range_basis`);
+#: the last one and the projection run in float64. On exact data 3 suffice; on a noisy
+#: wide Hankel (2700 x 1800, 2 % noise, order 72) 3 left the tail singular values 4.6 %
+#: off the exact SVD's, which the adaptive count brings to < 1 % (benchmarks/bench_era.py).
 _POWER_ITERATIONS = 3
+_POWER_ITERATIONS_MAX = 24
+_POWER_TOL = 1e-3
 #: Below this many columns (of the smaller side) a thin LAPACK SVD is cheaper than the
 #: (2q + 2) passes over the matrix that the randomized finder makes. (At 2700 x 300 the thin
 #: SVD takes 55 ms on one thread, the float32 finder 30 ms, but the thin SVD also returns
@@ -52,9 +61,18 @@ def _orth(x: np.ndarray) -> np.ndarray:
     return sla.qr(x, mode="economic", overwrite_a=True, check_finite=False)[0]
 
 
-def _range_basis(a: np.ndarray, ell: int, rng: np.random.Generator) -> np.ndarray:
+def _range_basis(
+    a: np.ndarray, ell: int, rng: np.random.Generator, k: int | None = None
+) -> tuple[np.ndarray, int]:
     """Orthonormal (M, ell) basis Q of the leading range of ``a`` (M, N), M >= N, by the
-    randomized range finder with power iterations (Halko, Martinsson & Tropp 2011, Alg. 4.4).
+    randomized range finder with power iterations (Halko, Martinsson & Tropp 2011, Alg. 4.4),
+    and the number of power iterations made.
+
+    The iterations stop when the ``k`` (default ``ell``) leading singular values of
+    ``a^T Q`` (estimates of those of ``a``, from the triangular factor of its QR, almost
+    free) change by less than ``_POWER_TOL`` between iterations: on noisy data the tail
+    of the wanted values converges at the rate (s_{ell+1}/s_k)^2 per iteration, slowly
+    when the noise floor is flat, so a fixed count leaves them off.
 
     The Gaussian start and all but the last power iteration run in float32: they only have
     to steer Q towards the dominant subspace, and float32 halves the cost of the products
@@ -65,22 +83,36 @@ def _range_basis(a: np.ndarray, ell: int, rng: np.random.Generator) -> np.ndarra
     is damped by that last float64 iteration like any other start error, by
     (s_{ell+1}/s_k)^2; it is far below the noise.
     """
+    k = ell if k is None else min(k, ell)
     # float32 overflows above 3e38 and goes subnormal below 1e-38: scale to a unit maximum
     # when the data are anywhere near either (scaling costs an extra pass, the plain cast
     # does not).
     amax = max(float(a.max()), -float(a.min()))
     if amax == 0.0:
-        return _orth(np.eye(a.shape[0], ell))
+        return _orth(np.eye(a.shape[0], ell)), 0
     if 1e-30 < amax < 1e30:
         a32 = a.astype(np.float32)
     else:
         a32 = (a * (1.0 / amax)).astype(np.float32)
     omega = rng.standard_normal((a.shape[1], ell), dtype=np.float32)
     q = _orth(a32 @ omega)
-    for _ in range(_POWER_ITERATIONS - 1):
-        q = _orth(a32 @ _orth(a32.T @ q))
-    z = _orth(a32.T @ q).astype(np.float64)
-    return _orth(a @ z)
+    prev = None
+    it = 0
+    while True:
+        it += 1
+        z, rz = sla.qr(a32.T @ q, mode="economic", overwrite_a=True, check_finite=False)
+        if it >= _POWER_ITERATIONS_MAX:
+            break
+        if it >= _POWER_ITERATIONS - 1:
+            sv = sla.svd(rz, compute_uv=False, check_finite=False)[:k].astype(np.float64)
+            if it >= _POWER_ITERATIONS and (
+                sv[-1] <= 1e-6 * sv[0]  # numerically low rank within float32
+                or np.max(np.abs(sv - prev) / np.maximum(sv, 1e-300)) < _POWER_TOL
+            ):
+                break
+            prev = sv
+        q = _orth(a32 @ z)
+    return _orth(a @ z.astype(np.float64)), it
 
 
 def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
@@ -113,7 +145,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     small = min(M, N)
     if k > small:
         raise IdentificationError(f"asked for {k} singular values of a {M} x {N} matrix")
-    ell = min(small, k + max(_OVERSAMPLE, k // 4))
+    ell = min(small, k + max(_OVERSAMPLE, int(k * _OVERSAMPLE_FRAC)))
     if small <= _THIN_SVD_MAX_SIDE or ell >= small // 2:
         U, s, Vt = sla.svd(h, full_matrices=False, lapack_driver="gesdd", check_finite=False)
         return HankelSVD(U, s, Vt, "thin")
@@ -121,7 +153,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
     wide = N > M
     a = h.T if wide else h
-    q = _range_basis(a, ell, rng)
+    q, _ = _range_basis(a, ell, rng, k)
     # SVD of the short, wide projection b = Q^T a (ell, N) through the QR of b^T = Qb Rb:
     # b = Rb^T Qb^T, so b's triplets are those of the small Rb^T with Vt rotated by Qb^T.
     qb, rb = sla.qr((q.T @ a).T, mode="economic", overwrite_a=True, check_finite=False)
@@ -166,6 +198,13 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     s = np.asarray(singular_values, dtype=float)
     if s.size < 2 or s[0] <= 0:
         return max(2, 2 * (s.size // 2))
+    lowest = float(np.min(s)) / s[0]
+    plateau = lowest < 1e-3 * floor
+    if plateau:
+        # The values reach a round-off plateau far below the floor: the floor may sit
+        # above the weakest true modes (a 150-DOF chain's last modes are 5e-12 of the
+        # first, its round-off 1e-16), so it is lowered to 1000x the plateau.
+        floor = min(floor, max(1e3 * lowest, 1e-14))
     s = np.maximum(s, floor * s[0] * 1e-3)
     gaps = np.log10(s[:-1]) - np.log10(s[1:])  # gaps[i] separates order i+1 from i+2
     orders = np.arange(1, s.size)
@@ -175,6 +214,12 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
     best = int(np.argmax(np.where(candidates, gaps, -np.inf)))
     if gaps[best] >= 2.0 or s.size < 8:
         return int(orders[best])
+    if plateau:
+        # Exact data whose weakest modes roll off into round-off without a cliff (near-
+        # coincident modes of a 300-DOF chain fall a decade per pair from 1e-5 to 1e-16):
+        # every value above the lowered floor is signal.
+        count = int(np.sum(s > floor * s[0]))
+        return max(2, count - (count % 2))
     # Noise singular values decay slowly and evenly; the signal ends at the last drop that
     # stands out from that decay (20x the median step of the trailing half, and at least
     # 0.1 decade). Measured: 3-DOF at 1 % noise 6, chain (6 DOF) at 0.5 % 12, truss at 2 % 76.
@@ -194,10 +239,32 @@ def suggest_order(singular_values: np.ndarray, floor: float = 1e-10) -> int:
 _DEFAULT_MAX_ENTRIES = 8_000_000
 
 
+#: From this many outputs (and 4x as many outputs as inputs) a few block rows give H(0) the
+#: rank, and the entries go to the time span instead (see :func:`_wide_blocks`).
+_MANY_OUTPUTS = 64
+
+
+def _wide_blocks(n_markov: int, p: int, m: int, order: int) -> tuple[int, int]:
+    """Blocks for many outputs: the fewest block rows whose ``rows p`` is 1.5x the order
+    (at least 3), and block columns over the whole rest of the record (within
+    ``_DEFAULT_MAX_ENTRIES``, or 10x the order when that is more). Near-coincident
+    frequencies (a long chain's modes crowd below its cut-off frequency) separate only
+    over a long time span: on a noise-free 300-DOF chain, 9 x 2760 blocks hold 555 of its
+    600 states above 1e-12 of the first singular value, 3 x 8180 blocks hold 594."""
+    avail = n_markov - 1
+    rows = max(int(np.ceil(1.5 * order / p)), 3)
+    rows = min(rows, max(avail // 2, 1))
+    budget = max(_DEFAULT_MAX_ENTRIES // (rows * p * m), int(np.ceil(10 * order / m)))
+    cols = max(min(avail - rows, budget), 1)
+    return rows, cols
+
+
 def _default_blocks(n_markov: int, p: int, m: int, order: int) -> tuple[int, int]:
     """Default block rows/cols: each side at least 10x the order, spanning at least half
     the record when that fits in ``_DEFAULT_MAX_ENTRIES`` (short Hankels extrapolate poorly
     over long records), never more than the record allows."""
+    if p >= _MANY_OUTPUTS and p >= 4 * m:
+        return _wide_blocks(n_markov, p, m, order)
     rows = max(int(np.ceil(10 * order / p)), 2)
     cols = max(int(np.ceil(10 * order / m)), 2)
     span = (n_markov - 1) // 2
@@ -248,6 +315,210 @@ def _check_markov(markov: object, dt: object) -> tuple[np.ndarray, float]:
     return y, positive_float(dt, "dt")
 
 
+#: States :func:`factorize` computes beyond the order the singular values suggest, so that a
+#: stabilization diagram can over-specify (identify's margin is 48) with room to spare.
+_STATES_MARGIN = 64
+
+
+def _resolve_blocks(
+    n_markov: int, p: int, m: int, guess: int, rows: int | None, cols: int | None
+) -> tuple[int, int]:
+    if rows is None or cols is None:
+        r0, c0 = _default_blocks(n_markov, p, m, max(guess, 2))
+        rows = r0 if rows is None else rows
+        cols = c0 if cols is None else cols
+    for name, val in (("rows", rows), ("cols", cols)):
+        if not isinstance(val, (int, np.integer)) or val < 1:
+            raise IdentificationError(f"{name} must be a positive integer, got {val!r}")
+    rows, cols = int(rows), int(cols)
+    if rows + cols + 1 > n_markov:
+        raise IdentificationError(
+            f"rows + cols + 1 = {rows + cols + 1} Markov parameters are needed for a "
+            f"{rows} x {cols} block Hankel and its shift, got {n_markov}: "
+            "use fewer block rows/columns or a longer record"
+        )
+    return rows, cols
+
+
+def _default_guess(n_markov: int) -> int:
+    """Order used to size the default Hankel when none is given (the first states the
+    SVD computes): what the record can carry, at most 200. It is a start, not a cap:
+    :func:`_leading_svd_sized` computes more states, and :func:`_sized_hankel` more
+    block rows/columns, when the singular values ask for them."""
+    return min(2 * (n_markov // 4), 200)
+
+
+def _spectrum_complete(s: np.ndarray, k: int) -> bool:
+    """Whether the ``k`` leading singular values computed show where the signal ends: the
+    suggested order plus :data:`_STATES_MARGIN` fits, and the last values are either at
+    round-off (exact data, 1e-10 of the first) or on a flat noise floor (the last quarter
+    spans less than a factor 1.25: 1.07 on the truss at 1 % noise, 1.6 on a noise-free
+    150-DOF chain whose spectrum still decays). A spectrum still decaying has more signal."""
+    s = s[:k]
+    if suggest_order(s) + _STATES_MARGIN > k:
+        return False
+    if s[-1] <= 1e-10 * s[0]:
+        return True
+    return bool(s[(3 * k) // 4] <= 1.25 * s[-1])
+
+
+def _leading_svd_sized(h0: np.ndarray, seed: int, start: int) -> HankelSVD:
+    """Leading triplets of ``h0``, as many as the data need: start at ``start`` states and
+    double until :func:`_spectrum_complete` (the thin SVD returns them all at once)."""
+    small = min(h0.shape)
+    k = min(small, max(start, 2))
+    while True:
+        svd = leading_svd(h0, k, seed=seed)
+        if svd.method == "thin" or k >= small or _spectrum_complete(svd.s, k):
+            return svd
+        k = min(small, 2 * k)
+
+
+def _sized_svd(
+    y: np.ndarray, rows: int | None, cols: int | None, seed: int
+) -> tuple[int, int, HankelSVD]:
+    """H(0) blocks and triplets sized from the data when no order is given: the default
+    blocks for the first guess, then, while the suggested order plus the margin needs
+    more rank than H(0) has and the record allows a larger Hankel, the blocks for that
+    order (no fixed cap on the states)."""
+    n_markov, p, m = y.shape
+    guess = _default_guess(n_markov)
+    fixed = rows is not None and cols is not None
+    while True:
+        r, c = _resolve_blocks(n_markov, p, m, guess, rows, cols)
+        h0 = block_hankel(y, r, c)
+        small = min(h0.shape)
+        svd = _leading_svd_sized(h0, seed, min(small, max(guess, 2)))
+        need = suggest_order(svd.s) + _STATES_MARGIN
+        if fixed or need <= small or _spectrum_complete(svd.s, min(small, svd.s.size)):
+            return r, c, svd
+        r2, c2 = _resolve_blocks(n_markov, p, m, max(need, 2 * guess), rows, cols)
+        if min(r2 * p, c2 * m) <= small:
+            return r, c, svd  # the record allows no larger Hankel
+        guess = max(need, 2 * guess)
+
+
+@dataclass(frozen=True)
+class HankelFactorization:
+    """One SVD of H(0) and the projection ``G = U^T H(1) V`` over all its triplets: every
+    ERA realization of order up to ``n_states`` follows from it without another SVD
+    (Juang & Pappa 1985, Eqs. 20-26: the order-r realization uses the first r triplets,
+    and its ``U_r^T H(1) V_r`` is the leading (r, r) block of G).
+
+    Attributes
+    ----------
+    markov : (N, p, m) Markov parameters.
+    dt : sampling interval, s.
+    rows, cols : block rows and columns of H(0).
+    svd : the leading triplets of H(0).
+    g : (n_states, n_states) ``U^T H(1) V``.
+    suggested_order : :func:`suggest_order` on the singular values.
+    """
+
+    markov: np.ndarray
+    dt: float
+    rows: int
+    cols: int
+    svd: HankelSVD
+    g: np.ndarray
+    suggested_order: int
+
+    @property
+    def n_states(self) -> int:
+        """The largest order this factorization realizes."""
+        return int(self.g.shape[0])
+
+    @property
+    def max_order(self) -> int:
+        """The rank H(0) can have: ``min(rows p, cols m)``."""
+        _, p, m = self.markov.shape
+        return min(self.rows * p, self.cols * m)
+
+    def realization(self, order: int) -> EraResult:
+        """The ERA realization of state dimension ``order`` (<= ``n_states``)."""
+        if not isinstance(order, (int, np.integer)) or not 1 <= order <= self.n_states:
+            raise IdentificationError(
+                f"order must be an integer in 1..{self.n_states} (the triplets computed), "
+                f"got {order!r}"
+            )
+        order = int(order)
+        s = self.svd.s[:order]
+        if s[-1] <= 1e-14 * s[0]:
+            raise IdentificationError(
+                f"order {order} is beyond the numerical rank of the Hankel matrix "
+                f"(singular value {order} is {s[-1] / s[0]:.1e} of the first): "
+                f"use order <= {self.suggested_order} (the suggested order)"
+            )
+        return self.realization_unchecked(order)
+
+    def realization_unchecked(self, order: int) -> EraResult:
+        """As :meth:`realization` without the numerical-rank check (the stabilization
+        diagram realizes orders past the rank of exact data on purpose)."""
+        _, p, m = self.markov.shape
+        A, B, C, obs, ctrl = _realize(self.g, self.svd, order, p, m)
+        return EraResult(
+            A=A, B=B, C=C, D=self.markov[0].copy(), dt=self.dt,
+            singular_values=self.svd.s.copy(), suggested_order=self.suggested_order,
+            rows=self.rows, cols=self.cols, svd_method=self.svd.method,
+            observability=obs, controllability=ctrl,
+        )
+
+
+def factorization_from_svd(
+    markov: np.ndarray, dt: float, rows: int, cols: int, svd: HankelSVD,
+    states: int | None = None,
+) -> HankelFactorization:
+    """A :class:`HankelFactorization` from triplets already computed for H(0) of
+    ``rows`` x ``cols`` blocks (``states``: how many of them to project, default all)."""
+    y, dt = _check_markov(markov, dt)
+    k = svd.s.size if states is None else min(int(states), svd.s.size)
+    g = _shifted_projection(y, rows, cols, svd, k)
+    return HankelFactorization(y, dt, rows, cols, svd, g, suggest_order(svd.s))
+
+
+def factorize(
+    markov: np.ndarray,
+    dt: float,
+    rows: int | None = None,
+    cols: int | None = None,
+    states: int | None = None,
+    seed: int = 0,
+) -> HankelFactorization:
+    """One SVD of the ERA Hankel H(0), for realizations of every order up to ``states``.
+
+    Parameters
+    ----------
+    markov : (N, p, m) Markov parameters, as for :func:`era`.
+    dt : sampling interval, s.
+    rows, cols : block rows/columns of H(0); default as :func:`era` with ``order=None``.
+    states : triplets to compute at least. ``None``: sized from the data: the thin SVD
+        when it is cheap (all triplets), else the randomized one, doubled until the
+        suggested order plus a margin of 64 states fits (no fixed cap).
+    seed : seed of the randomized SVD.
+
+    Returns
+    -------
+    HankelFactorization; ``.realization(order)`` equals :func:`era` at that order on the
+    same Hankel when the SVD is the thin one.
+    """
+    y, dt = _check_markov(markov, dt)
+    n_markov, p, m = y.shape
+    if states is not None and (not isinstance(states, (int, np.integer)) or states < 1):
+        raise IdentificationError(f"states must be a positive integer, got {states!r}")
+    if states is None:
+        rows, cols, svd = _sized_svd(y, rows, cols, seed)
+        return factorization_from_svd(y, dt, rows, cols, svd)
+    rows, cols = _resolve_blocks(n_markov, p, m, int(states), rows, cols)
+    h0 = block_hankel(y, rows, cols)
+    if states > min(h0.shape):
+        raise IdentificationError(
+            f"{states} states exceed the rank a {h0.shape[0]} x {h0.shape[1]} Hankel can "
+            f"have ({min(h0.shape)}): use more block rows/columns or fewer states"
+        )
+    svd = leading_svd(h0, int(states), seed=seed)
+    return factorization_from_svd(y, dt, rows, cols, svd)
+
+
 def era(
     markov: np.ndarray,
     dt: float,
@@ -267,7 +538,8 @@ def era(
         for a unit pulse held over one sample, in output units per input unit.
     dt : sampling interval, seconds.
     order : state dimension (twice the number of modes). ``None``: the order suggested
-        by :func:`suggest_order` from the Hankel singular values.
+        by :func:`suggest_order` from the Hankel singular values (as many singular
+        values are computed as the data need: no fixed cap).
     rows, cols : block rows and columns of H(0). ``None``: at least 10x the order on each
         side and half the record when that fits in 8e6 entries, within the record.
     method : "era" (Juang & Pappa 1985) or "era/dc" (data correlations, Juang, Cooper &
@@ -296,26 +568,19 @@ def era(
         if not isinstance(order, (int, np.integer)) or order < 1:
             raise IdentificationError(f"order must be a positive integer, got {order!r}")
         order = int(order)
-    guess = order if order is not None else min(2 * (n_markov // 4), 200)
-    if rows is None or cols is None:
-        r0, c0 = _default_blocks(n_markov, p, m, max(guess, 2))
-        rows = r0 if rows is None else rows
-        cols = c0 if cols is None else cols
-    for name, val in (("rows", rows), ("cols", cols)):
-        if not isinstance(val, (int, np.integer)) or val < 1:
-            raise IdentificationError(f"{name} must be a positive integer, got {val!r}")
-    rows, cols = int(rows), int(cols)
+    guess = order if order is not None else _default_guess(n_markov)
+    if method == "era" and order is None:
+        rows, cols, svd = _sized_svd(y, rows, cols, seed)
+        top = min(suggest_order(svd.s), rows * p, cols * m)
+        return factorization_from_svd(y, dt, rows, cols, svd, states=top).realization(top)
     if method == "era":
-        if rows + cols + 1 > n_markov:
-            raise IdentificationError(
-                f"rows + cols + 1 = {rows + cols + 1} Markov parameters are needed for a "
-                f"{rows} x {cols} block Hankel and its shift, got {n_markov}: "
-                "use fewer block rows/columns or a longer record"
-            )
-        bases = (block_hankel(y, rows, cols),)
+        rows, cols = _resolve_blocks(n_markov, p, m, guess, rows, cols)
+        h0 = block_hankel(y, rows, cols)
+        bases: tuple = (h0,)
     else:
+        rows, cols = _resolve_blocks(n_markov, p, m, guess, rows, cols)
         bases = _dc_matrices(y, rows, cols, dc_lags, dc_tau)
-    h0 = bases[0]
+        h0 = bases[0]
     max_order = min(h0.shape)
     if order is not None and order > max_order:
         raise IdentificationError(
@@ -323,11 +588,16 @@ def era(
             f"({max_order}): use more block rows/columns (rows={rows}, cols={cols}) or a "
             "lower order"
         )
-    k = order if order is not None else min(max_order, max(guess, 2))
-    svd = leading_svd(h0, k, seed=seed)
+    if order is not None:
+        svd = leading_svd(h0, order, seed=seed)
+    else:
+        svd = _leading_svd_sized(h0, seed, min(max_order, max(guess, 2)))
     suggested = suggest_order(svd.s)
     if order is None:
         order = min(suggested, max_order)
+    if method == "era":
+        fac = factorization_from_svd(y, dt, rows, cols, svd, states=order)
+        return fac.realization(order)
     s = svd.s[:order]
     if s[-1] <= 1e-14 * s[0]:
         raise IdentificationError(
@@ -335,13 +605,9 @@ def era(
             f"(singular value {order} is {s[-1] / s[0]:.1e} of the first): "
             f"use order <= {suggested} (the suggested order)"
         )
-    if method == "era":
-        g = _shifted_projection(y, rows, cols, svd, order)
-        A, B, C, obs, ctrl = _realize(g, svd, order, p, m)
-    else:
-        U = svd.U[:, :order]
-        V = svd.Vt[:order].T
-        A, B, C, obs, ctrl = _dc_realization(bases, U, V, s, p, m)
+    U = svd.U[:, :order]
+    V = svd.Vt[:order].T
+    A, B, C, obs, ctrl = _dc_realization(bases, U, V, s, p, m)
     return EraResult(
         A=A,
         B=B,
