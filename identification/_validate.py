@@ -18,6 +18,18 @@ def complex_array(x: object, name: str, ndim: int | None = None) -> np.ndarray:
 
 
 def _numeric(x: object, name: str, ndim: int | None, dtype: type, what: str) -> np.ndarray:
+    if dtype is float:
+        # np.asarray(complex, dtype=float) drops the imaginary part with only a warning:
+        # refuse instead of identifying from half the data.
+        raw = np.asarray(x) if not isinstance(x, np.ndarray) else x
+        if np.iscomplexobj(raw):
+            nz = raw.size and bool(np.any(np.imag(raw) != 0))
+            if nz:
+                raise IdentificationError(
+                    f"{name} is complex (dtype {raw.dtype}): the method needs real data; pass "
+                    "the real pulse response (e.g. the inverse FFT of a two-sided FRF is real) "
+                    "or np.real(...) if the imaginary part is round-off"
+                )
     try:
         a = np.asarray(x, dtype=dtype)
     except (TypeError, ValueError) as exc:
@@ -50,6 +62,47 @@ def positive_float(x: object, name: str) -> float:
     if not np.isfinite(v) or v <= 0:
         raise IdentificationError(f"{name} must be a positive finite number, got {x!r}")
     return v
+
+
+def positive_int(x: object, name: str) -> int:
+    """``x`` as a positive int; ``True``/``False`` and floats are refused (``True`` is an
+    ``int`` in Python and would silently mean 1)."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or x < 1:
+        raise IdentificationError(f"{name} must be a positive integer, got {x!r}")
+    return int(x)
+
+
+def check_collocated_pairs(c: np.ndarray, b: np.ndarray, lam: np.ndarray,
+                           pairs: list[tuple[int, int]]) -> None:
+    """Refuse an input/output pair that cannot be a collocated force/displacement pair.
+
+    For displacement outputs ``y = H q`` and forces ``M q'' + ... = F u``, the first
+    non-zero Markov parameter of the continuous model is ``C A B = H M^-1 F``. At a
+    collocated pair (``H_k = F_j^T``) it is positive for any positive definite M; at two
+    different DOFs of a diagonal mass it is zero. In modal form
+    ``(C A B)_kj = sum_i 2 Re(c_ki b_ij lam_i)``: the ratio of that sum to the sum of the
+    terms' magnitudes is measured 0.49-1.0 on genuinely collocated pairs (random
+    non-proportional systems, every scene) and below 1e-12 on non-collocated ones, so a
+    ratio under 0.1 is refused. Caught here rather than later as an unexplained failure
+    of the correction.
+
+    Parameters
+    ----------
+    c : (p, n) complex modal output columns; b : (n, m) modal input rows; lam : (n,)
+        eigenvalues, rad/s. pairs : (input, output) index pairs.
+    """
+    for j, k in pairs:
+        terms = 2 * np.real(c[k, :] * b[:, j] * lam)
+        scale = float(np.abs(terms).sum())
+        ratio = float(terms.sum()) / scale if scale > 0 else 0.0
+        if ratio < 0.1:
+            raise IdentificationError(
+                f"input {j} and output {k} do not look collocated: the first response of "
+                f"output {k} to a force at input {j} (C A B = H M^-1 F, positive at a "
+                f"collocated pair) is {ratio:+.2g} of its modal terms' magnitude: check "
+                "the collocated mapping (input index: output index of the displacement "
+                "sensor at the force's DOF and direction) and the sensor's sign"
+            )
 
 
 def index_list(

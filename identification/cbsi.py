@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from ._validate import index_list
+from ._validate import check_collocated_pairs, index_list
 from .errors import IdentificationError
 from .modal import (
     ComplexModes,
@@ -262,6 +262,7 @@ def cbsi(
             f"the realization has no underdamped complex modes ({reasons}): "
             "check the data and the ERA order"
         )
+    check_collocated_pairs(modes.c, modes.b, modes.lam, pairs)
     n = modes.n_modes
     out = {k: np.zeros((dim, n)) for k, dim in (("b1", m), ("phi_u", m), ("phi_y", p), ("h2", p))}
     vs = np.zeros(n, dtype=complex)

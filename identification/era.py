@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from ._validate import positive_float, real_array
+from ._validate import positive_float, positive_int, real_array
 from .errors import IdentificationError
 from .realization import DiscreteRealization
 
@@ -292,10 +292,7 @@ def era(
     n_markov, p, m = y.shape
     if method not in ("era", "era/dc"):
         raise IdentificationError(f"method must be 'era' or 'era/dc', got {method!r}")
-    if order is not None:
-        if not isinstance(order, (int, np.integer)) or order < 1:
-            raise IdentificationError(f"order must be a positive integer, got {order!r}")
-        order = int(order)
+    order = None if order is None else positive_int(order, "order")
     guess = order if order is not None else min(2 * (n_markov // 4), 200)
     if rows is None or cols is None:
         r0, c0 = _default_blocks(n_markov, p, m, max(guess, 2))
