@@ -28,6 +28,23 @@ def _rel(a, b):
     return np.abs(a - b).max() / np.abs(b).max()
 
 
+def _conditioning(sysm) -> float:
+    """Factor (>= 1) by which round-off errors grow on this system.
+
+    Two things the generator can draw make the exact-data results lose digits: two modes
+    close in frequency (eigenvectors and the Eq. 22 solve go as 1/gap: seed 1322, n 4 has
+    two modes 0.07 % apart and an Eq. 22 residual of 6.7e-8) and a mode with a near-node
+    at the collocated sensor (the mass normalization divides by it: seed 833, n 3 has
+    |phi| 5e-4 of the largest and h2 9.2e-9 of phi_y). Bounds are 1e-8-ish times this
+    factor, which is 1 for a 1 % gap and a node ratio above 1 %.
+    """
+    om2, phi, _ = sysm.normal_modes()
+    om = np.sqrt(om2)
+    gap = float(np.min(np.diff(om) / om[:-1])) if om.size > 1 else 1.0
+    node = float(np.min(np.abs(phi[0])) / np.abs(phi[0]).max())
+    return max(1.0, 0.01 / max(gap, 1e-12), 0.01 / max(node, 1e-12))
+
+
 @SETTINGS
 @given(systems)
 def test_era_reproduces_exact_markov_parameters(args):
@@ -50,14 +67,15 @@ def test_cbsi_is_a_similarity_transform(args):
 def test_correction_with_all_sensors_returns_the_truth(args):
     """l >= n on exact data: true Om2, Phi at the sensors and Phi^T D Phi to 1e-8."""
     sysm, markov, r = _identify(*args)
+    tol = 1e-8 * _conditioning(sysm)
     cm = idn.correct(idn.cbsi(r, collocated={0: 0}))
     om2, phi, xi = sysm.normal_modes()
-    assert _rel(cm.omega2, om2) < 1e-8
+    assert _rel(cm.omega2, om2) < tol
     shapes = align_signs(cm.phi_y, phi)
-    assert _rel(shapes, phi) < 1e-8
+    assert _rel(shapes, phi) < tol
     s = np.sign(np.sum(cm.phi_y * phi, axis=0))
-    assert _rel(cm.Xi * np.outer(s, s), xi) < 1e-8
-    assert cm.residual_consistency < 1e-8
+    assert _rel(cm.Xi * np.outer(s, s), xi) < tol
+    assert cm.residual_consistency < tol
     assert cm.definiteness.m_positive_definite and cm.definiteness.k_positive_definite
 
 
@@ -100,11 +118,27 @@ def test_proportional_damping_gives_vd_zero(seed, n):
     sysm = random_system(seed, n, 1, proportional=True)
     r = idn.era(sysm.markov(DT, N_SAMPLES), dt=DT, order=2 * n)
     cb = idn.cbsi(r, collocated={0: 0})
-    assert np.abs(cb.h2).max() < 1e-8 * np.abs(cb.phi_y).max()
+    cond = _conditioning(sysm)
+    assert np.abs(cb.h2).max() < 1e-8 * cond * np.abs(cb.phi_y).max()
     cm = idn.correct(cb)
-    assert np.abs(cm.Vd).max() < 1e-8
+    assert np.abs(cm.Vd).max() < 1e-8 * cond
     om2, phi, xi = sysm.normal_modes()
-    assert np.allclose(np.diag(cm.Xi), np.diag(xi), rtol=1e-7)
+    assert np.allclose(np.diag(cm.Xi), np.diag(xi), rtol=1e-7 * cond)
+
+
+@pytest.mark.parametrize("seed, n, m, test", [
+    (833, 3, 1, "proportional"),  # near-node at the collocated sensor (issue 13)
+    (1322, 4, 1, "all_sensors"),  # two modes 0.07 % apart (issue 13)
+])
+def test_reported_ill_conditioned_draws_pass_with_their_conditioning(seed, n, m, test):
+    """The two draws that failed fixed 1e-8 bounds: their conditioning factor is what
+    makes them pass (> 5), so the bounds were too tight, not the method wrong."""
+    sysm = random_system(seed, n, m, proportional=test == "proportional")
+    assert _conditioning(sysm) > 5
+    if test == "proportional":
+        test_proportional_damping_gives_vd_zero.hypothesis.inner_test(seed, n)
+    else:
+        test_correction_with_all_sensors_returns_the_truth.hypothesis.inner_test((seed, n, m))
 
 
 def test_mpc_and_mac_invariances():
