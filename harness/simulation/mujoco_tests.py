@@ -218,6 +218,44 @@ def add_measurement_noise(y: np.ndarray, fraction: float, rng: np.random.Generat
     return y + fraction * rms * rng.standard_normal(y.shape)
 
 
+#: Largest h |lambda| (step times the fastest eigenvalue's modulus) an explicit integrator
+#: is given: RK4's stability region reaches 2.83 on the imaginary axis, MuJoCo's
+#: semi-implicit Euler 2 for an undamped oscillator; a margin keeps the responses accurate
+#: enough to be worth identifying. The implicit integrators are unconditionally stable.
+_STABLE_STEP = {"RK4": 2.5, "Euler": 1.8}
+
+
+def check_stable_step(scene: Scene, s: Setup, integrator: str) -> None:
+    """Refuse a sampling whose integrator step cannot be stable for the scene's fastest mode
+    (MuJoCo would warn, reset the state and return zeros)."""
+    bound = _STABLE_STEP.get(integrator)
+    if bound is None:
+        return
+    lam = np.abs(scene.truth().eigenvalues)
+    h = s.dt / s.substeps
+    if lam.size and h * lam.max() > bound:
+        h_max = bound / lam.max()
+        raise ValueError(
+            f"the {integrator} step dt/substeps = {h:.4g} s is unstable for the fastest mode "
+            f"({lam.max() / (2 * np.pi):.4g} Hz, needs a step below {h_max:.3g} s): use a "
+            f"smaller dt, more substeps (at least {int(np.ceil(h / h_max))} at this dt) or "
+            "an implicit integrator"
+        )
+
+
+def check_response(y: np.ndarray, u: np.ndarray) -> None:
+    """A simulation that went non-finite, or answered a non-zero input with zeros (MuJoCo
+    resets an unstable simulation), is an error: nothing is written from it."""
+    if not np.all(np.isfinite(y)):
+        raise ValueError("the simulation diverged (NaN or inf outputs): use a smaller dt, "
+                         "more substeps or an implicit integrator")
+    for i in range(y.shape[0]):
+        if np.any(u[i]) and not np.any(y[i]):
+            raise ValueError(f"run {i} answered a non-zero input with all-zero outputs (an "
+                             "unstable step makes MuJoCo reset the state): use a smaller dt, "
+                             "more substeps or an implicit integrator")
+
+
 def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 0.0,
                    process_noise: float = 0.0, dt: float | None = None,
                    n_samples: int | None = None, substeps: int | None = None,
@@ -258,6 +296,8 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
     if process_noise < 0 or not np.isfinite(process_noise):
         raise ValueError(f"process_noise must be a non-negative force std, got {process_noise!r}")
     s = setup(scene, dt, n_samples, substeps)
+    if method == "mujoco":
+        check_stable_step(scene, s, integrator)
     plan = _plan(scene, inputs, amplitudes)
     effects = _effects.as_effects(effects)
     _effects.validate(scene, effects)
@@ -301,6 +341,7 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
         y_b = mujoco_response(scene, u_b, dt=s.dt, substeps=s.substeps, integrator=integrator,
                               process_force=pf, output_quantity=output_quantity,
                               damping=None if damping is None else d_all)
+    check_response(y_b, u_b)
     t = np.arange(s.n_samples) * s.dt
     if effects:
         y_b = _effects.apply_at_logging(y_b, u_b, t, scene, effects, s.dt)
