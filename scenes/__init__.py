@@ -92,6 +92,7 @@ def load_spec(spec: str) -> Scene:
 
 __all__ = [
     "JointLayout", "Scene", "StateSpace", "Truth", "TrussLayout", "build_mjcf", "chain",
-    "compute_truth", "load", "load_spec", "markov_parameters", "model_matrices", "mpc", "names", "parse_spec",
+    "compute_truth", "load", "load_spec", "markov_parameters", "model_matrices", "mpc", "names",
+    "parse_spec",
     "planar_truss", "random_system", "spring_mass_3dof", "state_space", "truss_layout",
 ]

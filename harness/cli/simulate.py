@@ -6,17 +6,22 @@ import argparse
 import sys
 import time
 
+import numpy as np
+
 HELP = "simulate pulse tests of a scene (MuJoCo RK4 or exact) and write an MCAP file"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", nargs="?", default="planar_truss_36dof",
-                        help="scene name (default planar_truss_36dof; see 'modal-harness scenes')")
+                        help="scene name or name:key=value[:...], e.g. chain:n=3 (see "
+                             "'modal-harness scenes')")
     parser.add_argument("--noise", type=float, default=0.0,
                         help="measurement noise std as a fraction of each channel's RMS")
     parser.add_argument("--process-noise", type=float, default=0.0,
                         help="std of a random force on every DOF, force units")
-    parser.add_argument("--seed", type=int, default=None, help="seed of the noise")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of the noise (default: one is drawn, printed and recorded "
+                             "in the truth record, so the file can be reproduced)")
     parser.add_argument("--out", required=True, help="output .mcap file")
     parser.add_argument("--samples", type=int, default=None, help="samples per test")
     parser.add_argument("--dt", type=float, default=None, help="sampling interval, s")
@@ -43,14 +48,21 @@ def run(args: argparse.Namespace) -> int:
     import scenes
     from harness.errors import UserError
 
-    if args.scene not in scenes.names():
-        raise UserError(f"unknown scene {args.scene!r}; choose one of {', '.join(scenes.names())}")
     if not args.out.endswith(".mcap"):
         raise UserError(f"--out must name a .mcap file, got {args.out!r}")
-    scene = scenes.load(args.scene)
+    name, kw = scenes.parse_spec(args.scene)
+    if name not in scenes.names():
+        raise UserError(f"unknown scene {name!r}; choose one of {', '.join(scenes.names())}")
+    scene = scenes.load(name, **kw)
+    seed = args.seed
+    if seed is None:
+        # an unseeded run is still reproducible: the drawn seed is recorded and printed
+        seed = int(np.random.SeedSequence().entropy % 2**32)
+        print(f"seed {seed} (drawn; --seed {seed} repeats this run)", file=sys.stderr,
+              flush=True)
     start = time.perf_counter()
     exp = harness.simulate_experiment(
-        scene, noise=args.noise, seed=args.seed, process_noise=args.process_noise,
+        scene, noise=args.noise, seed=seed, process_noise=args.process_noise,
         dt=args.dt, n_samples=args.samples, substeps=args.substeps, integrator=args.integrator,
         amplitudes=tuple(args.amplitude or (1.0,)), method="exact" if args.exact else "mujoco",
         progress=True, effects=tuple(args.effect or ()))

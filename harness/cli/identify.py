@@ -1,0 +1,180 @@
+"""``modal-harness identify``: identify a user's MCAP file (simulated, imported or measured).
+
+The same stages as ``run`` (:func:`harness.pipeline.identify.identify`: ERA, EMAC/MPC,
+CBSI, correction) on a file instead of a simulation. Everything printed or written is
+judged without the truth: the Eq. 22 and Eq. 29 residuals, the definiteness of the
+generalized matrices and EMAC/MPC per mode. When the file carries a truth record (a
+harness simulation), the scores against it are added.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+HELP = ("identify an MCAP experiment file (harness simulation, 'import' or lab data): modal "
+        "table, truth-free quality indicators, report and figures")
+
+#: Units of the modal table's columns (SI throughout, docs/mcap-format.md).
+COLUMNS = (("mode", ""), ("f |lambda|", "Hz"), ("zeta", "-"), ("MPC", "-"), ("EMAC", "-"),
+           ("f_n corr", "Hz"))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", help="experiment .mcap file (format v1), e.g. from 'simulate' or "
+                                "'import'; tests marked pulse or arbitrary")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for identification.json, modes.csv, report.md and figures/ "
+                        "(nothing is written without it)")
+    p.add_argument("--order", type=int, default=None,
+                   help="ERA state dimension, even (default: from a stabilization diagram)")
+    p.add_argument("--sensors", default=None,
+                   help="comma-separated output indices or names the correction uses "
+                        "(default all)")
+    p.add_argument("--subset", default="auto",
+                   help="modes the correction couples: auto, all or a count")
+
+
+def _f(x: float | None, spec: str) -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def summary(ident) -> dict:
+    """Truth-free description of an identification: per physical mode its frequency
+    (|lambda| / 2 pi, which is CBSI's sqrt(Om2), and the corrected undamped value, Hz),
+    damping ratio, MPC and EMAC; the correction's residuals (Eqs. 22, 29) and
+    definiteness."""
+    import numpy as np
+
+    cb, cm = ident.cbsi, ident.corrected
+    f_cm = np.sqrt(cm.omega2) / (2 * np.pi) if cm is not None else None
+    modes = []
+    for k in range(ident.modes.n_modes):
+        modes.append({
+            "mode": k + 1,
+            "freq_hz": float(ident.frequencies_hz[k]),
+            "zeta": float(ident.damping_ratios[k]),
+            "mpc": float(ident.mpc[ident.physical][k]),
+            "emac": float(ident.emac[ident.physical][k]),
+            "freq_undamped_hz": {
+                "cbsi": float(np.sqrt(cb.omega2[k]) / (2 * np.pi)),
+                "corrected": None if f_cm is None else float(f_cm[k])},
+        })
+    out = {"era_order": int(ident.era.order), "n_modes": len(modes), "modes": modes,
+           "sensors": list(ident.sensors), "subset": list(ident.subset),
+           "correction_error": ident.correction_error, "notes": list(ident.notes),
+           "units": {"frequency": "Hz", "zeta": "1", "xi": "rad/s"}}
+    if cm is not None:
+        d = cm.definiteness
+        out["residuals"] = {"case": cm.case, "theta_y": float(cm.residual_theta_y),
+                            "theta_u": float(cm.residual_theta_u),
+                            "consistency": float(cm.residual_consistency),
+                            "k_positive_definite": bool(d.k_positive_definite),
+                            "m_positive_definite": bool(d.m_positive_definite),
+                            "d_positive_semidefinite": bool(d.d_positive_semidefinite)}
+        out["xi"] = cm.Xi.tolist()
+    return out
+
+
+def table(s: dict) -> str:
+    """The modal table; the header's second line gives each column's unit."""
+    widths = (4, 11, 8, 6, 6, 10)
+    head = " ".join(f"{n:>{w}}" for (n, _), w in zip(COLUMNS, widths, strict=True))
+    units = " ".join(f"{('[' + u + ']') if u else '':>{w}}"
+                     for (_, u), w in zip(COLUMNS, widths, strict=True))
+    lines = [head, units, "-" * len(head)]
+    for m in s["modes"]:
+        fu = m["freq_undamped_hz"]
+        lines.append(f"{m['mode']:>4} {m['freq_hz']:>11.4f} {m['zeta']:>8.5f} {m['mpc']:>6.3f} "
+                     f"{m['emac']:>6.3f} {_f(fu['corrected'], '.4f'):>10}")
+    lines.append("f |lambda|: the complex mode's natural frequency (= CBSI's sqrt(Om2)); "
+                 "f_n corr: the corrected undamped normal mode's ('run' calls it f ident)")
+    r = s.get("residuals")
+    if r:
+        lines.append(f"correction: {r['case']}, Eq. 22 residuals theta_y {r['theta_y']:.2e} "
+                     f"theta_u {r['theta_u']:.2e}, Eq. 29 residual {r['consistency']:.2e}, "
+                     f"K>0 {r['k_positive_definite']}, M>0 {r['m_positive_definite']}, "
+                     f"D>=0 {r['d_positive_semidefinite']}")
+    return "\n".join(lines)
+
+
+def _modes_csv(s: dict) -> str:
+    rows = ["mode,freq_hz,zeta,mpc,emac,freq_undamped_cbsi_hz,freq_undamped_corrected_hz"]
+    for m in s["modes"]:
+        fu = m["freq_undamped_hz"]
+        rows.append(f"{m['mode']},{m['freq_hz']!r},{m['zeta']!r},{m['mpc']!r},{m['emac']!r},"
+                    f"{fu['cbsi']!r},{'' if fu['corrected'] is None else repr(fu['corrected'])}")
+    return "\n".join(rows) + "\n"
+
+
+def _write(out: Path, exp, ident, s: dict, scores: dict | None, source: str) -> list[Path]:
+    import numpy as np
+
+    from harness.data.atomic import write_text
+    from harness.pipeline import figures
+    from harness.pipeline.run_job import _stabilization_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = [write_text(out / "identification.json", json.dumps(s, indent=2) + "\n"),
+             write_text(out / "modes.csv", _modes_csv(s))]
+    if scores is not None:
+        files.append(write_text(out / "scores.json", json.dumps(scores, indent=2) + "\n"))
+    fig = out / "figures"
+    figs = {}
+    if ident.corrected is not None:
+        figs["Corrected modal damping matrix Xi [rad/s]"] = figures.damping_matrix(
+            ident.corrected.Xi, "corrected modal damping Xi [rad/s]", fig / "xi_corrected.png")
+    k = int(np.argmin(ident.mpc[ident.physical]))
+    figs["Most complex identified mode"] = figures.polar_mode(
+        ident.modes.c[:, k], list(exp.outputs),
+        f"most complex mode: {ident.frequencies_hz[k]:.2f} Hz, MPC "
+        f"{ident.mpc[ident.physical][k]:.3f}", fig / "polar_most_complex.png")
+    figs["Hankel singular values and stabilization"] = _stabilization_figure(
+        ident, Path(source).stem, fig)["fig_stabilization"]
+    files += list(figs.values())
+    lines = [f"# Identification report: {source}", "",
+             f"{len(exp.tests)} test(s), {len(exp.inputs)} input(s) {list(exp.inputs)}, "
+             f"{len(exp.outputs)} outputs ({exp.output_quantity}), dt = {exp.dt:g} s. "
+             f"ERA order {s['era_order']}, {s['n_modes']} physical modes.", "",
+             "```", table(s), "```", ""]
+    if s["correction_error"]:
+        lines += [f"Correction failed: {s['correction_error']}", ""]
+    for cap, path in figs.items():
+        lines += [f"## {cap}", "", f"![{cap}]({path.relative_to(out).as_posix()})", ""]
+    files.append(write_text(out / "report.md", "\n".join(lines)))
+    return files
+
+
+def run(args: argparse.Namespace) -> int:
+    import harness
+    from harness.pipeline.identify import identify
+
+    from .run import parse_sensors, parse_subset
+
+    if args.order is not None and (args.order < 2 or args.order % 2):
+        raise ValueError(f"--order must be a positive even number, got {args.order}")
+    print(f"reading {args.file}", file=sys.stderr, flush=True)
+    exp = harness.read_experiment(args.file)
+    print("identifying: ERA -> complex modes -> CBSI -> correction", file=sys.stderr,
+          flush=True)
+    ident = identify(exp, order=args.order, sensors=parse_sensors(args.sensors, exp.outputs),
+                     subset=parse_subset(args.subset))
+    s = summary(ident)
+    scores = None
+    if exp.truth is not None:
+        from harness.pipeline.scoring import score_experiment
+
+        scores = score_experiment(ident, exp)
+    print(table(s))
+    if args.out is not None:
+        print(f"writing {args.out}", file=sys.stderr, flush=True)
+        files = _write(args.out, exp, ident, s, scores, args.file)
+        print(f"report: {files[-1]}")
+    if ident.correction_error:
+        print(f"modal-harness identify: error: correction failed: {ident.correction_error}",
+              file=sys.stderr)
+        return 1
+    return 0
