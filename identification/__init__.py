@@ -21,7 +21,12 @@ from .modal import (
 )
 from .okid import OkidResult, okid
 from .output_quantity import to_displacement
-from .realization import ContinuousRealization, DiscreteRealization, markov_parameters
+from .realization import (
+    ContinuousRealization,
+    DiscreteRealization,
+    markov_from_statespace,
+    markov_parameters,
+)
 from .stabilization import StabilizationDiagram, physical_modes, stabilization
 
 __all__ = [
@@ -53,6 +58,7 @@ __all__ = [
     "generalized_matrices",
     "leading_svd",
     "mac",
+    "markov_from_statespace",
     "markov_parameters",
     "mpc",
     "select_modes_by_mpc",
