@@ -57,6 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--delimiter", default=None, help="CSV field separator (default sniffed)")
     parser.add_argument("--rows", default=None, metavar="START:STOP",
                         help="CSV/UFF time records: keep data rows START..STOP-1 (0-based)")
+    parser.add_argument("--excitation", choices=("arbitrary", "pulse"), default="arbitrary",
+                        help="arbitrary: identified through OKID; pulse: an impulse (hammer) "
+                             "test, cut at the hit and taken as a one-sample pulse of the "
+                             "same impulse, identified by ERA directly (time records only)")
     parser.add_argument("--scene", default=None, help="structure name for the record")
     parser.add_argument("--description", default=None, help="free text for the record")
 
@@ -90,7 +94,7 @@ def options_from_args(args: argparse.Namespace):
         inputs=args.inputs, outputs=args.outputs, quantity=args.quantity, input_units=in_u,
         output_units=out_u, collocated=colloc, dt=args.dt, fs=args.fs, time_column=args.time,
         input_scale=args.input_scale, output_scale=args.output_scale, scene=args.scene,
-        description=args.description)
+        description=args.description, excitation=args.excitation)
 
 
 def _cut(table, rows: str | None):

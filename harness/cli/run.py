@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 HELP = ("simulate a scene, write and read back the MCAP file, identify (ERA, CBSI, correction), "
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from harness.pipeline.run_job import modal_table
     from harness.pipeline.run_job import run as run_job
 
-    sc = scenes.load(args.scene)
+    sc = scenes.load_spec(args.scene)
     result = run_job(sc, noise=args.noise, seed=args.seed,
                      sensors=parse_sensors(args.sensors, sc.output_names), out=args.out,
                      order=args.order, subset=parse_subset(args.subset), progress=True)
@@ -65,4 +66,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: {result.files['report']}")
     print(f"scores: {result.files['scores.json']} and {result.files['scores.csv']}")
     print(f"data:   {result.files['mcap']}")
+    if result.scores.get("correction_error"):  # a failed stage: nonzero exit, one line why
+        print(f"modal-harness run: error: correction failed: {result.scores['correction_error']}",
+              file=sys.stderr)
+        return 1
     return 0

@@ -76,6 +76,8 @@ class ImportOptions:
     input_scale, output_scale : factors applied to the numbers before the units (e.g. a
         sensor sensitivity, V -> g): one per column or one for all.
     scene, description : labels for the experiment record.
+    excitation : "arbitrary" (identified through OKID) or "pulse": an impulse (hammer) test,
+        made a pulse test by :func:`pulse_test_from_record` so ERA reads it directly.
     """
 
     inputs: tuple[str, ...]
@@ -91,6 +93,7 @@ class ImportOptions:
     output_scale: tuple[float, ...] = (1.0,)
     scene: str | None = None
     description: str | None = None
+    excitation: str = "arbitrary"
 
 
 # --------------------------------------------------------------------------- reading
@@ -317,6 +320,51 @@ def _sampling(table: Table, opts: ImportOptions) -> tuple[float, np.ndarray | No
     return dt, None
 
 
+#: An impulse record's force is the "hit" where |u| exceeds this fraction of its peak.
+_HIT_FRACTION = 0.05
+#: ... and the hit may last at most this fraction of the record (else it is not an impulse).
+_HIT_MAX_FRACTION = 0.02
+
+
+def pulse_test_from_record(u: np.ndarray, y: np.ndarray,
+                           names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, str]:
+    """An impulse (hammer) record as a pulse test: (u, y, a note for the description).
+
+    The record is cut to start at the hit's first sample (|u| above 5 % of its peak) and
+    the hit replaced by a one-sample pulse of the same impulse (``sum(u) dt``, so amplitude
+    ``sum(u)`` over the hit): exact when the force already is a one-sample pulse, an
+    approximation good to the hit's duration otherwise (a hit of w samples shapes the
+    spectrum above ~1 / (w dt); the note states w). Refused when the force is on more
+    than one input or lasts more than 2 % of the record: that is arbitrary excitation.
+    """
+    peak = np.abs(u).max(axis=0)
+    if not np.any(peak > 0):
+        raise ExperimentError("excitation 'pulse': the force is zero throughout")
+    hit = np.abs(u) > _HIT_FRACTION * peak.max()
+    chans = np.flatnonzero(hit.any(axis=0))
+    if chans.size != 1:
+        raise ExperimentError(
+            f"excitation 'pulse': the force acts on {chans.size} inputs "
+            f"({[names[c] for c in chans]}); a pulse test excites one: import each hit "
+            "separately or use excitation 'arbitrary'")
+    j = int(chans[0])
+    rows = np.flatnonzero(hit[:, j])
+    k0, k1 = int(rows[0]), int(rows[-1]) + 1
+    width = k1 - k0
+    if width > max(1, _HIT_MAX_FRACTION * u.shape[0]):
+        raise ExperimentError(
+            f"excitation 'pulse': the force on {names[j]!r} lasts {width} samples "
+            f"({100 * width / u.shape[0]:.1f} % of the record, more than "
+            f"{100 * _HIT_MAX_FRACTION:.0f} %): not an impulse; use excitation 'arbitrary' "
+            "(OKID) or cut the record to one hit")
+    a = float(u[k0:k1, j].sum())
+    pulse = np.zeros((u.shape[0] - k0, u.shape[1]))
+    pulse[0, j] = a
+    note = (f"impulse on {names[j]!r} at sample {k0} ({width} sample(s) wide) taken as a "
+            f"one-sample pulse of {a:.6g} N (same impulse), record cut to start there")
+    return pulse, np.array(y[k0:], dtype=float), note
+
+
 def experiment_from_table(table: Table, opts: ImportOptions) -> Experiment:
     """One test with arbitrary excitation from a table's columns, in SI units.
 
@@ -365,7 +413,15 @@ def experiment_from_table(table: Table, opts: ImportOptions) -> Experiment:
         f"imported from {Path(table.source).name}: inputs {ins} in {opts.input_units} x "
         f"{s_in.tolist()} -> N, outputs {outs} ({opts.quantity}) in {opts.output_units} x "
         f"{s_out.tolist()} -> SI")
-    test = Test(input=ins[0], excitation="arbitrary",
+    if opts.excitation == "pulse":
+        u, y, note = pulse_test_from_record(u, y, ins)
+        t, desc = None, f"{desc}; {note}"
+        n = u.shape[0]
+    elif opts.excitation != "arbitrary":
+        raise ExperimentError(f"excitation must be 'pulse' or 'arbitrary', got "
+                              f"{opts.excitation!r}")
+    test = Test(input=ins[int(np.argmax(np.abs(u[0])))] if opts.excitation == "pulse"
+                else ins[0], excitation=opts.excitation,
                 t=np.arange(n) * dt if t is None else t, u=u, y=y, topic="/test/0")
     return Experiment(dt=dt, inputs=tuple(ins), outputs=tuple(outs),
                       output_quantity=opts.quantity, collocated=colloc, tests=(test,),
