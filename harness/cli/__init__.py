@@ -38,6 +38,22 @@ VERBS: tuple[str, ...] = (
 _MODULES: dict[str, str] = {"import": "import_data"}
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows an option's default unless its help already states one, or it has none to
+    show (None, False or an empty list)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        # identity, not ==: 0.0 == False, and a default of 0 is worth showing
+        if "default" in text.lower() or d is None or d is False or (
+                isinstance(d, (list, tuple)) and not d):
+            return text
+        if action.default is argparse.SUPPRESS or not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="modal-harness",
@@ -53,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
         module = importlib.import_module(f"harness.cli.{_MODULES.get(verb, verb)}")
         # every option's default shown in --help (options without one show nothing)
         p = sub.add_parser(verb, help=module.HELP, description=module.HELP,
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                           formatter_class=_DefaultsFormatter)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser

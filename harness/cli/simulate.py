@@ -23,11 +23,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seed of the noise (default: one is drawn, printed and recorded "
                              "in the truth record, so the file can be reproduced)")
     parser.add_argument("--out", required=True, help="output .mcap file")
-    parser.add_argument("--samples", type=int, default=None, help="samples per test")
-    parser.add_argument("--dt", type=float, default=None, help="sampling interval, s")
-    parser.add_argument("--substeps", type=int, default=None, help="integrator steps per sample")
+    parser.add_argument("--samples", type=int, default=None,
+                        help="samples per test (default: the scene's)")
+    parser.add_argument("--dt", type=float, default=None,
+                        help="sampling interval, s (default: the scene's)")
+    parser.add_argument("--substeps", type=int, default=None,
+                        help="integrator steps per sample (default: the scene's)")
     parser.add_argument("--integrator", default="RK4",
-                        choices=("RK4", "Euler", "implicit", "implicitfast"))
+                        choices=("RK4", "Euler", "implicit", "implicitfast"),
+                        help="MuJoCo integrator (RK4 matches the exact response to 1e-6)")
     parser.add_argument("--amplitude", type=float, action="append", default=None,
                         help="pulse amplitude (repeat for several tests per input; default 1)")
     parser.add_argument("--exact", action="store_true",
