@@ -168,6 +168,10 @@ def run(args: argparse.Namespace) -> int:
         from harness.pipeline.scoring import score_experiment
 
         scores = score_experiment(ident, exp)
+    y_unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}.get(
+        exp.output_quantity, "?")
+    print(f"units (SI, docs/mcap-format.md): inputs N, outputs {y_unit} "
+          f"({exp.output_quantity}); frequencies Hz, damping ratios dimensionless")
     print(table(s))
     if args.out is not None:
         print(f"writing {args.out}", file=sys.stderr, flush=True)
