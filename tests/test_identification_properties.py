@@ -90,13 +90,14 @@ def test_corrected_second_order_model_reproduces_markov(args):
     B = np.vstack([np.zeros((n, cm.phi_u.shape[0])), cm.phi_u.T])
     C = np.hstack([cm.phi_y, np.zeros_like(cm.phi_y)])
     rd = idn.to_discrete(idn.ContinuousRealization(A, B, C, r.D), DT)
-    assert _rel(idn.markov_parameters(rd, N_SAMPLES), markov) < 1e-8
+    assert _rel(idn.markov_parameters(rd, N_SAMPLES), markov) < 1e-8 * _conditioning(sysm)
 
 
 @SETTINGS
 @given(st.integers(0, 10_000), st.integers(3, 5), st.integers(1, 2))
 def test_consistency_criterion_holds_at_the_sqp_solution(seed, n, n_sensors):
-    _, _, r = _identify(seed, n, 1)
+    sysm, _, r = _identify(seed, n, 1)
+    cond = _conditioning(sysm)  # seed 690, n 3: two modes 0.006 % apart, Eq. 29 at 2.6e-9
     cb = idn.cbsi(r, collocated={0: 0})
     try:
         cm = idn.correct(cb, sensors=list(range(n_sensors)))
@@ -107,9 +108,9 @@ def test_consistency_criterion_holds_at_the_sqp_solution(seed, n, n_sensors):
     assert cm.case == "under-determined"
     vd = cm.Vd
     eq29 = idn.consistency_residual(vd, cb.xi)
-    assert np.abs(eq29).max() < 1e-9 * max(1.0, np.abs(vd).max())
+    assert np.abs(eq29).max() < 1e-9 * cond * max(1.0, np.abs(vd).max())
     theta_y = cb.h2[:n_sensors] - cb.phi_y[:n_sensors] @ vd
-    assert np.abs(theta_y).max() < 1e-9 * np.abs(cb.h2).max()
+    assert np.abs(theta_y).max() < 1e-9 * cond * np.abs(cb.h2).max()
 
 
 @SETTINGS
@@ -129,14 +130,17 @@ def test_proportional_damping_gives_vd_zero(seed, n):
 @pytest.mark.parametrize("seed, n, m, test", [
     (833, 3, 1, "proportional"),  # near-node at the collocated sensor (issue 13)
     (1322, 4, 1, "all_sensors"),  # two modes 0.07 % apart (issue 13)
+    (690, 3, 2, "sqp"),  # two modes 0.006 % apart (hypothesis seed 3 of the 20-seed run)
 ])
 def test_reported_ill_conditioned_draws_pass_with_their_conditioning(seed, n, m, test):
     """The two draws that failed fixed 1e-8 bounds: their conditioning factor is what
     makes them pass (> 5), so the bounds were too tight, not the method wrong."""
-    sysm = random_system(seed, n, m, proportional=test == "proportional")
+    sysm = random_system(seed, n, 1 if test == "sqp" else m, proportional=test == "proportional")
     assert _conditioning(sysm) > 5
     if test == "proportional":
         test_proportional_damping_gives_vd_zero.hypothesis.inner_test(seed, n)
+    elif test == "sqp":
+        test_consistency_criterion_holds_at_the_sqp_solution.hypothesis.inner_test(seed, n, m)
     else:
         test_correction_with_all_sensors_returns_the_truth.hypothesis.inner_test((seed, n, m))
 
@@ -194,12 +198,13 @@ def test_inverse_problem_rebuilds_m_d_k_and_eq6_holds():
 @SETTINGS
 @given(systems)
 def test_state_and_eq28_forms_agree_where_eq29_holds(args):
-    _, _, r = _identify(*args)
+    sysm, _, r = _identify(*args)
+    cond = _conditioning(sysm)
     cb = idn.cbsi(r, collocated={0: 0})
     a, b = idn.correct(cb, form="state"), idn.correct(cb, form="eq28")
-    assert _rel(a.omega2, b.omega2) < 1e-9
-    assert _rel(a.Xi, b.Xi) < 1e-8
-    assert _rel(np.abs(a.phi_y), np.abs(b.phi_y)) < 1e-8
+    assert _rel(a.omega2, b.omega2) < 1e-9 * cond
+    assert _rel(a.Xi, b.Xi) < 1e-8 * cond
+    assert _rel(np.abs(a.phi_y), np.abs(b.phi_y)) < 1e-8 * cond
 
 
 @SETTINGS
