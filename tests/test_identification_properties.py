@@ -254,3 +254,12 @@ def test_mode_groups_give_a_block_diagonal_vd_and_refuse_overlap():
     assert np.allclose(alone.Vd[np.ix_([3, 4], [3, 4])], cm.Vd[np.ix_([3, 4], [3, 4])])
     with pytest.raises(idn.IdentificationError, match="overlap"):
         idn.correct(cb, modes=[[0, 1], [1, 2]])
+
+
+def test_ci_profile_is_derandomized_and_keeps_no_database():
+    """CI (the CI environment variable set) runs the same examples every time."""
+    from hypothesis import settings as hs
+
+    ci = hs.get_profile("ci")
+    assert ci.derandomize is True and ci.database is None
+    assert hs.get_profile("dev").database is None
