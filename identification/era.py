@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from ._validate import positive_float, real_array
+from ._validate import positive_float, positive_int, real_array
 from .errors import IdentificationError
 from .realization import DiscreteRealization
 
@@ -564,10 +564,7 @@ def era(
     n_markov, p, m = y.shape
     if method not in ("era", "era/dc"):
         raise IdentificationError(f"method must be 'era' or 'era/dc', got {method!r}")
-    if order is not None:
-        if not isinstance(order, (int, np.integer)) or order < 1:
-            raise IdentificationError(f"order must be a positive integer, got {order!r}")
-        order = int(order)
+    order = None if order is None else positive_int(order, "order")
     guess = order if order is not None else _default_guess(n_markov)
     if method == "era" and order is None:
         rows, cols, svd = _sized_svd(y, rows, cols, seed)
