@@ -11,6 +11,11 @@ power iterations (Halko, Martinsson & Tropp 2011) when it is long, its early ite
 float32 and its last one in float64. On exact data of rank ``order`` both are exact to
 round-off; on noisy data the power iterations make the leading subspace converge at the
 rate (s_{k+l}/s_k)^(2q+1).
+
+This module is over 500 lines: the SVD, the Hankel sizing, the factorization and ERA share
+private helpers and constants that tests patch (``_THIN_SVD_MAX_SIDE``, ``leading_svd``);
+splitting the SVD into its own module is the next step, left for a change that can move
+those patches with it.
 """
 
 from __future__ import annotations
