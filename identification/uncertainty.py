@@ -32,15 +32,24 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import t as student_t
 
 from .cbsi import CbsiModel, cbsi
 from .correction import CorrectedModel, CorrectionWeights, correct
-from .era import era
+from .era import (
+    _THIN_SVD_MAX_SIDE,
+    HankelSVD,
+    _orth,
+    block_hankel,
+    era,
+    factorization_from_svd,
+)
 from .errors import IdentificationError
 from .indicators import mac, mpc
 from .modal import ComplexModes, complex_modes_discrete
+from .output_quantity import to_displacement
 from .realization import DiscreteRealization, markov_parameters
 
 KINDS = ("normal", "basic", "percentile")
@@ -63,6 +72,8 @@ class ModalIntervals:
     xi_lo, xi_hi : (n, n) corrected full Xi, rad/s, in the corrected mode order; NaN when
         no correction was asked for or it failed on the nominal data.
     phi_c_lo, phi_c_hi : (p, n) corrected shapes (NaN like ``xi_lo``).
+    freq_c_hz_lo, freq_c_hz_hi : (n,) undamped natural frequency sqrt(Om2) / 2 pi of the
+        corrected modes, Hz, corrected mode order (NaN like ``xi_lo``).
     h2_var, phi_y_var : (p, n) replicate variances of the CBSI H2 and phi_y, the inverse
         weights of the correction (:class:`identification.CorrectionWeights`).
     noise_std : (p, m) noise standard deviation estimated from the data, output units.
@@ -95,6 +106,8 @@ class ModalIntervals:
     n_valid: np.ndarray
     n_corrected: int
     vd_var: np.ndarray | None = None
+    freq_c_hz_lo: np.ndarray | None = None
+    freq_c_hz_hi: np.ndarray | None = None
 
     def weights(self, shrink: bool = False) -> CorrectionWeights:
         """Inverse-variance weights for :func:`identification.correct`; ``shrink`` adds the
@@ -130,9 +143,11 @@ def noise_level(markov: np.ndarray, realization: DiscreteRealization) -> np.ndar
     return np.sqrt(np.mean(res**2, axis=0)) * scale
 
 
-def _subset_modes(modes: ComplexModes, idx: np.ndarray) -> ComplexModes:
-    return ComplexModes(lam=modes.lam[idx], b=modes.b[idx], c=modes.c[:, idx], d=modes.d,
-                        excluded=modes.excluded)
+def _displacement(modes: ComplexModes, output_quantity: str) -> ComplexModes:
+    """Displacement output shapes (CBSI reads them): ``c / lam^k`` per mode."""
+    if output_quantity == "displacement":
+        return modes
+    return to_displacement(modes, output_quantity)
 
 
 def pair_to_nominal(lam: np.ndarray, c: np.ndarray, lam0: np.ndarray, c0: np.ndarray,
@@ -160,13 +175,17 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
                            modes: np.ndarray | None = None, sensors: list[int] | None = None,
                            groups: list[list[int]] | None = None,
                            weights: CorrectionWeights | None = None,
-                           seed: int = 0) -> Nominal:
-    """ERA at ``order`` -> the complex modes ``modes`` (indices, default all) -> CBSI ->
-    the correction of ``groups`` (CBSI mode indices; None: no correction)."""
-    r = era(markov, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
+                           seed: int = 0, output_quantity: str = "displacement",
+                           realization: DiscreteRealization | None = None) -> Nominal:
+    """ERA at ``order`` (or the given ``realization`` of the same data) -> the complex
+    modes ``modes`` (indices, default all) -> CBSI -> the correction of ``groups`` (CBSI
+    mode indices; None: no correction)."""
+    r = realization if realization is not None else era(markov, dt=dt, order=order,
+                                                        rows=rows, cols=cols, seed=seed)
     cm = complex_modes_discrete(r)
     if modes is not None:
-        cm = _subset_modes(cm, np.asarray(modes, dtype=int))
+        cm = cm.subset(np.asarray(modes, dtype=int))
+    cm = _displacement(cm, output_quantity)
     cb = cbsi(cm, collocated=collocated)
     corrected, err = None, None
     if groups:
@@ -175,6 +194,56 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
         except IdentificationError as exc:
             err = str(exc)
     return Nominal(r, cm, cb, corrected, err)
+
+
+#: Extra triplets beyond the order in the replicates' warm-started SVD.
+_WARM_EXTRA = 10
+
+
+def _warm_start(r0: DiscreteRealization, rows: int, cols: int, seed: int) -> np.ndarray | None:
+    """The start basis of the replicates' subspace iteration: the leading singular subspace
+    of the noise-free model's Hankel ``O Ctrl`` on the side the iteration runs on (the row
+    space of the controllability matrix for a tall Hankel, the column space of the
+    observability matrix for a wide one), plus a few random directions for the noise; None
+    when the Hankel is small enough for ERA's thin SVD."""
+    n = r0.A.shape[0]
+    p, m = r0.C.shape[0], r0.B.shape[1]
+    if min(rows * p, cols * m) <= _THIN_SVD_MAX_SIDE:
+        return None
+    wide = cols * m > rows * p
+    blocks, mat, step = (rows, r0.C, r0.A) if wide else (cols, r0.B.T, r0.A.T)
+    out = np.empty((blocks, mat.shape[0], n))
+    cur = mat
+    for k in range(blocks):
+        out[k] = cur
+        cur = cur @ step
+    basis = out.reshape(-1, n)
+    extra = np.random.default_rng(seed).standard_normal((basis.shape[0], _WARM_EXTRA))
+    return _orth(np.hstack([basis / np.linalg.norm(basis, axis=0), extra]))
+
+
+def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: int,
+                   start: np.ndarray | None, seed: int):
+    """ERA of one replicate at the nominal order and blocks.
+
+    A replicate's Hankel is the nominal model's plus noise, so the nominal's dominant
+    subspace is a start within the noise of the answer: one subspace iteration from it
+    (Halko, Martinsson & Tropp 2011, Alg. 4.4 with q = 1) replaces the cold randomized
+    range finder, whose power iterations converge slowly on a flat noise floor (13 on the
+    noisy truss). The triplets satisfy the same identity ERA needs (``U^T H = diag(s) Vt``
+    on the tall side), so the realization is formed exactly as :func:`era` forms it.
+    """
+    if start is None:
+        return era(noisy, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
+    h = block_hankel(noisy, rows, cols)
+    wide = h.shape[1] > h.shape[0]
+    a = h.T if wide else h
+    q = _orth(a @ _orth(a.T @ _orth(a @ start)))  # one power iteration from the start
+    qb, rb = sla.qr((q.T @ a).T, mode="economic", overwrite_a=True, check_finite=False)
+    ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
+    u, vt = q @ ub, vr @ qb.T
+    svd = HankelSVD(vt.T, sv, u.T, "warm") if wide else HankelSVD(u, sv, vt, "warm")
+    return factorization_from_svd(noisy, dt, rows, cols, svd, states=order).realization(order)
 
 
 def _interval(samples: np.ndarray, nominal: np.ndarray, level: float, kind: str,
@@ -234,6 +303,8 @@ def modal_intervals(
     level: float = 0.9,
     kind: str = "normal",
     min_valid: int | None = None,
+    output_quantity: str = "displacement",
+    realization: DiscreteRealization | None = None,
 ) -> ModalIntervals:
     """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
 
@@ -254,6 +325,11 @@ def modal_intervals(
     level : two-sided coverage of the intervals, in (0, 1).
     kind : "normal" (bias-corrected mean +- t sd, default), "basic" or "percentile".
     min_valid : replicates a mode must pair in for its bounds (default half of ``n_boot``).
+    output_quantity : what ``markov`` measures ("displacement", "velocity" or
+        "acceleration"); the modes are converted to displacement shapes before CBSI, in the
+        nominal and in every replicate, as the identification does.
+    realization : the nominal ERA realization of ``markov`` at ``order`` when the caller
+        has it (with ``rows``/``cols`` attributes, e.g. an ``EraResult``): spares one SVD.
 
     Returns
     -------
@@ -274,7 +350,8 @@ def modal_intervals(
     min_valid = n_boot // 2 if min_valid is None else int(min_valid)
     markov = np.asarray(markov, dtype=float)
     nom = nominal_identification(markov, dt, order, collocated, rows=rows, cols=cols,
-                                 modes=modes, sensors=sensors, groups=groups, weights=weights)
+                                 modes=modes, sensors=sensors, groups=groups, weights=weights,
+                                 output_quantity=output_quantity, realization=realization)
     r0 = nom.realization
     sigma = noise_level(markov, r0)
     clean = markov_parameters(r0, markov.shape[0])
@@ -292,15 +369,17 @@ def modal_intervals(
     xi = np.full((n_boot, n, n), nan)
     pc = np.full((n_boot, p, n), nan)
     vd = np.full((n_boot, n, n), nan)
+    fc = np.full((n_boot, n), nan)
     n_corr = 0
     # the CBSI mode each nominal corrected mode comes from (T mixes only within groups)
     owner0 = np.argmax(np.abs(co0.T), axis=0) if co0 is not None else np.zeros(0, dtype=int)
+    start = _warm_start(r0, r0.rows, r0.cols, seed)
     for b in range(n_boot):
         noisy = clean + sigma[None] * rng.standard_normal(clean.shape)
         noisy[0] = markov[0]
         try:
-            rb = era(noisy, dt=dt, order=order, rows=r0.rows, cols=r0.cols, seed=seed + b + 1)
-            cm = complex_modes_discrete(rb)
+            rb = _replicate_era(noisy, dt, order, r0.rows, r0.cols, start, seed + b + 1)
+            cm = _displacement(complex_modes_discrete(rb), output_quantity)
         except IdentificationError:
             continue
         match = pair_to_nominal(cm.lam, cm.c, cm0.lam, cm0.c)
@@ -343,6 +422,7 @@ def modal_intervals(
         # a corrected mode whose CBSI mode did not pair is the nominal's copy: left out
         real_c = cb_ok[owner0]
         pc[b][:, real_c] = (co.phi_y[:, pm] * s)[:, real_c]
+        fc[b, real_c] = np.sqrt(co.omega2[pm])[real_c] / (2 * np.pi)
         xi_b = co.Xi[np.ix_(pm, pm)] * np.outer(s, s)
         both = real_c[:, None] & real_c[None, :]
         xi[b][both] = xi_b[both]
@@ -359,7 +439,9 @@ def modal_intervals(
     if co0 is not None:
         iv["xi"] = _interval(xi, co0.Xi, level, kind, min_valid)
         iv["phi_c"] = _interval(pc, co0.phi_y, level, kind, min_valid)
+        iv["freq_c"] = _interval(fc, np.sqrt(co0.omega2) / (2 * np.pi), level, kind, min_valid)
     else:
+        iv["freq_c"] = (np.full(n, nan),) * 2
         iv["xi"] = (np.full((n, n), nan),) * 2
         iv["phi_c"] = (np.full((p, n), nan),) * 2
     if kind != "percentile":
@@ -377,4 +459,5 @@ def modal_intervals(
         h2_var=_nanvar(h2), phi_y_var=_nanvar(py),
         noise_std=sigma, n_valid=np.sum(np.isfinite(f), axis=0), n_corrected=n_corr,
         vd_var=_nanvar(vd) if co0 is not None else None,
+        freq_c_hz_lo=iv["freq_c"][0], freq_c_hz_hi=iv["freq_c"][1],
     )

@@ -28,7 +28,7 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
 
     p = len(exp.outputs)
     idf = identify(exp, order=order or 2 * p + config.era_extra_states, emac_min=0.0,
-                   periodic=periodic)
+                   periodic=periodic, n_boot=0)
     modes = idf.modes
     # initial pulse-response amplitude, not energy: a lightly damped, lightly excited extra
     # mode has a large energy but a small amplitude, and it is the one the model should lack

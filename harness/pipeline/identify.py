@@ -9,10 +9,13 @@ Every choice here is made from the data, never from a truth record:
   used to reject: on the truss with 1 % noise it rejects 16 of 36 true modes whose far
   Hankel blocks are noise, while stability over 8 orders keeps all 36 and no noise pole.
   With an explicit ``order``, EMAC >= ``EMAC_MIN`` selects the modes instead;
-* modal subset for the correction: the complex modes (MPC below ``MPC_COMPLEX`` = 0.85), at most
-  two thirds of the sensors (the paper's Table 1 used 12 of 18), so the solve is
-  over-determined. Coupling nearly real modes as well only lets the least squares absorb
-  the phase of modes outside the subset into spurious Vd entries (measured on the truss).
+* modal subset for the correction (:func:`identification.mode_selection.auto_subset`):
+  with a sensor for every mode, all modes at once (the well-determined case, Eq. 38);
+  otherwise the complex modes (MPC below 0.85) with trustworthy phase, at most two thirds
+  of the sensors (the paper's Table 1 used 12 of 18), in clusters of close frequencies;
+  never a lone mode, never a real one;
+* trust (:mod:`harness.pipeline.trust`): 90 % bootstrap intervals, the correction's
+  validity gates, the method reported per mode and the verdict.
 
 Periodic excitation (``periodic=``) without an explicit order takes the one periodic route,
 :func:`harness.pipeline.periodic.identify_periodic`, with its own rules (see there).
@@ -20,14 +23,16 @@ Periodic excitation (``periodic=``) without an explicit order takes the one peri
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 import identification as idn
 from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.markov import Periodic, markov_estimate
+from harness.pipeline.trust import N_BOOT, Trust, assess
 from identification.era import factorize
+from identification.mode_selection import auto_subset
 from identification.stabilization import (
     StabilizationDiagram,
     diagram_from_factorization,
@@ -62,6 +67,8 @@ class Identification:
     modes : the physical complex modes; ``cbsi`` their CBSI model.
     corrected : the corrected model, or None when the correction failed (``correction_error``).
     subset : the CBSI modes coupled by the correction.
+    trust : 90 % intervals, the correction's gates, the method reported per mode and the
+        verdict (:mod:`harness.pipeline.trust`); None when not assessed.
     standard : (p, n) real modes of the standard technique, per physical mode.
     """
 
@@ -80,6 +87,7 @@ class Identification:
     correction_error: str | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
     stabilization: StabilizationDiagram | None = None
+    trust: Trust | None = None
 
     @property
     def frequencies_hz(self) -> np.ndarray:
@@ -132,28 +140,6 @@ def select_physical(modes: idn.ComplexModes, emac: np.ndarray,
     return np.flatnonzero((emac >= emac_min) & (zeta > 0) & (zeta < zeta_max))
 
 
-def frequency_clusters(omega: np.ndarray, zeta: np.ndarray, modes: np.ndarray,
-                       gap: float = CLUSTER_GAP) -> list[np.ndarray]:
-    """Split ``modes`` into clusters of close natural frequencies: neighbours join when their
-    relative gap is below ``max(gap, 4 zeta)`` (a few half-power bandwidths; the paper's
-    heavily damped 3-DOF modes 1 and 2, zeta 0.39 and 0.23, are one cluster).
-
-    Damping couples modes in proportion to 1 / (omega_i^2 - omega_j^2), so a complex mode's
-    phase comes from its near neighbours; correcting each cluster on its own keeps the
-    least squares of one cluster from absorbing another's phase (on the noise-free truss:
-    Xi error of the 24 Hz cluster 0.005 alone, 0.46 when solved jointly with the 63 Hz pair).
-    """
-    order = np.asarray(modes)[np.argsort(omega[modes])]
-    groups: list[list[int]] = []
-    for k in order:
-        if groups and omega[k] / omega[groups[-1][-1]] - 1.0 < max(
-                gap, 4 * max(zeta[k], zeta[groups[-1][-1]])):
-            groups[-1].append(int(k))
-        else:
-            groups.append([int(k)])
-    return [np.array(sorted(g)) for g in groups]
-
-
 def _stabilized_order(markov: np.ndarray, dt: float, rows: int | None, cols: int | None,
                       notes: list[str]) -> tuple[StabilizationDiagram | None, idn.EraResult]:
     """The stabilization diagram up to the suggested order plus a margin, and ERA at the
@@ -198,6 +184,8 @@ def identify(
     n_markov: int | None = None,
     emac_min: float = EMAC_MIN,
     periodic: Periodic | None = None,
+    n_boot: int = N_BOOT,
+    seed: int = 0,
 ) -> Identification:
     """Identify normal modes and the full modal damping matrix from an experiment.
 
@@ -222,12 +210,22 @@ def identify(
         half of the period unless ``n_markov`` is given, and with ``subset="auto"`` the
         correction of all modes, else of the lowest-MPC subsets that converge.
 
+    n_boot : bootstrap replicates of the 90 % intervals (0: none; the gates, methods and
+        verdict then use the point values).
+    seed : seed of the bootstrap noise.
+
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
     """
     colloc = collocated_indices(exp)
     if periodic is not None and order is None:
-        return _identify_periodic(exp, periodic, sensors, subset, n_markov)
+        ident = _identify_periodic(exp, periodic, sensors, subset, n_markov)
+        groups = [list(ident.subset)] if ident.subset else []
+        trust = assess(ident.markov, ident.era, ident.physical, ident.cbsi,
+                       ident.mpc[ident.physical], ident.corrected, ident.correction_error,
+                       groups, list(ident.sensors), colloc, exp.output_quantity,
+                       n_boot=n_boot, seed=seed)
+        return replace(ident, trust=trust)
     est = markov_estimate(exp, n_markov, periodic)
     markov, dt = est.markov, est.dt
     notes: list[str] = []
@@ -256,10 +254,7 @@ def identify(
         raise ExperimentError(
             f"no mode is {what}: the data are too noisy or the order range is wrong"
         )
-    modes = idn.ComplexModes(
-        lam=all_modes.lam[keep], b=all_modes.b[keep], c=all_modes.c[:, keep], d=all_modes.d,
-        excluded=all_modes.excluded,
-    )
+    modes = all_modes.subset(keep)
     if exp.output_quantity != "displacement":
         # CBSI reads displacement shapes; per mode c_d = c / lam^k (k = 1 velocity, 2 accel.)
         try:
@@ -273,27 +268,27 @@ def identify(
     mpc_kept = mpc_all[keep]
     if isinstance(subset, (list, tuple, np.ndarray)):
         groups = [np.asarray(subset, dtype=int)]
-    else:
-        sub = subset_modes(mpc_kept, emac[keep], len(sens), subset)
+    elif subset == "auto":
         w = np.sqrt(cb.omega2)
-        # With fewer sensors than modes the other modes' shapes are not independent of a
-        # subset's at the sensors, and a joint least squares mixes clusters; with at
-        # least as many sensors as modes nothing leaks and one solve is best (the chain:
-        # Xi error of its two complex modes 0.013 jointly, 0.53 split).
-        split = subset == "auto" and cb.n_modes > len(sens)
-        groups = frequency_clusters(w, cb.xi / (2 * w), sub) if split else [sub]
-        if split:
-            # A lone complex mode owes its phase to neighbours outside the subset: a 1 x 1
-            # Vd cannot represent that, so it stays as CBSI gives it (on the noise-free
-            # truss, coupling mode 28 alone raised the coupled-block Xi error 0.005 -> 0.24).
-            groups = [g for g in groups if g.size > 1] or groups
-    sub = np.sort(np.concatenate(groups))
+        # the well-determined case when every mode has a sensor (Eq. 38), else clusters of
+        # complex modes; never a lone or a real mode (identification.mode_selection)
+        groups = [np.asarray(g, dtype=int) for g in
+                  auto_subset(mpc_kept, emac[keep], w, cb.xi / (2 * w), len(sens))]
+    else:
+        groups = [subset_modes(mpc_kept, emac[keep], len(sens), subset)]
+    sub = np.sort(np.concatenate(groups)) if groups else np.zeros(0, dtype=int)
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
     corrected, err = None, None
-    try:
-        corrected = idn.correct(cb, sensors=sens, modes=[g.tolist() for g in groups])
-    except idn.IdentificationError as exc:
-        err = str(exc)
+    if groups:
+        try:
+            corrected = idn.correct(cb, sensors=sens, modes=[g.tolist() for g in groups])
+        except idn.IdentificationError as exc:
+            err = str(exc)
+    else:
+        notes.append("no correction: no complex mode to couple")
+    trust = assess(markov, r, keep, cb, mpc_kept, corrected, err,
+                   [g.tolist() for g in groups], sens, colloc, exp.output_quantity,
+                   n_boot=n_boot, seed=seed)
     return Identification(
         markov=markov,
         era=r,
@@ -310,6 +305,7 @@ def identify(
         correction_error=err,
         notes=tuple(notes),
         stabilization=diagram,
+        trust=trust,
     )
 
 

@@ -86,6 +86,21 @@ def _clean(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+def _pair(bounds: tuple[float, float] | None) -> list[float] | None:
+    """``[lo, hi]`` for the JSON, None where the interval is unknown."""
+    if bounds is None or any(_clean(b) is None for b in bounds):
+        return None
+    return [float(bounds[0]), float(bounds[1])]
+
+
+def _tuple(bounds) -> tuple[float, float] | None:
+    return None if bounds is None else (bounds[0], bounds[1])
+
+
+def _matrix(a: np.ndarray | None) -> list[list[float | None]] | None:
+    return None if a is None else [[_clean(float(x)) for x in row] for row in a]
+
+
 # --------------------------------------------------------------------------- typed scores
 
 METHODS = ("standard", "cbsi", "corrected")
@@ -112,6 +127,10 @@ class ModeScore:
     mac_standard: float
     mac_cbsi: float
     mac_corrected: float | None
+    freq_ci90: tuple[float, float] | None = None
+    zeta_ci90: tuple[float, float] | None = None
+    method: str | None = None
+    mac_reported: float | None = None
 
     def mac(self, method: str) -> float | None:
         """The MAC of ``method`` ("standard", "cbsi" or "corrected")."""
@@ -129,13 +148,15 @@ class ModeScore:
     def to_dict(self) -> dict:
         d = {"exact": self.exact,
              "freq_hz": {"exact": self.freq_exact_hz, "identified": self.freq_identified_hz,
-                         "cbsi": self.freq_cbsi_hz},
-             "zeta": {"exact": self.zeta_exact, "identified": self.zeta_identified},
+                         "cbsi": self.freq_cbsi_hz, "ci90": _pair(self.freq_ci90)},
+             "zeta": {"exact": self.zeta_exact, "identified": self.zeta_identified,
+                      "ci90": _pair(self.zeta_ci90)},
              "mpc": self.mpc}
         if self.mpc_exact is not None:
             d["mpc_exact"] = self.mpc_exact
         d["mac"] = {"standard": self.mac_standard, "cbsi": self.mac_cbsi,
-                    "corrected": self.mac_corrected}
+                    "corrected": self.mac_corrected, "reported": self.mac_reported}
+        d["method"] = self.method
         return d
 
     @classmethod
@@ -143,7 +164,8 @@ class ModeScore:
         f, z, m = d["freq_hz"], d["zeta"], d["mac"]
         return cls(int(d["exact"]), f["exact"], f["identified"], f["cbsi"], z["exact"],
                    z["identified"], d["mpc"], d.get("mpc_exact"), m["standard"], m["cbsi"],
-                   m.get("corrected"))
+                   m.get("corrected"), _tuple(f.get("ci90")), _tuple(z.get("ci90")),
+                   d.get("method"), m.get("reported"))
 
 
 @dataclass(frozen=True)
@@ -225,6 +247,10 @@ class Scores:
     era_order: int
     subset: tuple[int, ...]
     correction_error: str | None
+    correction: Mapping | None = None
+    xi_ci90: Mapping | None = None
+    verdict: str | None = None
+    verdict_reason: str | None = None
     extra: Mapping = field(default_factory=dict)
 
     def low_mpc_modes(self, threshold: float = MPC_COMPLEX) -> tuple[ModeScore, ...]:
@@ -255,7 +281,11 @@ class Scores:
             "unpaired": [u.to_dict() for u in self.unpaired],
             "n_identified": self.n_identified, "n_exact": self.n_exact,
             "era_order": self.era_order, "subset": list(self.subset),
-            "correction_error": self.correction_error, **dict(self.extra),
+            "correction_error": self.correction_error,
+            "correction": None if self.correction is None else dict(self.correction),
+            "xi_ci90": None if self.xi_ci90 is None else dict(self.xi_ci90),
+            "verdict": self.verdict, "verdict_reason": self.verdict_reason,
+            **dict(self.extra),
         }
 
     @classmethod
@@ -272,7 +302,9 @@ class Scores:
             unpaired=tuple(Unpaired.from_dict(u) for u in d.get("unpaired", [])),
             n_identified=d.get("n_identified", 0), n_exact=d.get("n_exact", 0),
             era_order=d.get("era_order", 0), subset=tuple(d.get("subset", ())),
-            correction_error=d.get("correction_error"),
+            correction_error=d.get("correction_error"), correction=d.get("correction"),
+            xi_ci90=d.get("xi_ci90"), verdict=d.get("verdict"),
+            verdict_reason=d.get("verdict_reason"),
             extra={k: v for k, v in d.items() if k not in known})
 
 
@@ -304,11 +336,25 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
     mac_std = idn.mac(ex.phi_s, ident.standard)
     mac_cb = idn.mac(ex.phi_s, cb.phi_y)
     mac_cm = idn.mac(ex.phi_s, cm.phi_y) if cm is not None else None
+    trust = ident.trust
+    iv = None if trust is None else trust.intervals
+    mac_rep = None
+    if trust is not None:
+        mac_rep = idn.mac(ex.phi_s, trust.reported_shapes(ident.standard, cb, cm))
     modes = []
     for e in sorted(pairs_cb):
         k = pairs_cb[e]
         c = pairs_cm.get(e)
-        f_id = math.sqrt(cm.omega2[c]) if c is not None else f_cb[k]
+        method = None if trust is None else trust.methods[k]
+        # the frequency reported: the corrected one where the corrected mode is the result
+        # (without gates, as before: wherever the corrected model has the mode)
+        use_c = c is not None and (trust is None or method == "corrected")
+        f_id = math.sqrt(cm.omega2[c]) if use_c else f_cb[k]
+        f_ci = z_ci = None
+        if iv is not None:
+            f_ci = ((iv.freq_c_hz_lo[c], iv.freq_c_hz_hi[c]) if use_c and
+                    iv.freq_c_hz_lo is not None else (iv.freq_hz_lo[k], iv.freq_hz_hi[k]))
+            z_ci = (iv.zeta_lo[k], iv.zeta_hi[k])
         modes.append(ModeScore(
             exact=e, freq_exact_hz=math.sqrt(ex.omega2[e]) / (2 * math.pi),
             freq_identified_hz=f_id / (2 * math.pi), freq_cbsi_hz=f_cb[k] / (2 * math.pi),
@@ -316,7 +362,9 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
             zeta_identified=float(ident.damping_ratios[k]),
             mpc=float(idn.mpc(ident.modes.c[:, k])), mpc_exact=float(ex.mpc[e]),
             mac_standard=float(mac_std[e, k]), mac_cbsi=float(mac_cb[e, k]),
-            mac_corrected=_clean(float(mac_cm[e, c])) if c is not None else None))
+            mac_corrected=_clean(float(mac_cm[e, c])) if c is not None else None,
+            freq_ci90=f_ci, zeta_ci90=z_ci, method=method,
+            mac_reported=None if mac_rep is None else float(mac_rep[e, k])))
     both = [e for e in sorted(pairs_cb) if e in pairs_cm]
     xi_ref = ex.Xi[np.ix_(both, both)]
     xi_cb = np.diag(cb.xi[[pairs_cb[e] for e in both]])
@@ -357,7 +405,20 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
                   xi_error_subset=errors(xi_sub), residuals=residuals,
                   unpaired=tuple(unpaired), n_identified=int(cb.n_modes),
                   n_exact=int(ex.omega2.size), era_order=int(ident.era.order),
-                  subset=tuple(ident.subset), correction_error=ident.correction_error)
+                  subset=tuple(ident.subset), correction_error=ident.correction_error,
+                  **trust_scores(ident))
+
+
+def trust_scores(ident: Identification) -> dict:
+    """The truth-free keys of issue 11 (``correction``, ``xi_ci90``, ``verdict``,
+    ``verdict_reason``) as :class:`Scores` fields; all None without a trust assessment."""
+    trust = ident.trust
+    if trust is None:
+        return {}
+    _, lo, hi = trust.reported_xi(ident.cbsi, ident.corrected)
+    return {"correction": trust.gate.to_json(),
+            "xi_ci90": None if lo is None else {"lower": _matrix(lo), "upper": _matrix(hi)},
+            "verdict": trust.verdict.verdict, "verdict_reason": trust.verdict.reason}
 
 
 def score_experiment(ident: Identification, exp: Experiment, noise: float | None = None) -> dict:

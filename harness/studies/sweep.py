@@ -153,7 +153,9 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
     fn = identify if identify_fn is None else identify_fn
     t0 = time.perf_counter()
     try:
-        ident = fn(exp, **dict(identify_kw or {}))
+        # point estimates against the truth: the bootstrap intervals are not what a sweep
+        # scores (n_boot=N in identify_kw asks for them)
+        ident = fn(exp, **{"n_boot": 0, **dict(identify_kw or {})})
         scores = score_typed_experiment(ident, exp, noise)
         metrics, coupled = trial_metrics(ident, exp, scores)
     except Exception as exc:  # noqa: BLE001 - recorded, see the docstring

@@ -118,7 +118,7 @@ def table1(scene: str = "planar_truss_36dof", noise: float = 0.0, seed: int = 0,
     """Simulate the scene's pulse tests, identify from the data, and build Table 1."""
     sc = scenes.load(scene)
     exp = simulate_experiment(sc, noise=noise, seed=seed)
-    ident = identify(exp)
+    ident = identify(exp, n_boot=0)  # Table 1 compares shapes; no intervals needed
     return build_table1(ident, exp.truth, sc.name, noise, mpc_max)
 
 
