@@ -169,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except (HarnessError, ValueError, FileNotFoundError, PermissionError) as exc:
         print(f"modal-harness {args.verb}: error: {_plain(str(exc))}", file=sys.stderr)
-        return 2
+        # a verdict on the data (too noisy) is not a usage error: its own exit code
+        return 3 if getattr(exc, "verdict", None) == "too_noisy" else 2
     except KeyboardInterrupt:
         print(f"modal-harness {args.verb}: interrupted", file=sys.stderr)
         return 130

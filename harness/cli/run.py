@@ -66,7 +66,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: {result.files['report']}")
     print(f"scores: {result.files['scores.json']} and {result.files['scores.csv']}")
     print(f"data:   {result.files['mcap']}")
-    if result.scores.get("correction_error"):  # a failed stage: nonzero exit, one line why
+    if result.scores.get("verdict") == "too_noisy":
+        print(f"modal-harness run: error: the data are too noisy for their modes "
+              f"({result.scores.get('verdict_reason')}): lower the noise or record longer",
+              file=sys.stderr)
+        return 3
+    explicit = args.sensors is not None or args.subset != "auto"
+    if explicit and result.scores.get("correction_error"):
+        # the correction the user asked for failed: nonzero exit, one line why (with the
+        # automatic subset the modes fall back to CBSI/standard and the table says so)
         print(f"modal-harness run: error: correction failed: {result.scores['correction_error']}",
               file=sys.stderr)
         return 1

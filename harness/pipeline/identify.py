@@ -174,6 +174,40 @@ def _matching(lam: np.ndarray, wanted: np.ndarray) -> np.ndarray:
     return np.unique(idx)
 
 
+class DataTooNoisy(ExperimentError):
+    """The record's noise dominates its response: no mode can be trusted (verdict
+    "too_noisy")."""
+
+    verdict = "too_noisy"
+
+
+#: Below this median signal-to-noise ratio (RMS of the realization's pulse response over
+#: the noise std the data show, per channel) the record is refused as too noisy. Measured
+#: (3-DOF and chain, seed 0): 98-100 at 1 % noise, 5-20 at 5-20 %, 0.8 at 100 %, 0.09-0.17
+#: at 500 %, where ERA's stable "modes" (31 on the 3-DOF) are noise.
+MIN_SNR = 1.0
+
+
+def _refuse_noise_dominated(markov: np.ndarray, r: idn.EraResult) -> None:
+    """Raise :class:`DataTooNoisy` when the noise the ERA residual shows is larger than the
+    response the realization explains."""
+    from identification.realization import markov_parameters
+    from identification.uncertainty import noise_level
+
+    sigma = noise_level(markov, r)
+    fit = markov_parameters(r, markov.shape[0])
+    rms = np.sqrt(np.mean(fit[1:] ** 2, axis=0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = float(np.median(np.where(sigma > 0, rms / sigma, np.inf)))
+    if snr < MIN_SNR:
+        raise DataTooNoisy(
+            f"the data are too noisy for their modes: the noise in the pulse responses "
+            f"(std {float(np.median(sigma)):.3g}) exceeds the response ERA can explain (median "
+            f"signal-to-noise {snr:.2f} < {MIN_SNR:g}); record longer, average more tests "
+            "or lower the noise"
+        )
+
+
 def identify(
     exp: Experiment,
     order: int | None = None,
@@ -236,6 +270,7 @@ def identify(
         diagram, r = _stabilized_order(markov, dt, rows, cols, notes)
     else:
         r = idn.era(markov, dt=dt, order=order, rows=rows, cols=cols)
+    _refuse_noise_dominated(markov, r)
     all_modes = idn.complex_modes_discrete(r)
     if all_modes.n_modes == 0:
         raise ExperimentError("ERA found no underdamped modes in the data")

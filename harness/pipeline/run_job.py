@@ -135,7 +135,7 @@ def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Pat
         exp = read_experiment(out / "data.mcap")
         _log(progress, "[2/4] wrote and read back data.mcap")
     _log(progress, "[3/4] identifying: ERA -> complex modes -> CBSI -> correction")
-    ident = identify(exp, order=order, sensors=sensors, subset=subset)
+    ident = identify(exp, order=order, sensors=sensors, subset=subset, seed=seed)
     scores = score_experiment(ident, exp, noise)
     scores["seed"] = int(seed)
     scores["wall_time_s"] = round(time.perf_counter() - t0, 3)
@@ -145,18 +145,26 @@ def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Pat
     return RunResult(sc, exp, ident, scores, files)
 
 
+def _half_width(ci: list | None) -> str:
+    return "" if not ci else f"+-{(ci[1] - ci[0]) / 2:.2g}"
+
+
 def modal_table(scores: dict) -> str:
-    """The modal table the CLI prints: one line per paired exact mode."""
-    head = (f"{'mode':>4} {'f exact':>9} {'f ident':>9} {'zeta ex':>8} {'zeta id':>8} "
-            f"{'MPC':>6} {'MAC std':>8} {'MAC CBSI':>8} {'MAC corr':>8}")
+    """The modal table the CLI prints: one line per paired exact mode, with the 90 %
+    half-widths of the identified frequency and damping and the method reported."""
+    head = (f"{'mode':>4} {'f exact Hz':>10} {'f ident Hz':>10} {'90%':>8} {'zeta ex':>8} "
+            f"{'zeta id':>8} {'90%':>8} {'MPC':>6} {'MAC std':>8} {'MAC CBSI':>8} "
+            f"{'MAC corr':>8} {'method':>9}")
     lines = [head, "-" * len(head)]
     for m in scores["modes"]:
         corr = m["mac"]["corrected"]
         lines.append(
-            f"{m['exact'] + 1:>4} {m['freq_hz']['exact']:>9.4f} {m['freq_hz']['identified']:>9.4f} "
-            f"{m['zeta']['exact']:>8.5f} {m['zeta']['identified']:>8.5f} {m['mpc']:>6.3f} "
+            f"{m['exact'] + 1:>4} {m['freq_hz']['exact']:>10.4f} "
+            f"{m['freq_hz']['identified']:>10.4f} {_half_width(m['freq_hz'].get('ci90')):>8} "
+            f"{m['zeta']['exact']:>8.5f} {m['zeta']['identified']:>8.5f} "
+            f"{_half_width(m['zeta'].get('ci90')):>8} {m['mpc']:>6.3f} "
             f"{m['mac']['standard']:>8.4f} {m['mac']['cbsi']:>8.4f} "
-            f"{'-' if corr is None else f'{corr:.4f}':>8}"
+            f"{'-' if corr is None else f'{corr:.4f}':>8} {m.get('method') or '-':>9}"
         )
     xe = scores["xi_error"]
     fmt = lambda v: "-" if v is None else f"{v:.3g}"  # noqa: E731
@@ -177,6 +185,18 @@ def modal_table(scores: dict) -> str:
                      f"D>=0 {res['d_positive_semidefinite']}")
     if scores.get("correction_error"):
         lines.append(f"correction failed: {scores['correction_error']}")
+    gate = scores.get("correction")
+    if gate:
+        why = f": {gate['reason']}" if gate["reason"] else ""
+        lines.append(f"correction gates (Eqs. 22, 29, Mh > 0, Xi >= 0): {gate['status']}{why}")
+    reported = [m["mac"].get("reported") for m in scores["modes"]]
+    if reported and all(r is not None for r in reported):
+        mean = lambda key: sum(m["mac"][key] for m in scores["modes"]) / len(reported)  # noqa: E731
+        lines.append(f"mean MAC of the reported shapes {sum(reported) / len(reported):.4f} "
+                     f"(standard {mean('standard'):.4f}, CBSI {mean('cbsi'):.4f})")
+    if scores.get("verdict"):
+        why = f": {scores['verdict_reason']}" if scores.get("verdict_reason") else ""
+        lines.append(f"verdict: {scores['verdict']}{why}")
     if scores["unpaired"]:
         ex = [u for u in scores["unpaired"] if "exact" in u]
         idd = [u for u in scores["unpaired"] if "identified" in u]
