@@ -32,8 +32,19 @@ def test_run_writes_every_file_and_pinned_scores(truss_run):
     for m in s["modes"]:
         assert isinstance(m["exact"], int)
         assert set(m["freq_hz"]) >= {"exact", "identified"}
-        assert set(m["zeta"]) == {"exact", "identified"}
-        assert set(m["mac"]) == {"standard", "cbsi", "corrected"}
+        # pinned by issue 11: the 90 % intervals and the method per mode, added to the old keys
+        assert set(m["zeta"]) == {"exact", "identified", "ci90"}
+        assert set(m["mac"]) == {"standard", "cbsi", "corrected", "reported"}
+        assert m["method"] in ("standard", "cbsi", "corrected")
+        lo, hi = m["freq_hz"]["ci90"]
+        assert lo <= m["freq_hz"]["identified"] <= hi
+    assert s["correction"]["status"] in ("accepted", "fallback", "failed", "none")
+    assert set(s["correction"]) == {"status", "reason", "eq22_residual", "eq29_residual",
+                                    "xi_min_eigenvalue"}
+    assert s["verdict"] in ("ok", "too_noisy")
+    n = len(s["xi_ci90"]["lower"])
+    assert n == s["n_identified"] and len(s["xi_ci90"]["upper"][0]) == n
+    for m in s["modes"]:
         assert 0.0 <= m["mpc"] <= 1.0
     # noise-free data: every exact mode is found, frequencies to 0.5 %, damping to 1 %
     assert len(s["modes"]) == 36

@@ -1,0 +1,89 @@
+"""Trust on noisy and measured data (issue 11): the six cases of the issue, end to end.
+
+Each case is what a user ran; the property is what the issue asks the product to do there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import harness
+from harness.cli import main
+from harness.pipeline.identify import DataTooNoisy
+
+
+def _mean_mac(scores: dict, key: str) -> float:
+    return float(np.mean([m["mac"][key] for m in scores["modes"]]))
+
+
+def test_paper_case_uses_the_well_determined_correction_and_is_exact():
+    """3 sensors, 3 modes: the auto subset couples all modes (Eq. 38), exact on exact data
+    (it was capped at 2/3 of the sensors: Xi error 0.048)."""
+    s = harness.run("spring_mass_3dof").scores
+    assert s["subset"] == [0, 1, 2]
+    assert s["correction"]["status"] == "accepted"
+    assert s["xi_error"]["corrected"] < 1e-6
+    assert s["verdict"] == "ok"
+
+
+def test_chain_never_couples_a_lone_real_mode_and_gates_the_result():
+    """chain at 1 %: the old auto subset coupled one real mode (residuals 1.0 and 2.0)
+    and printed it as a normal correction; now every mode has a sensor, all are coupled,
+    and the gates decide whether the result is shown."""
+    s = harness.run("chain", noise=0.01, seed=0).scores
+    assert len(s["subset"]) != 1
+    gate = s["correction"]
+    if gate["status"] == "accepted":
+        assert gate["eq22_residual"] <= 0.5 and gate["eq29_residual"] <= 1.5
+        assert s["xi_error"]["corrected"] < s["xi_error"]["cbsi"]
+    else:
+        assert gate["reason"]
+        assert all(m["method"] != "corrected" for m in s["modes"])
+
+
+@pytest.fixture(scope="module")
+def truss_1pct():
+    return harness.run("planar_truss_36dof", noise=0.01, seed=0).scores
+
+
+def test_truss_reported_shapes_at_least_as_good_as_the_standard_technique(truss_1pct):
+    """Truss at 1 %: over all modes the standard technique (0.9962) beat CBSI (0.9892) and
+    the corrected modes; the shapes reported per mode must not be worse than it."""
+    s = truss_1pct
+    assert _mean_mac(s, "reported") >= _mean_mac(s, "standard") - 1e-4
+    assert {m["method"] for m in s["modes"]} >= {"standard"}
+
+
+def test_truss_intervals_contain_most_exact_damping_ratios(truss_1pct):
+    """90 % intervals: on one record most exact complex-mode damping ratios lie inside
+    (coverage over Monte Carlo trials is docs/uncertainty.md's table; here a loose
+    single-record check). The frequency interval of a CBSI or standard mode is about its
+    complex-mode frequency |lambda|, not the undamped normal-mode frequency the scores
+    list as exact, so it is not checked against that."""
+    inside = [m["zeta"]["ci90"][0] <= m["zeta"]["exact"] <= m["zeta"]["ci90"][1]
+              for m in truss_1pct["modes"] if m["zeta"]["ci90"]]
+    assert len(inside) >= 30 and np.mean(inside) >= 0.6
+
+
+def test_a_failing_gate_falls_back_and_says_which_gate():
+    """An indefinite corrected Xi is not presented as the result: status fallback, the
+    gate named, no mode reported as corrected."""
+    s = harness.run("chain", noise=0.01, seed=0, subset=[0, 1]).scores
+    gate = s["correction"]
+    assert gate["status"] in ("accepted", "fallback")
+    if gate["status"] == "fallback":
+        assert any(word in gate["reason"] for word in ("Eq. 22", "Eq. 29", "mass", "Xi"))
+        assert all(m["method"] != "corrected" for m in s["modes"])
+
+
+def test_too_noisy_data_get_a_verdict_and_a_nonzero_exit(tmp_path, capsys):
+    """3-DOF at noise 5 (500 % of the RMS): 31 'modes' and an internal error about order
+    388 before; now a verdict, one line, exit 3, and the output folder untouched."""
+    with pytest.raises(DataTooNoisy):
+        harness.run("spring_mass_3dof", noise=5.0)
+    out = tmp_path / "r"
+    assert main(["run", "spring_mass_3dof", "--noise", "5", "--out", str(out)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "too noisy" in err[-1]
+    assert not out.exists()
