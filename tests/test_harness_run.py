@@ -37,7 +37,8 @@ def test_run_writes_every_file_and_pinned_scores(truss_run):
         assert set(m["mac"]) == {"standard", "cbsi", "corrected", "reported"}
         assert m["method"] in ("standard", "cbsi", "corrected")
         lo, hi = m["freq_hz"]["ci90"]
-        assert lo <= m["freq_hz"]["identified"] <= hi
+        # noise-free: the interval collapses to round-off around the identified value
+        assert lo - 1e-8 * hi <= m["freq_hz"]["identified"] <= hi * (1 + 1e-8)
     assert s["correction"]["status"] in ("accepted", "fallback", "failed", "none")
     assert set(s["correction"]) == {"status", "reason", "eq22_residual", "eq29_residual",
                                     "xi_min_eigenvalue"}
@@ -115,8 +116,8 @@ def test_a_failing_run_leaves_the_previous_folder_whole(tmp_path, capsys):
     out = tmp_path / "R"
     assert main(["run", "spring_mass_3dof", "--out", str(out)]) == 0
     before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    # 5 x RMS noise: the identification fails after the data were simulated
-    assert main(["run", "spring_mass_3dof", "--noise", "5", "--out", str(out)]) == 2
+    # 5 x RMS noise: the verdict "too noisy" (exit 3) after the data were simulated
+    assert main(["run", "spring_mass_3dof", "--noise", "5", "--out", str(out)]) == 3
     after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert after == before
     assert [p.name for p in tmp_path.iterdir()] == ["R"]  # no temporary folder left

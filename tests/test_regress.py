@@ -66,10 +66,11 @@ def test_fast_suite_passes_against_committed_baselines(fast_scores):
 
 
 def _degrade(scores: dict) -> dict:
-    """The corrected modes lose accuracy: MAC 0.95 on the first mode, Xi error x3."""
+    """The corrected modes lose accuracy: MAC 0.95 on the first mode, Xi error x3 + 0.01
+    (the well-determined 3-DOF case is exact, so a bare x3 stays inside the tolerance)."""
     s = copy.deepcopy(scores)
     s["modes"][0]["mac"]["corrected"] = 0.95
-    s["xi_error"]["corrected"] *= 3
+    s["xi_error"]["corrected"] = s["xi_error"]["corrected"] * 3 + 0.01
     return s
 
 
@@ -127,7 +128,8 @@ def test_a_degraded_identification_option_is_caught():
 
 
 def test_improvements_are_reported_not_failures(fast_scores):
-    case = regress.select_cases(["chain-noise0-seed0"])[0]
+    # a noisy case: on noise-free data the corrected Xi is exact, halving it changes nothing
+    case = regress.select_cases(["chain-noise0.005-seed1"])[0]
     s = copy.deepcopy(fast_scores[case.name])
     s["xi_error"]["corrected"] /= 2
     rows, _ = regress._judge_against(_baseline_of(case, fast_scores[case.name]), s)

@@ -346,9 +346,9 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
         k = pairs_cb[e]
         c = pairs_cm.get(e)
         method = None if trust is None else trust.methods[k]
-        # the frequency reported: the corrected one where the corrected mode is the result
-        # (without gates, as before: wherever the corrected model has the mode)
-        use_c = c is not None and (trust is None or method == "corrected")
+        # the frequency reported: the corrected model's wherever it has the mode and passed
+        # its gates (its uncoupled modes keep their CBSI values); else CBSI's |lambda|
+        use_c = c is not None and (trust is None or trust.gate.accepted)
         f_id = math.sqrt(cm.omega2[c]) if use_c else f_cb[k]
         f_ci = z_ci = None
         if iv is not None:
