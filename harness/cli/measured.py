@@ -39,15 +39,23 @@ def _print_table(result, file=None) -> None:
     from harness.studies.measured import mode_rows
 
     file = sys.stdout if file is None else file  # looked up at call time (pytest swaps it)
-    print(f"{'mode':>4} {'f Hz':>9} {'publ.':>6} {'zeta %':>7} {'MPC':>6} {'EMAC':>5}"
-          + ("  CBSI f  corr. f" if result.cbsi is not None else ""), file=file)
+    def half(ci, scale=1.0):
+        return "-" if not ci else f"+-{scale * (ci[1] - ci[0]) / 2:.2g}"
+
+    print(f"{'mode':>4} {'f Hz':>9} {'90%':>8} {'publ.':>6} {'zeta %':>7} {'90%':>8} "
+          f"{'MPC':>6} {'EMAC':>5}"
+          + ("  CBSI f  corr. f  method" if result.cbsi is not None else ""), file=file)
     for row in mode_rows(result):
         pub = "-" if row["published_hz"] is None else f"{row['published_hz']:g}"
-        line = (f"{row['mode']:>4} {row['frequency_hz']:9.3f} {pub:>6} "
-                f"{100 * row['damping_ratio']:7.3f} {row['mpc']:6.3f} {row['emac']:5.2f}")
+        line = (f"{row['mode']:>4} {row['frequency_hz']:9.3f} "
+                f"{half(row.get('frequency_hz_ci90')):>8} {pub:>6} "
+                f"{100 * row['damping_ratio']:7.3f} {half(row.get('damping_ratio_ci90'), 100):>8} "
+                f"{row['mpc']:6.3f} {row['emac']:5.2f}")
         if result.cbsi is not None:
-            corr = row.get("corrected_frequency_hz")
-            line += f" {row['cbsi_frequency_hz']:7.3f} " + ("-" if corr is None else f"{corr:7.3f}")
+            # a corrected frequency is shown only where the correction passed its gates
+            corr = row.get("corrected_frequency_hz") if result.correction_accepted else None
+            line += (f" {row['cbsi_frequency_hz']:7.3f} " + ("      -" if corr is None else
+                     f"{corr:7.3f}") + f"  {row.get('method', '-')}")
         print(line, file=file)
 
 
@@ -79,7 +87,8 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
     extra: dict = {"mcap": str(mcap)}
     if result.corrected is not None:
         cm = result.corrected
-        extra["correction"] = _describe(cm)
+        # the pinned gate object (status, reason, residuals) with the old description keys
+        extra["correction"] = {**ms.trust_payload(result)["correction"], **_describe(cm)}
         # the closest, most complex pair alone (well-determined with 3 sensors)
         pair = tuple(int(i) for i in np.sort(np.argsort(result.mpc, kind="stable")[:2]))
         try:
@@ -111,12 +120,30 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
             extra["Xi_spread_over_variants"] = (stack.max(axis=0) - stack.min(axis=0)).tolist()
     paths = ms.write_outputs(result, out, extra, f_max=15.0)
     _print_table(result)
-    if result.corrected is not None:
-        print("corrected modal damping matrix Xi (rad/s):")
-        print(np.array2string(result.corrected.Xi, precision=3, suppress_small=True))
+    _print_gate(result)
     for sub, err in result.attempts:
         print(f"correction of modes {list(sub)} refused: {err}")
     return paths
+
+
+def _print_gate(result) -> None:
+    """What the correction's gates decided, and the modal damping matrix that is the
+    result: the corrected one only when it passed them."""
+    import numpy as np
+
+    t = result.trust
+    if t is None or result.corrected is None:
+        return
+    gate = t.gate
+    if gate.accepted:
+        print("correction gates (Eqs. 22, 29, Mh > 0, Xi >= 0): accepted")
+        print("corrected modal damping matrix Xi (rad/s):")
+        print(np.array2string(result.corrected.Xi, precision=3, suppress_small=True))
+        return
+    print(f"correction gates (Eqs. 22, 29, Mh > 0, Xi >= 0): {gate.status}: {gate.reason}")
+    print("the corrected Xi is not a result; reported instead: the CBSI diagonal "
+          "2 zeta omega (rad/s):")
+    print(np.array2string(result.cbsi.xi, precision=3, suppress_small=True))
 
 
 def _beam(args: argparse.Namespace, out: Path) -> dict:

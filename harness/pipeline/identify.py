@@ -23,7 +23,7 @@ Periodic excitation (``periodic=``) without an explicit order takes the one peri
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -253,13 +253,7 @@ def identify(
     """
     colloc = collocated_indices(exp)
     if periodic is not None and order is None:
-        ident = _identify_periodic(exp, periodic, sensors, subset, n_markov)
-        groups = [list(ident.subset)] if ident.subset else []
-        trust = assess(ident.markov, ident.era, ident.physical, ident.cbsi,
-                       ident.mpc[ident.physical], ident.corrected, ident.correction_error,
-                       groups, list(ident.sensors), colloc, exp.output_quantity,
-                       n_boot=n_boot, seed=seed)
-        return replace(ident, trust=trust)
+        return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed)
     est = markov_estimate(exp, n_markov, periodic)
     markov, dt = est.markov, est.dt
     notes: list[str] = []
@@ -345,7 +339,8 @@ def identify(
 
 
 def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] | None,
-                       subset: str | int | list[int], n_markov: int | None) -> Identification:
+                       subset: str | int | list[int], n_markov: int | None, n_boot: int,
+                       seed: int) -> Identification:
     """:func:`identify` through the periodic route, its stages in :class:`Identification`."""
     from harness.pipeline.periodic import identify_periodic
 
@@ -355,10 +350,11 @@ def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] |
     elif subset != "auto":
         # the physical modes decide what "all" or a count means: identify once, then pick
         # among them exactly as the pulse/OKID route does
-        probe = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors)
+        probe = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, n_boot=0)
         chosen = subset_modes(probe.physical.mpc, probe.physical.emac, len(probe.sensors),
                               subset).tolist()
-    res = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, subset=chosen)
+    res = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, subset=chosen,
+                            n_boot=n_boot, seed=seed)
     pm, diagram = res.physical, res.diagram
     level = diagram.at(pm.order)
     r = idn.era(res.markov, dt=res.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)
@@ -369,4 +365,4 @@ def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] |
         markov=res.markov, era=r, all_modes=level.modes, emac=level.emac, mpc=level.mpc,
         physical=pm.indices, modes=res.modes, cbsi=res.cbsi, corrected=res.corrected,
         subset=res.subset, standard=idn.standard_real_mode(res.modes.c), sensors=res.sensors,
-        correction_error=err, notes=notes, stabilization=diagram)
+        correction_error=err, notes=notes, stabilization=diagram, trust=res.trust)

@@ -38,6 +38,7 @@ import numpy as np
 import identification as idn
 from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.markov import Periodic
+from harness.pipeline.trust import N_BOOT, Trust, assess
 from identification.frf import FrfMarkov, markov_from_periodic
 from identification.stabilization import (
     PhysicalModes,
@@ -163,6 +164,8 @@ class PeriodicIdentification:
     subset : modes coupled by the correction; ``attempts`` (subset, error) of those refused.
     sensors : the outputs used by the correction.
     notes : what was done, in words.
+    trust : intervals, the correction's gates, the method per mode and the verdict
+        (:mod:`harness.pipeline.trust`).
     """
 
     frf: FrfMarkov
@@ -179,6 +182,7 @@ class PeriodicIdentification:
     attempts: tuple[tuple[tuple[int, ...], str], ...]
     sensors: tuple[int, ...]
     notes: tuple[str, ...] = field(default_factory=tuple)
+    trust: Trust | None = None
 
 
 def identify_periodic(
@@ -190,6 +194,8 @@ def identify_periodic(
     n_markov: int | None = None,
     sensors: Sequence[int] | None = None,
     subset: Sequence[int] | None = None,
+    n_boot: int = N_BOOT,
+    seed: int = 0,
 ) -> PeriodicIdentification:
     """Modes, CBSI, corrected normal modes and full modal damping of a periodic-excitation
     experiment (any output quantity; one test per input for MIMO, see ``h1_estimate``).
@@ -205,6 +211,7 @@ def identify_periodic(
     sensors : outputs used by the correction (default all).
     subset : modes (indices into the physical modes) the correction couples; default all,
         else the lowest-MPC subsets that converge (:func:`correct_with_fallback`).
+    n_boot, seed : bootstrap replicates of the 90 % intervals (0: none) and their seed.
 
     Raises
     ------
@@ -237,10 +244,17 @@ def identify_periodic(
     sens = tuple(range(len(exp.outputs))) if sensors is None else tuple(int(s) for s in sensors)
     corrected, sub, attempts = correct_with_fallback(cb, sens, pm.mpc, subset)
     notes = _notes(fm, markov, diagram, pm, rule, periodic, sens, sub, attempts, corrected)
+    r = idn.era(markov, dt=fm.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)
+    err = None if corrected is not None else "; ".join(
+        f"modes {list(s)}: {e}" for s, e in attempts) or None
+    trust = assess(markov, r, pm.indices, cb, pm.mpc, corrected, err,
+                   [list(sub)] if sub else [], list(sens), colloc, exp.output_quantity,
+                   n_boot=n_boot, seed=seed)
     return PeriodicIdentification(
         frf=fm, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
         damping_range=chain_damping_range(diagram, pm), modes=modes, cbsi=cb,
-        corrected=corrected, subset=sub, attempts=attempts, sensors=sens, notes=notes)
+        corrected=corrected, subset=sub, attempts=attempts, sensors=sens, notes=notes,
+        trust=trust)
 
 
 def _notes(fm: FrfMarkov, markov: np.ndarray, diagram: StabilizationDiagram,

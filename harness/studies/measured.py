@@ -43,6 +43,7 @@ from harness.pipeline.periodic import (
     physical_from_markov,
 )
 from harness.pipeline.periodic import correct_with_fallback as correct_with_fallback
+from harness.pipeline.trust import Trust
 from identification.frf import markov_from_frf
 from identification.stabilization import PhysicalModes, StabilizationDiagram
 
@@ -90,6 +91,8 @@ class MeasuredResult:
     published_hz : reference frequencies to compare with.
     outputs, inputs : channel names.
     notes : what was done, in words.
+    trust : 90 % intervals, the correction's gates, the method per mode and the verdict
+        (None where no CBSI is possible, e.g. no driving point).
     """
 
     name: str
@@ -107,6 +110,13 @@ class MeasuredResult:
     subset: tuple[int, ...] = ()
     attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
     notes: tuple[str, ...] = field(default_factory=tuple)
+    trust: Trust | None = None
+
+    @property
+    def correction_accepted(self) -> bool:
+        """Whether the corrected model passed its validity gates (the result to show)."""
+        return self.corrected is not None and self.trust is not None and \
+            self.trust.gate.accepted
 
     @property
     def frequency_hz(self) -> np.ndarray:
@@ -186,7 +196,7 @@ def periodic_study(
         physical=res.physical, damping_range=res.damping_range,
         published_hz=tuple(published_hz), inputs=exp.inputs, outputs=exp.outputs,
         cbsi=res.cbsi, corrected=res.corrected, subset=res.subset, attempts=res.attempts,
-        notes=res.notes)
+        notes=res.notes, trust=res.trust)
 
 
 def f16_study(exp: Experiment, **kw) -> MeasuredResult:
@@ -369,6 +379,30 @@ def fit_residual(result: MeasuredResult) -> float:
 # --------------------------------------------------------------------------- report
 
 
+def _bounds(lo: float, hi: float) -> list[float] | None:
+    return [float(lo), float(hi)] if np.isfinite(lo) and np.isfinite(hi) else None
+
+
+#: The pinned ``correction`` object where no correction can be attempted (no driving point).
+NO_CORRECTION = {"status": "none", "reason": "no collocated input/output pair: no CBSI and no "
+                 "correction", "eq22_residual": None, "eq29_residual": None,
+                 "xi_min_eigenvalue": None}
+
+
+def trust_payload(result: MeasuredResult) -> dict:
+    """The issue-11 keys of ``results.json``: ``correction`` (the pinned gate object),
+    ``xi_ci90`` (bounds of the reported Xi) and ``verdict``."""
+    t = result.trust
+    if t is None:
+        return {"correction": dict(NO_CORRECTION), "xi_ci90": None, "verdict": None}
+    xi, lo, hi = t.reported_xi(result.cbsi, result.corrected)
+    as_list = lambda a: None if a is None else [  # noqa: E731
+        [float(v) if np.isfinite(v) else None for v in row] for row in a]
+    return {"correction": t.gate.to_json(), "reported_Xi": xi.tolist(),
+            "xi_ci90": None if lo is None else {"lower": as_list(lo), "upper": as_list(hi)},
+            "verdict": t.verdict.verdict, "verdict_reason": t.verdict.reason}
+
+
 def mode_rows(result: MeasuredResult) -> list[dict]:
     """One dict per identified mode: frequency, damping (and range), MPC, EMAC, published."""
     pairs = dict(match_modes(result.frequency_hz, np.asarray(result.published_hz)))
@@ -391,6 +425,13 @@ def mode_rows(result: MeasuredResult) -> list[dict]:
         if result.corrected is not None:
             row["corrected_frequency_hz"] = float(np.sqrt(result.corrected.omega2[i])
                                                   / (2 * np.pi))
+        iv = None if result.trust is None else result.trust.intervals
+        if iv is not None:
+            row["frequency_hz_ci90"] = _bounds(iv.freq_hz_lo[i], iv.freq_hz_hi[i])
+            row["damping_ratio_ci90"] = _bounds(iv.zeta_lo[i], iv.zeta_hi[i])
+            row["mpc_ci90"] = _bounds(iv.mpc_lo[i], iv.mpc_hi[i])
+        if result.trust is not None:
+            row["method"] = result.trust.methods[i]
         rows.append(row)
     return rows
 
@@ -420,9 +461,12 @@ def write_outputs(result: MeasuredResult, out: str | Path,
             "MAC: CBSI modes"
         paths["mac"] = figures.mac_matrix(shapes_a, shapes_b, "corrected mode", "CBSI mode",
                                           f"{result.name}: {title}", fig_dir / "mac.png")
-        xi = result.corrected.Xi if result.corrected is not None else np.diag(result.cbsi.xi)
+        accepted = result.correction_accepted
+        xi = result.corrected.Xi if accepted else np.diag(result.cbsi.xi)
+        what = "corrected" if accepted else "CBSI diagonal (the correction failed its gates)" \
+            if result.corrected is not None else "CBSI diagonal"
         paths["damping"] = figures.damping_matrix(
-            xi, f"{result.name}: modal damping matrix Xi (modes {', '.join(labels)} Hz)",
+            xi, f"{result.name}: modal damping matrix Xi, {what} (modes {', '.join(labels)} Hz)",
             fig_dir / "damping_matrix.png")
     else:
         # one response, three hammer points: compare modes by their input shapes (b rows)
@@ -447,6 +491,7 @@ def write_outputs(result: MeasuredResult, out: str | Path,
         payload["corrected_phi_y"] = result.corrected.phi_y.tolist()
     if result.cbsi is not None:
         payload["cbsi_phi_y"] = result.cbsi.phi_y.tolist()
+    payload.update(trust_payload(result))
     if extra:
         payload.update(extra)
     paths["results"] = write_text(out / "results.json", json.dumps(payload, indent=1))
