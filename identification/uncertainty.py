@@ -122,7 +122,7 @@ class Nominal:
 
     realization: DiscreteRealization
     modes: ComplexModes
-    cbsi: CbsiModel
+    cbsi: CbsiModel | None
     corrected: CorrectedModel | None
     correction_error: str | None
 
@@ -186,6 +186,9 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
     if modes is not None:
         cm = cm.subset(np.asarray(modes, dtype=int))
     cm = _displacement(cm, output_quantity)
+    if not collocated:
+        # no driving point: no mass normalization, only frequency, damping and MPC
+        return Nominal(r, cm, None, None, None)
     cb = cbsi(cm, collocated=collocated)
     corrected, err = None, None
     if groups:
@@ -314,7 +317,8 @@ def modal_intervals(
         input unit.
     dt : sampling interval, s.
     order : ERA state dimension (the nominal identification's).
-    collocated : {input index: output index} for CBSI.
+    collocated : {input index: output index} for CBSI; empty (no driving point): only the
+        frequency, damping and MPC bounds are computed, the rest is NaN.
     rows, cols : ERA block sizes (default ERA's); the replicates use the nominal ones.
     modes : indices of the complex modes of the nominal ERA to report (default all).
     sensors, groups : the correction's sensors and mode groups (CBSI indices); groups None
@@ -356,8 +360,8 @@ def modal_intervals(
     sigma = noise_level(markov, r0)
     clean = markov_parameters(r0, markov.shape[0])
     cb0, cm0, co0 = nom.cbsi, nom.modes, nom.corrected
-    n = cb0.n_modes
-    p = cb0.phi_y.shape[0]
+    n = cm0.n_modes
+    p = cm0.c.shape[0]
     rng = np.random.default_rng(seed)
     nan = np.nan
     f = np.full((n_boot, n), nan)
@@ -390,6 +394,8 @@ def modal_intervals(
         f[b, ok] = np.abs(lam) / (2 * np.pi)
         z[b, ok] = -lam.real / np.abs(lam)
         mp[b, ok] = np.atleast_1d(mpc(cm.c[:, match[ok]]))
+        if cb0 is None:
+            continue
         # Unpaired modes take the nominal's modal data so CBSI (per mode) and a correction
         # of groups that do not contain them still run; their own entries stay NaN.
         lam_b = cm0.lam.copy()
@@ -433,9 +439,14 @@ def modal_intervals(
     z0 = -cm0.lam.real / np.abs(cm0.lam)
     m0 = np.atleast_1d(mpc(cm0.c))
     iv = {}
-    for key, samples, nominal in (("freq_hz", f, f0), ("zeta", z, z0), ("mpc", mp, m0),
-                                  ("phi_y", py, cb0.phi_y), ("xi_cbsi", xc, cb0.xi)):
+    for key, samples, nominal in (("freq_hz", f, f0), ("zeta", z, z0), ("mpc", mp, m0)):
         iv[key] = _interval(samples, nominal, level, kind, min_valid)
+    if cb0 is not None:
+        iv["phi_y"] = _interval(py, cb0.phi_y, level, kind, min_valid)
+        iv["xi_cbsi"] = _interval(xc, cb0.xi, level, kind, min_valid)
+    else:
+        iv["phi_y"] = (np.full((p, n), nan),) * 2
+        iv["xi_cbsi"] = (np.full(n, nan),) * 2
     if co0 is not None:
         iv["xi"] = _interval(xi, co0.Xi, level, kind, min_valid)
         iv["phi_c"] = _interval(pc, co0.phi_y, level, kind, min_valid)

@@ -166,3 +166,22 @@ def assess(
     else:
         verdict = data_verdict(f, iv.freq_hz_lo, iv.freq_hz_hi, iv.zeta_lo)
     return Trust(iv, gate, methods, verdict, owner)
+
+
+def assess_without_driving_point(markov: np.ndarray, era: idn.EraResult,
+                                 physical: np.ndarray, output_quantity: str = "displacement",
+                                 *, n_boot: int = N_BOOT, seed: int = 0) -> Trust:
+    """Intervals of frequency, damping and MPC and the verdict of a record with no
+    collocated pair (no CBSI, no correction: gate "none", every shape the standard one)."""
+    iv = None
+    if n_boot:
+        iv = modal_intervals(markov, era.dt, era.order, {}, rows=era.rows, cols=era.cols,
+                             modes=np.asarray(physical), n_boot=n_boot, seed=seed, level=LEVEL,
+                             output_quantity=output_quantity, realization=era)
+    n = int(np.asarray(physical).size)
+    gate = CorrectionGate("none", "no collocated input/output pair: no CBSI and no correction")
+    modes = idn.complex_modes_discrete(era).subset(np.asarray(physical))
+    f = np.abs(modes.lam) / (2 * np.pi)
+    verdict = (Verdict("ok", tuple(range(n)), "no intervals were computed") if iv is None
+               else data_verdict(f, iv.freq_hz_lo, iv.freq_hz_hi, iv.zeta_lo))
+    return Trust(iv, gate, ("standard",) * n, verdict, np.zeros(0, dtype=int))

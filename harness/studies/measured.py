@@ -43,7 +43,7 @@ from harness.pipeline.periodic import (
     physical_from_markov,
 )
 from harness.pipeline.periodic import correct_with_fallback as correct_with_fallback
-from harness.pipeline.trust import Trust
+from harness.pipeline.trust import Trust, assess_without_driving_point
 from identification.frf import markov_from_frf
 from identification.stabilization import PhysicalModes, StabilizationDiagram
 
@@ -268,6 +268,8 @@ def beam_study(
     rule = StabilityRule(orders=tuple(orders), min_count=min_count, emac_min=emac_min,
                          freq_tol=freq_tol, damp_tol=damp_tol)
     diagram, pm = physical_from_markov(markov, fm.dt, rule)
+    r = idn.era(markov, dt=fm.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)
+    trust = assess_without_driving_point(markov, r, pm.indices, "acceleration")
     notes = (
         f"inverse FFT of {freqs_hz.size} lines (df {freqs_hz[1] - freqs_hz[0]:g} Hz) at dt "
         f"{fm.dt * 1e3:g} ms: P = {fm.period} samples = {fm.period * fm.dt:g} s record",
@@ -280,7 +282,8 @@ def beam_study(
     return MeasuredResult(
         name="beam", markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
         damping_range=chain_damping_range(diagram, pm), published_hz=BEAM_PUBLISHED_HZ,
-        inputs=("hammer1", "hammer2", "hammer3"), outputs=("response",), notes=notes)
+        inputs=("hammer1", "hammer2", "hammer3"), outputs=("response",), notes=notes,
+        trust=trust)
 
 
 @dataclass(frozen=True)
@@ -393,8 +396,10 @@ def trust_payload(result: MeasuredResult) -> dict:
     """The issue-11 keys of ``results.json``: ``correction`` (the pinned gate object),
     ``xi_ci90`` (bounds of the reported Xi) and ``verdict``."""
     t = result.trust
-    if t is None:
-        return {"correction": dict(NO_CORRECTION), "xi_ci90": None, "verdict": None}
+    if t is None or result.cbsi is None:
+        return {"correction": dict(NO_CORRECTION), "xi_ci90": None,
+                "verdict": None if t is None else t.verdict.verdict,
+                "verdict_reason": None if t is None else t.verdict.reason}
     xi, lo, hi = t.reported_xi(result.cbsi, result.corrected)
     as_list = lambda a: None if a is None else [  # noqa: E731
         [float(v) if np.isfinite(v) else None for v in row] for row in a]
