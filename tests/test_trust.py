@@ -87,3 +87,14 @@ def test_too_noisy_data_get_a_verdict_and_a_nonzero_exit(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert "too noisy" in err[-1]
     assert not out.exists()
+
+
+def test_truss_at_5_percent_falls_back_when_the_correction_raises():
+    """Truss at 5 %, seed 4: the generalized mass is not positive definite, so there is no
+    corrected model; the result falls back (CBSI / standard per mode) instead of having
+    none, and says why."""
+    s = harness.run("planar_truss_36dof", noise=0.05, seed=4).scores
+    gate = s["correction"]
+    assert gate["status"] == "fallback" and "generalized mass" in gate["reason"]
+    assert all(m["method"] in ("standard", "cbsi") for m in s["modes"])
+    assert _mean_mac(s, "reported") >= _mean_mac(s, "standard") - 1e-3

@@ -101,9 +101,10 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
     if not args.excerpt:
         # split record: periods 2-5 and 6-9 (each after its own transient period) identified
         # separately; the spread of Xi says what of it is data rather than noise
-        halves = [ms.f16_study(exp, n_periods=4),
-                  ms.f16_study(exp, first_period=4, n_periods=4)]
-        variants = halves + [ms.f16_study(exp, band_hz=(2.5, 14.0))]
+        # (point estimates: the intervals of the whole record are the reported ones)
+        halves = [ms.f16_study(exp, n_periods=4, n_boot=0),
+                  ms.f16_study(exp, first_period=4, n_periods=4, n_boot=0)]
+        variants = halves + [ms.f16_study(exp, band_hz=(2.5, 14.0), n_boot=0)]
         xis = [v.corrected.Xi for v in variants if v.corrected is not None
                and v.corrected.Xi.shape == (result.corrected.Xi.shape if result.corrected
                                             is not None else None)]

@@ -43,7 +43,7 @@ from harness.pipeline.periodic import (
     physical_from_markov,
 )
 from harness.pipeline.periodic import correct_with_fallback as correct_with_fallback
-from harness.pipeline.trust import Trust, assess_without_driving_point
+from harness.pipeline.trust import N_BOOT, Trust, assess_without_driving_point
 from identification.frf import markov_from_frf
 from identification.stabilization import PhysicalModes, StabilizationDiagram
 
@@ -170,6 +170,7 @@ def periodic_study(
     emac_min: float = PERIODIC_RULE.emac_min,
     name: str = "periodic",
     published_hz: tuple[float, ...] = (),
+    n_boot: int = N_BOOT,
 ) -> MeasuredResult:
     """The periodic route (:func:`harness.pipeline.periodic.identify_periodic`) as a
     :class:`MeasuredResult` for the report: modes, CBSI, corrected normal modes and full modal
@@ -186,11 +187,12 @@ def periodic_study(
     orders, min_count, emac_min : the stabilization diagram and the physical-mode rule
         (default :data:`harness.pipeline.periodic.PERIODIC_RULE`).
     name, published_hz : labels for the report.
+    n_boot : bootstrap replicates of the 90 % intervals (0: none).
     """
     periodic = Periodic(period=period, discard_periods=discard_periods, band_hz=band_hz,
                         markov_dt=markov_dt, n_periods=n_periods)
     rule = StabilityRule(orders=tuple(orders), min_count=min_count, emac_min=emac_min)
-    res = identify_periodic(exp, periodic, rule=rule, first_period=first_period)
+    res = identify_periodic(exp, periodic, rule=rule, first_period=first_period, n_boot=n_boot)
     return MeasuredResult(
         name=name, markov=res.markov, dt=res.dt, period=res.period, diagram=res.diagram,
         physical=res.physical, damping_range=res.damping_range,
