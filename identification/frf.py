@@ -1,5 +1,9 @@
 """Markov parameters through the frequency response: periodic excitation and measured FRFs.
 
+(Over 500 lines on purpose: the H1 estimate, the inverse FFT, the wrap-around correction and
+their checks are one route whose steps share the line grid and the period; split, each part
+would need the others' conventions restated.)
+
 The route: an H1 estimate of the frequency response matrix ``H(f_l)`` at the lines
 ``f_l = l / (P dt)`` of a periodic excitation with period ``P`` samples, averaged over periods
 (and over experiments, for several inputs), then an inverse FFT to the pulse response.

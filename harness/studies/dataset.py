@@ -1,5 +1,8 @@
 """Datasets: one MCAP file per (scene, noise, seed) plus a manifest, deterministic and resumable.
 
+(Just over 500 lines: the plan, the manifest and its checksums, resuming and reading back are
+one file format; the executor, store and lock are already in :mod:`harness.runner`.)
+
 ``generate_dataset`` plans the files (deterministic names), skips those already present
 with the checksum the manifest records, simulates the rest in parallel (seeds of one scene
 and noise level share one ``simulate_batch`` call per task) and rewrites ``manifest.json``
