@@ -7,8 +7,8 @@ A sweep runs trials (noise, seed) with seeds ``seed0 .. seed0 + trials - 1`` at 
 level. Trials are batched into tasks of ``chunk`` seeds at one noise level: one
 :func:`~harness.simulation.mujoco_tests.simulate_batch` per task (without process noise the
 structure is simulated once and only the measurement noise differs per seed), then
-identification and scoring of each seed. Dask's per-task overhead (~5 ms) is then negligible next to a task
-(seconds).
+identification and scoring of each seed. Dask's per-task overhead (~5 ms) is then
+negligible next to a task (seconds).
 
 Every finished task is written atomically to ``out/trials/<chunk>.json`` by the client as
 soon as it completes, so an interrupted sweep resumes by skipping the (noise, seed) pairs
