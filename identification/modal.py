@@ -202,12 +202,20 @@ def to_continuous(r: DiscreteRealization) -> ContinuousRealization:
     return complex_modes_discrete(r).realization()
 
 
+def zoh_matrices(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretization of x' = A x + B u over ``dt`` seconds (the one place it is
+    computed): ``Ad = expm(A dt)``, ``Bd = int_0^dt expm(A s) ds B``, from one exponential
+    of the augmented matrix [[A, B], [0, 0]] dt."""
+    n, m = B.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = A * dt
+    aug[:n, n:] = B * dt
+    e = sla.expm(aug)
+    return e[:n, :n], e[:n, n:]
+
+
 def to_discrete(r: ContinuousRealization, dt: float) -> DiscreteRealization:
     """Exact ZOH discretization: Ad = expm(A dt), Bd = int_0^dt expm(A s) ds B."""
     dt = positive_float(dt, "dt")
-    n, m = r.B.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = r.A * dt
-    aug[:n, n:] = r.B * dt
-    e = sla.expm(aug)
-    return DiscreteRealization(A=e[:n, :n], B=e[:n, n:], C=r.C.copy(), D=r.D.copy(), dt=dt)
+    Ad, Bd = zoh_matrices(r.A, r.B, dt)
+    return DiscreteRealization(A=Ad, B=Bd, C=r.C.copy(), D=r.D.copy(), dt=dt)

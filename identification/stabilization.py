@@ -380,8 +380,7 @@ def physical_modes(
     lv = diagram.levels[best]
     idx = np.flatnonzero(passing[best])
     md = lv.modes
-    sub = ComplexModes(lam=md.lam[idx], b=md.b[idx], c=md.c[:, idx], d=md.d.copy(),
-                       excluded=md.excluded)
+    sub = md.subset(idx)
     return PhysicalModes(
         order=lv.order, indices=idx, modes=sub, frequency=lv.frequency[idx],
         damping=lv.damping[idx], mpc=lv.mpc[idx], emac=lv.emac[idx], count=counts[best][idx],

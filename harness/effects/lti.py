@@ -15,10 +15,11 @@ HOLDS = ("zoh", "foh")
 
 
 def discrete(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """ZOH discretization (Ad, Bd) of x' = A x + B u at step h seconds."""
-    ns, nb = A.shape[0], B.shape[1]
-    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((nb, ns + nb))]]) * h)
-    return E[:ns, :ns], E[:ns, ns:]
+    """ZOH discretization (Ad, Bd) of x' = A x + B u at step h seconds
+    (:func:`identification.modal.zoh_matrices`)."""
+    from identification.modal import zoh_matrices
+
+    return zoh_matrices(np.asarray(A, dtype=float), np.asarray(B, dtype=float), float(h))
 
 
 def ramp_gain(A: np.ndarray, B: np.ndarray, h: float) -> np.ndarray:

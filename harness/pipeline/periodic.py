@@ -97,8 +97,7 @@ def in_band(pm: PhysicalModes, band_hz: tuple[float, float] | None) -> PhysicalM
     md = pm.modes
     return PhysicalModes(
         order=pm.order, indices=pm.indices[keep],
-        modes=idn.ComplexModes(lam=md.lam[keep], b=md.b[keep], c=md.c[:, keep], d=md.d,
-                               excluded=md.excluded),
+        modes=md.subset(keep),
         frequency=pm.frequency[keep], damping=pm.damping[keep], mpc=pm.mpc[keep],
         emac=pm.emac[keep], count=pm.count[keep])
 
