@@ -35,6 +35,7 @@ Joint fit on (c), 10 iterations: 38 s kernel (379 simulations), ~36 min by the P
 from __future__ import annotations
 
 import argparse
+import importlib
 import time
 from dataclasses import replace
 from unittest import mock
@@ -42,16 +43,42 @@ from unittest import mock
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from benchmarks.bench_simulation import _best
 from harness import diagnosis as dg
 from harness.diagnosis import nonlinear_kernels as nk
+from harness.diagnosis import simulate as sim
+from harness.diagnosis.fit import layout
+from harness.diagnosis.linear import initial_model
+from harness.diagnosis.records import Data, pulse_data
+
+#: the module (``harness.diagnosis.fit`` the attribute is the function of that name)
+fit_module = importlib.import_module("harness.diagnosis.fit")
+
+
+def _best(fn, repeat: int) -> float:
+    """Best wall time of ``repeat`` calls of ``fn`` (s)."""
+    times = []
+    for _ in range(max(repeat, 1)):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def python_loop(*a, **k):
+    """The diagnosis model with its reference Python loop (the engine before the kernel)."""
+    return sim.simulate_model(*a, engine="python", **k)
+
+
+def kernel(*a, **k):
+    """The diagnosis model with its recursion in the compiled kernel."""
+    return sim.simulate_model(*a, engine="kernel", **k)
 
 
 def _strength(mm: dg.ModalModel, u: np.ndarray, dt: float, channel: int, hold: str,
               ratio: float = 0.1, rows: tuple[int, ...] | None = None) -> float:
     """k3 whose cubic force at the RMS displacement is ``ratio`` of the lowest mode's
     linear one (a clear, stable nonlinearity)."""
-    y = dg.simulate_model(mm, (), u, dt, hold=hold)
+    y = python_loop(mm, (), u, dt, hold=hold)
     d = y[..., channel] if rows is None else y[..., rows[0]] - y[..., rows[1]]
     return float(ratio * np.min(mm.omega2) / np.mean(d**2))
 
@@ -65,13 +92,13 @@ def case_a(seed: int = 1):
 
     s = scenes.load("chain", n=4)
     clean = harness.simulate_experiment(s, noise=0.01, seed=seed, amplitudes=(1.0, 3.0))
-    lin0 = dg.fit(dg._data(clean), dg._initial_model(clean, None)).model
+    lin0 = dg.fit(pulse_data(clean), initial_model(clean, None)).model
     peak = max(float(np.max(np.abs(t.y[:, 1]))) for t in clean.tests)
     k3 = float(f"{0.2 * np.min(lin0.omega2) / peak**2:.2g}")
     exp = harness.simulate_experiment(s, noise=0.01, seed=seed, amplitudes=(1.0, 3.0),
                                       effects=[f"cubic_stiffness:q2:k3={k3!r}"])
-    d = dg._data(exp)
-    lin = dg.fit(d, dg._initial_model(exp, None))
+    d = pulse_data(exp)
+    lin = dg.fit(d, initial_model(exp, None))
     return d, lin.model, (dg.FittedEffect("cubic_stiffness", 1, {"k3": 0.5 * k3}),), k3
 
 
@@ -123,7 +150,7 @@ def compile_times() -> dict[str, float]:
 def bench_simulation(name, mm, u, dt, hold, quantity, effects, repeat_py, repeat_k,
                      python=True) -> dict:
     def run_py():
-        return dg.simulate_model(mm, effects, u, dt, quantity, hold=hold)
+        return python_loop(mm, effects, u, dt, quantity, hold=hold)
 
     def run_k():
         return nk.simulate_model_compiled(mm, effects, u, dt, quantity, hold=hold)
@@ -154,11 +181,11 @@ def _counting(fn):
 def bench_fits(d, mm, effects, quick: bool) -> dict:
     """Seconds of one cubic candidate's fits on case (a), Python loop vs kernel."""
     out = {}
-    for name, sim, cap in (("kernel", nk.simulate_model_compiled, None),
-                           ("python", dg.simulate_model, 40 if quick else None)):
-        counted = _counting(sim)
+    for name, engine, cap in (("kernel", kernel, None),
+                              ("python", python_loop, 40 if quick else None)):
+        counted = _counting(engine)
         t0 = time.perf_counter()
-        with mock.patch.object(dg, "simulate_model", counted):
+        with mock.patch.object(fit_module, "simulate_model", counted):
             f = dg.fit(d, mm, effects, max_nfev=cap)
         out[f"joint_{name}_s"] = time.perf_counter() - t0
         out[f"joint_{name}_simulations"] = counted.calls
@@ -175,9 +202,9 @@ def bench_fits(d, mm, effects, quick: bool) -> dict:
         out[f"held_{jac}_s"] = time.perf_counter() - t0
         out[f"held_{jac}_nfev_njev"] = (res.nfev, res.njev)
         out[f"held_{jac}_k3"] = e2[0].parameters["k3"]
-    counted = _counting(dg.simulate_model)
+    counted = _counting(python_loop)
     t0 = time.perf_counter()
-    with mock.patch.object(dg, "simulate_model", counted):
+    with mock.patch.object(fit_module, "simulate_model", counted):
         fh = dg.fit(d, mm, effects, linear="none")
     out["held_python_fd_s"] = time.perf_counter() - t0
     out["held_python_fd_simulations"] = counted.calls
@@ -197,19 +224,19 @@ def bench_periodic_fit(mm, u, dt, effects, period: int, python_per_simulation: f
     y = y + 0.01 * np.std(y[:, -period:], axis=1, keepdims=True) * rng.normal(size=y.shape)
     f = np.fft.rfftfreq(period, dt)
     lines = (f >= 2.0) & (f < 60.0)
-    d0 = dg._Data(u, y, dt, "acceleration", np.ones((1, 1, y.shape[-1])),
-                  np.max(np.abs(u), axis=(1, 2)), {0: 0}, "zoh",
-                  start=u.shape[1] - period, lines=lines)
+    d0 = Data(u, y, dt, "acceleration", np.ones((1, 1, y.shape[-1])),
+              np.max(np.abs(u), axis=(1, 2)), {0: 0}, "zoh",
+              start=u.shape[1] - period, lines=lines)
     rms = np.sqrt(np.mean(d0.y_scored**2, axis=1, keepdims=True))
     d = replace(d0, weight=1.0 / rms, noise_var=np.full(y.shape[-1], 1e-4))
     start = replace(mm, omega2=mm.omega2 * 1.005)
     guess = tuple(replace(e, parameters={"k3": 0.5 * e.parameters["k3"]}) for e in effects)
-    counted = _counting(nk.simulate_model_compiled)
+    counted = _counting(kernel)
     t0 = time.perf_counter()
-    with mock.patch.object(dg, "simulate_model", counted):
+    with mock.patch.object(fit_module, "simulate_model", counted):
         fit = dg.fit(d, start, guess, max_nfev=max_nfev)
     t = time.perf_counter() - t0
-    k = len(dg._layout(d, start).pack(start)) + 1
+    k = len(layout(d, start).pack(start)) + 1
     return {"joint_kernel_s": t, "parameters": k, "max_nfev": max_nfev or 6 * (k + 1),
             "simulations": counted.calls, "per_simulation_s": t / counted.calls,
             "k3_fitted_over_true": fit.effects[0].parameters["k3"] / effects[0].parameters["k3"],

@@ -339,3 +339,24 @@ def test_a_diverging_candidate_fit_is_capped_not_fatal(scene):
     trial, why = guarded_fit(d, f, (FittedEffect("cubic_stiffness", 0, {"k3": -1e12}),),
                              linear="none")
     assert trial is None and "diverged" in why
+
+
+def test_a_held_fit_moves_a_large_cubic_coefficient():
+    """A stiff cubic spring at small displacements: k3 ~ 1e12 and dr/dk3 ~ 1e-12. The held
+    fit (linear model fixed) recovers it from 30 % of its value: the solver's variables are
+    the scaled ones (scipy's gtol test ignores x_scale and stopped it at its start)."""
+    from harness.diagnosis import fit
+    from harness.diagnosis.records import Data
+
+    w = 2 * np.pi * 1.5
+    mm = ModalModel(np.array([w * w]), np.array([[2 * 0.1 * w]]), np.ones((1, 1)),
+                    np.ones((1, 1)))
+    dt, k3 = 0.01, 3e12
+    u = 3e-4 * np.random.default_rng(0).normal(size=(1, 1000, 1))
+    y = simulate_model(mm, (FittedEffect("cubic_stiffness", 0, {"k3": k3}),), u, dt)
+    lin = simulate_model(mm, (), u, dt)
+    assert np.max(np.abs(y - lin)) > 0.1 * np.max(np.abs(y))  # the spring matters
+    d = Data(u, y, dt, "displacement", 1 / np.sqrt(np.mean(y**2, axis=1, keepdims=True)),
+             np.max(np.abs(u), axis=(1, 2)), {})
+    f = fit(d, mm, (FittedEffect("cubic_stiffness", 0, {"k3": 0.3 * k3}),), linear="none")
+    assert f.effects[0].parameters["k3"] == pytest.approx(k3, rel=1e-6)

@@ -13,8 +13,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from harness import diagnosis as dg
-from harness.diagnosis import FittedEffect, ModalModel, simulate_model
+from harness.diagnosis import FittedEffect, ModalModel
 from harness.diagnosis import nonlinear_kernels as nk
+from harness.diagnosis import simulate as sim
+from harness.diagnosis.records import Data
+from harness.effects import registry
+
+
+def simulate_model(*args, **kw):
+    """The reference: the diagnosis model's Python loop."""
+    return sim.simulate_model(*args, engine="python", **kw)
+
 
 pytestmark = pytest.mark.skipif(not nk.numba_available(), reason="numba not installed")
 
@@ -101,7 +110,7 @@ def test_relative_effect_against_a_channel_fixed_at_zero_is_the_grounded_one(rel
         gnd = nk.simulate_model_compiled(mm, (FittedEffect(grounded, 0, prm),), u, DT,
                                          quantity)
         assert _rel(rel, gnd) < 1e-12
-        if grounded in dg._EFFECT_PARAMS:  # and the grounded one is the Python loop's
+        if grounded in registry.KINDS:  # and the grounded one is the Python loop's
             assert _rel(gnd, simulate_model(mm, (FittedEffect(grounded, 0, prm),), u, DT,
                                             quantity)) < 1e-10
 
@@ -204,7 +213,7 @@ def test_held_fit_with_sensitivities_recovers_the_parameters_of_its_own_model():
     truth = (FittedEffect("cubic_stiffness", 1, {"k3": 3e6}),
              nk.RelativeEffect("relative_quadratic_damping", 0, {"c2": 20.0}, other=2))
     y = nk.simulate_model_compiled(mm, truth, u, DT)
-    d = dg._Data(u, y, DT, "displacement", 1.0 / np.sqrt(np.mean(y**2, axis=1, keepdims=True)),
+    d = Data(u, y, DT, "displacement", 1.0 / np.sqrt(np.mean(y**2, axis=1, keepdims=True)),
                  np.max(np.abs(u), axis=(1, 2)), {})
     start = tuple(replace(e, parameters={k: 0.3 * v for k, v in e.parameters.items()})
                   for e in truth)
@@ -221,6 +230,8 @@ def test_the_uncompiled_kernel_is_the_same_code():
                FittedEffect("coulomb_friction", 2, {"force": 2.0}))
     y_py, _, dy_py = nk._simulate(mm, effects, u, DT, "acceleration", None, "foh", True,
                                   nk._kernel)
+    if not nk.numba_available():
+        return
     y, dy = nk.simulate_with_sensitivity(mm, effects, u, DT, "acceleration", hold="foh")
     assert _rel(y_py, y) < 1e-12 and _rel(dy_py, dy) < 1e-12
 
@@ -251,3 +262,21 @@ def test_bad_effects_are_refused_with_the_fix_named():
                                    u, DT)
     with pytest.raises(ValueError, match="hold"):
         nk.simulate_model_compiled(mm, (), u, DT, hold="cubic")
+
+
+@pytest.mark.parametrize("hold", dg.HOLDS)
+@pytest.mark.parametrize("kind", sorted(nk.KERNEL_KINDS))
+def test_the_default_simulation_runs_the_kernel_and_equals_the_python_loop(kind, hold):
+    """Every registered kind with a kernel code (the new quadratic and relative ones too):
+    the diagnosis model's default engine, the kernel and the Python loop of the kinds'
+    ``force`` agree to rounding."""
+    mm, u = _model(), _input()
+    code, name, relative = nk.KERNEL_KINDS[kind]
+    value = {"force": 2.0, "k3": 3e6, "c2": 30.0, "k2": 5e3, "c1": 5.0}[name]
+    e = (nk.RelativeEffect(kind, 0, {name: value}, other=2) if relative
+         else FittedEffect(kind, 1, {name: value}))
+    ref = simulate_model(mm, (e,), u, DT, "acceleration", hold=hold)
+    assert np.all(np.isfinite(ref))
+    y = sim.simulate_model(mm, (e,), u, DT, "acceleration", hold=hold)
+    assert _rel(y, ref) < 1e-10
+    assert _rel(sim.simulate_model(mm, (), u, DT, "acceleration", hold=hold), ref) > 1e-4

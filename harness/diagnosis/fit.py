@@ -221,8 +221,16 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     if max_nfev is None:
         max_nfev = (config.nfev_structural * (len(v0) + 1) if structural
                     else config.nfev_linear * max(len(v0), 1))
-    res = scipy.optimize.least_squares(fun, v0, x_scale=scale, method="trf", max_nfev=max_nfev,
-                                       bounds=(lo, hi))
+    if linear == "none":
+        # effects alone: the solver works on v / scale. scipy's gtol test reads the gradient
+        # unscaled by x_scale, and dr/dk3 ~ 1e-10 (k3 ~ 1e9) stopped a held cubic fit at its
+        # start ("gtol termination" after one evaluation)
+        res = scipy.optimize.least_squares(lambda z: fun(z * scale), v0 / scale, method="trf",
+                                           max_nfev=max_nfev, bounds=(lo / scale, hi / scale))
+        res.x, res.jac = res.x * scale, res.jac / scale
+    else:
+        res = scipy.optimize.least_squares(fun, v0, x_scale=scale, method="trf",
+                                           max_nfev=max_nfev, bounds=(lo, hi))
     m2, e2 = split(res.x)
     # parameter std from the Gauss-Newton covariance s^2 (J^T J)^-1
     n_obs = res.fun.size

@@ -23,22 +23,31 @@ from harness.effects.lti import (
     ramp_gain,
 )
 
+from .kernel import KernelError, numba_available, run_kernel
 from .model import ModalModel, state_matrices
+
+#: simulation engines: "auto" (the compiled kernel when numba is importable and every
+#: structural kind has a kernel code, else the Python loop), "python", "kernel"
+ENGINES = ("auto", "python", "kernel")
 
 
 def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarray, dt: float,
                    quantity: str = "displacement", substeps: int | None = None,
                    return_state: bool = False, hold: str = "zoh", *,
-                   config: DiagnosisConfig = DEFAULT):
+                   config: DiagnosisConfig = DEFAULT, engine: str = "auto"):
     """(B, N, p) outputs of the modal model plus effects for (B, N, m) inputs.
 
     Linear part exact (matrix exponential) for the input ``hold`` ("zoh": held over each
     sample; "foh": linear between samples); structural effect forces enter each of
     ``substeps`` sub-steps as a held force, Heun-averaged over its two ends.
-    With ``return_state`` also the (B, N, 2n) modal states at the samples.
+    With ``return_state`` also the (B, N, 2n) modal states at the samples. ``engine``
+    (:data:`ENGINES`) runs the sub-step recursion in the compiled kernel
+    (:mod:`harness.diagnosis.kernel`) or the Python loop: the two agree to rounding.
     """
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     u = np.asarray(u, float)
     nb, N, _ = u.shape
     n = mm.n
@@ -56,7 +65,7 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
         states = linear_states(A, B, u, dt, hold)
     else:
         states, effect_force, G = _nonlinear_states(mm, structural, u, dt, substeps, hold,
-                                                    config)
+                                                    config, engine)
     if quantity == "displacement":
         y = states[:, :, :n] @ Cq.T
     elif quantity == "velocity":
@@ -83,22 +92,74 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
     return (y, states) if return_state else y
 
 
+def force_rows(mm: ModalModel, structural: Sequence[FittedEffect]) -> np.ndarray:
+    """(E, n) the mode-shape row each structural effect's force acts along: ``phi_y[j]``
+    at output j (grounded), ``phi_y[a] - phi_y[b]`` between outputs a and b (relative kinds:
+    force +f at a, -f at b; their ``RelativeEffect.other`` is b). KernelError naming the fix
+    for a bad output index or a relative/grounded mismatch; also for a missing parameter."""
+    p = mm.phi_y.shape[0]
+    W = np.empty((len(structural), mm.n))
+    for r, e in enumerate(structural):
+        k = registry.get(e.kind)
+        missing = [name for name in k.defaults if name not in e.parameters]
+        if missing:
+            raise KernelError("effect parameters missing: " + ", ".join(
+                f"{e.kind} needs {name!r}" for name in missing))
+        other = getattr(e, "other", None)
+        if e.channel is None or not 0 <= e.channel < p:
+            raise KernelError(f"effect {e.kind} needs an output index in 0..{p - 1}, "
+                              f"got {e.channel!r}")
+        if k.relative:
+            if other is None or not 0 <= other < p or other == e.channel:
+                raise KernelError(f"effect {e.kind} acts between two outputs: give a "
+                                  f"RelativeEffect whose 'other' (got {other!r}) is an output "
+                                  f"index in 0..{p - 1} other than its channel {e.channel}")
+            W[r] = mm.phi_y[e.channel] - mm.phi_y[other]
+        else:
+            if other is not None:
+                raise KernelError(f"effect {e.kind} is grounded; a force between two outputs "
+                                  f"is its relative_ kind")
+            W[r] = mm.phi_y[e.channel]
+    return W
+
+
+def use_kernel(structural: Sequence[FittedEffect], engine: str) -> bool:
+    """Whether the recursion of ``structural`` effects runs in the kernel under ``engine``."""
+    coded = all(registry.get(e.kind).kernel_code is not None for e in structural)
+    if engine == "kernel" and not coded:
+        raise KernelError("effect kinds without a kernel code: " + ", ".join(
+            e.kind for e in structural if registry.get(e.kind).kernel_code is None))
+    return engine == "kernel" or (engine == "auto" and coded and numba_available())
+
+
 def _nonlinear_states(mm: ModalModel, structural: Sequence[FittedEffect], u: np.ndarray,
-                      dt: float, substeps: int | None, hold: str, config: DiagnosisConfig):
+                      dt: float, substeps: int | None, hold: str, config: DiagnosisConfig,
+                      engine: str = "auto"):
     """(states, effect force at the samples (B, N, E), force influence G (n, E)) of the
     modal model with structural effects, sub-stepped (see :func:`simulate_model`)."""
-    nb, N, _ = u.shape
-    n = mm.n
-    A, B = state_matrices(mm)
-    Cq = mm.phi_y
     kinds = [registry.get(e.kind) for e in structural]
     limits = [k.friction_limit(e.parameters) for e, k in zip(structural, kinds, strict=True)]
+    W = force_rows(mm, structural)
     if substeps is None:
         friction = any(F is not None for F in limits)
         substeps = config.substeps if friction else config.substeps_smooth
+    if use_kernel(structural, engine):
+        codes = np.array([k.kernel_code for k in kinds], np.int64)
+        coef = np.array([float(e.parameters[next(iter(k.defaults))])
+                         for e, k in zip(structural, kinds, strict=True)])
+        states, effect_force, _, _ = run_kernel(mm, W, codes, coef, u, dt, int(substeps), hold)
+        return states, effect_force, W.T
+    return _python_states(mm, structural, kinds, limits, W, u, dt, int(substeps), hold)
+
+
+def _python_states(mm, structural, kinds, limits, W, u, dt, substeps, hold):
+    """The reference Python loop of :func:`_nonlinear_states` (vectorized over tests)."""
+    nb, N, _ = u.shape
+    n = mm.n
+    A, B = state_matrices(mm)
     states = np.empty((nb, N, 2 * n))
     h = dt / substeps
-    G = np.vstack([mm.phi_y[e.channel] for e in structural]).T  # (n, E)
+    G = W.T  # (n, E)
     Ad, BdAll = discrete(A, np.hstack([B, np.vstack([np.zeros_like(G), G])]), h)
     Bd, Bg = BdAll[:, : B.shape[1]], BdAll[:, B.shape[1] :]
     drive = u @ Bd.T
@@ -108,12 +169,10 @@ def _nonlinear_states(mm: ModalModel, structural: Sequence[FittedEffect], u: np.
     if hold == "foh":
         du, G1 = input_steps(u), ramp_gain(A, B, h)
         ramp = [du @ ((i * Bd + G1) / substeps).T for i in range(substeps)]
-    rows = np.array([e.channel for e in structural])
     x = np.zeros((nb, 2 * n))
     AdT, BgT = Ad.T, Bg.T
     # positions and velocities of the effect DOFs in one product per sub-step
-    Cpv = np.vstack([np.hstack([Cq[rows], np.zeros_like(Cq[rows])]),
-                     np.hstack([np.zeros_like(Cq[rows]), Cq[rows]])]).T
+    Cpv = np.vstack([np.hstack([W, np.zeros_like(W)]), np.hstack([np.zeros_like(W), W])]).T
     ne = len(structural)
 
     smooth = [i for i, F in enumerate(limits) if F is None]
@@ -158,4 +217,4 @@ def _nonlinear_states(mm: ModalModel, structural: Sequence[FittedEffect], u: np.
     return states, effect_force, G
 
 
-__all__ = ["simulate_model"]
+__all__ = ["ENGINES", "force_rows", "simulate_model", "use_kernel"]

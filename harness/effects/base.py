@@ -50,6 +50,14 @@ class FittedEffect:
 
 
 @dataclass(frozen=True)
+class RelativeEffect(FittedEffect):
+    """An effect between two outputs (a relative kind): force +f at ``channel`` and -f at
+    ``other``, driven by the difference of their displacements and velocities."""
+
+    other: int | None = None
+
+
+@dataclass(frozen=True)
 class Candidate:
     """A scored candidate effect: the fraction of the weighted residual energy its
     regressor explains, its correlation with the residual, and the evidence in words."""
@@ -118,6 +126,11 @@ class EffectKind:
     needs_location : the kind must be given an output (or DOF) name.
     nonnegative : parameters that must be >= 0.
     per_channel : its candidate signature is tried once per output channel.
+    kernel_code : structural kinds whose force law the compiled kernel runs
+        (:mod:`harness.diagnosis.kernel`: 0 dry friction, 1 cubic, 2 quadratic damping,
+        3 even quadratic, 4 linear damping), in their first parameter; None: the Python
+        loop runs the kind's :meth:`force`.
+    relative : the force acts between two outputs (a :class:`RelativeEffect`), not to ground.
     """
 
     name: str
@@ -126,6 +139,8 @@ class EffectKind:
     needs_location: bool = False
     nonnegative: tuple[str, ...] = ()
     per_channel: bool = False
+    kernel_code: int | None = None
+    relative: bool = False
 
     # ------------------------------------------------------------------ parameters
     def check(self, params: dict[str, float]) -> None:
@@ -210,5 +225,5 @@ def get_attr(tag: str, attr: str) -> float:
     return float(m.group(1).split()[0]) if m else 0.0
 
 
-__all__ = ["FAMILIES", "Candidate", "Effect", "EffectKind", "FittedEffect", "SearchContext",
-           "get_attr", "set_attr"]
+__all__ = ["FAMILIES", "Candidate", "Effect", "EffectKind", "FittedEffect", "RelativeEffect",
+           "SearchContext", "get_attr", "set_attr"]

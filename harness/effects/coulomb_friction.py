@@ -48,4 +48,4 @@ class CoulombFriction(EffectKind):
 
 
 KIND = CoulombFriction("coulomb_friction", "structural", {"force": None}, needs_location=True,
-                       nonnegative=("force",), per_channel=True)
+                       nonnegative=("force",), per_channel=True, kernel_code=0)

@@ -27,4 +27,4 @@ class CubicStiffness(EffectKind):
 
 
 KIND = CubicStiffness("cubic_stiffness", "structural", {"k3": None}, needs_location=True,
-                      nonnegative=("k3",), per_channel=True)
+                      nonnegative=("k3",), per_channel=True, kernel_code=1)

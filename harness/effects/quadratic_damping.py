@@ -31,4 +31,4 @@ class QuadraticDamping(EffectKind):
 
 
 KIND = QuadraticDamping("quadratic_damping", "structural", {"c2": None}, needs_location=True,
-                        nonnegative=("c2",), per_channel=True)
+                        nonnegative=("c2",), per_channel=True, kernel_code=2)

@@ -9,6 +9,8 @@ from . import (
     cubic_stiffness,
     implicit_integrator,
     quadratic_damping,
+    quadratic_stiffness,
+    relative,
     sample_offset,
     sensor_bias,
     sensor_delay,
@@ -25,6 +27,8 @@ KINDS: dict[str, EffectKind] = {k.name: k for k in (
     coulomb_friction.KIND,
     cubic_stiffness.KIND,
     quadratic_damping.KIND,
+    quadratic_stiffness.KIND,
+    *relative.KINDS,
     implicit_integrator.KIND,
 )}
 
