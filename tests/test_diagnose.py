@@ -97,7 +97,19 @@ def test_diagnose_verb_writes_the_pinned_json(scene, tmp_path, capsys):
     assert (e["kind"], e["location"]) == ("sensor_bias", "q3")
     assert set(e["parameters"]) == {"offset", "drift"}
     assert "truth_error_before" in doc and "truth_error_after" in doc
-    assert "sensor_bias at q3" in capsys.readouterr().out
+    # the modal result before/after with its truth errors, under its own key
+    modal = doc["modal"]
+    for when in ("before", "after"):
+        assert len(modal[when]["frequency_hz"]) == len(modal[when]["damping_ratio"]) == 3
+        assert np.shape(modal[when]["Xi"]) == (3, 3)
+        assert all(0 < z < 0.5 for z in modal[when]["damping_ratio"])
+    assert modal["truth_error_after"] == doc["truth_error_after"]
+    # the bias is real on the held-out test too: the model with it predicts it better
+    ho = doc["heldout"]
+    assert ho["held_out"].startswith("test 2 of 2")
+    assert ho["nrmse_after"] < 0.8 * ho["nrmse_before"], ho
+    text = capsys.readouterr().out
+    assert "sensor_bias at q3" in text and "held-out data" in text
 
 
 def test_diagnose_refuses_unusable_records(scene):
@@ -360,3 +372,48 @@ def test_a_held_fit_moves_a_large_cubic_coefficient():
              np.max(np.abs(u), axis=(1, 2)), {})
     f = fit(d, mm, (FittedEffect("cubic_stiffness", 0, {"k3": 0.3 * k3}),), linear="none")
     assert f.effects[0].parameters["k3"] == pytest.approx(k3, rel=1e-6)
+
+
+def _relative_record(seed: int = 0, k3: float = 0.0, noise: float = 0.01):
+    """Data of a 3-mode model (input collocated with output 0) under two random-force
+    tests, with a cubic spring between outputs 0 and 2, simulated by the diagnosis model."""
+    from harness.diagnosis.records import Data
+    from harness.effects.base import RelativeEffect
+
+    rng = np.random.default_rng(seed)
+    w = 2 * np.pi * np.array([1.0, 2.3, 3.6])
+    phi_y = np.array([[0.5, 0.4, 0.3], [0.6, -0.2, -0.5], [0.4, -0.6, 0.5]])
+    mm = ModalModel(w**2, np.diag(2 * 0.03 * w), phi_y, phi_y[:1].copy())
+    dt = 0.02
+    u = rng.normal(size=(2, 1500, 1)) * np.array([1.0, 3.0])[:, None, None]
+    truth = RelativeEffect("relative_cubic_stiffness", 0, {"k3": k3}, other=2)
+    y = simulate_model(mm, (truth,), u, dt)
+    y = y + noise * np.std(y, axis=1, keepdims=True) * rng.normal(size=y.shape)
+    d = Data(u, y, dt, "displacement", 1 / np.sqrt(np.mean(y**2, axis=1, keepdims=True)),
+             np.max(np.abs(u), axis=(1, 2)), {0: 0})
+    return d, mm
+
+
+def test_a_relative_spring_is_the_best_candidate_between_its_two_outputs_and_fits():
+    """Scored on the linear fit's residual, the relative cubic spring between outputs 0
+    and 2 ranks first (its pair named), every damping candidate has a physical sign, and
+    its joint fit recovers k3."""
+    from harness.diagnosis import fit, score_candidates
+
+    d, mm = _relative_record(k3=0.0)
+    disp = simulate_model(mm, (), d.u, d.dt)
+    k3 = float(0.3 * np.min(mm.omega2) / np.mean((disp[..., 0] - disp[..., 2]) ** 2))
+    d, mm = _relative_record(k3=k3)
+    lin = fit(d, mm)
+    cands, failed = score_candidates(d, lin)
+    assert not failed
+    best = cands[0].effect
+    assert (best.kind, best.channel, best.other) == ("relative_cubic_stiffness", 0, 2), \
+        [(c.effect.kind, c.effect.channel, c.explained) for c in cands[:5]]
+    for c in cands:
+        for name in ("c1", "c2"):
+            assert c.effect.parameters.get(name, 0.0) >= 0.0, c
+    joint = fit(d, lin.model, (best,))
+    assert joint.effects[0].other == 2
+    assert joint.effects[0].parameters["k3"] == pytest.approx(k3, rel=0.05)
+    assert joint.sse < 0.2 * lin.sse

@@ -50,11 +50,19 @@ def run(args: argparse.Namespace) -> int:
     print(f"NRMSE before {dg.nrmse_before:.4g}, after {dg.nrmse_after:.4g}, noise floor "
           f"{dg.noise_floor:.4g}; consistent with noise: {dg.consistent_with_noise} "
           f"({dg.noise_test} p {dg.noise_test_p:.3g})")
+    ho = dg.heldout or {}
+    if "nrmse_before" in ho:
+        print(f"NRMSE on held-out data ({ho['held_out']}): before {ho['nrmse_before']:.4g}, "
+              f"after {ho['nrmse_after']:.4g}")
+    elif "note" in ho:
+        print(f"  held-out check: {ho['note']}")
     for e in dg.effects:
         prm = ", ".join(f"{k}={v:.4g} +- {e.parameters_std.get(k, float('nan')):.2g}"
                         for k, v in e.parameters.items())
+        removes = 1 - (e.nrmse_after / e.nrmse_before) ** 2 if e.nrmse_before else 0.0
         print(f"  {e.kind} at {e.location or 'record'}: {prm}; NRMSE {e.nrmse_before:.4g} -> "
-              f"{e.nrmse_after:.4g}; {e.evidence}")
+              f"{e.nrmse_after:.4g} (removes {100 * removes:.1f}% of the residual energy); "
+              f"{e.evidence}")
     if not dg.effects:
         print("  no effect beyond noise found")
     for t in dg.trials:
@@ -65,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  round {t['round']}: {t['kind']} at {t['location'] or 'record'} not kept "
                   f"(removes {100 * t['sse_gain']:.1f}% of the residual energy, BIC "
                   f"{t['bic_change']:+.0f}" + ("; linear model held)" if t["linear_held"]
-                                                else ")"))
+                                                else "; joint)" if t.get("joint") else ")"))
     if dg.truth_error_before is not None:
         print(f"  vs truth before: {dg.truth_error_before}")
         print(f"  vs truth after:  {dg.truth_error_after}")

@@ -52,6 +52,10 @@ class DiagnosisConfig:
     nfev_structural : ... with structural effects (each evaluation is a nonlinear simulation).
     nfev_trial : ... of the short fit that scores the implicit-integrator candidate.
     nfev_periodic : ... of the frequency-domain fit of a periodic record's linear model.
+    joint_candidates : on a periodic record (structural candidates fitted with the linear
+        model held), the best this many structural candidates are fitted, and each whose
+        held fit is inconclusive is refitted jointly with the frequencies and damping.
+    joint_nfev : solver iterations of that joint fit (each a finite-difference Jacobian).
     residual_cap : a weighted residual (units of the channel RMS) beyond this is a diverged
         trial: capped so the solver steps back instead of overflowing.
     """
@@ -84,6 +88,8 @@ class DiagnosisConfig:
     nfev_structural: int = 6
     nfev_trial: int = 3
     nfev_periodic: int = 200
+    joint_candidates: int = 2
+    joint_nfev: int = 8
     residual_cap: float = 1e6
 
 

@@ -75,6 +75,18 @@ class Diagnosis:
     #: every candidate fitted, per round: score, SSE gain, BIC change (why it stopped);
     #: a candidate whose fit failed carries its reason under "failure"
     trials: tuple[dict, ...] = ()
+    #: NRMSE before/after on data the fit did not see
+    #: (:func:`harness.diagnosis.search.heldout_nrmse`)
+    heldout: dict | None = None
+
+    def modal(self) -> dict:
+        """The linear model's frequencies (Hz), damping ratios and Xi before and after the
+        effects were added, and on a simulated record their errors against the truth."""
+        out = {"before": model_dict(self.model_before), "after": model_dict(self.model_after)}
+        if self.truth_error_before is not None:
+            out["truth_error_before"] = self.truth_error_before
+            out["truth_error_after"] = self.truth_error_after
+        return out
 
     def as_dict(self) -> dict:
         """The JSON form (keys pinned: ``nrmse_before``, ``nrmse_after``, ``noise_floor``,
@@ -88,7 +100,8 @@ class Diagnosis:
                "ljung_box_p": self.ljung_box_p, "noise_test": self.noise_test,
                "noise_test_p": self.noise_test_p, "notes": list(self.notes),
                "first_candidates": list(self.candidates), "trials": list(self.trials),
-               "model_after": model_dict(self.model_after)}
+               "model_after": model_dict(self.model_after), "modal": self.modal(),
+               "heldout": self.heldout}
         if self.truth_error_before is not None:
             out["truth_error_before"] = self.truth_error_before
             out["truth_error_after"] = self.truth_error_after

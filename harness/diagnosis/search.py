@@ -111,9 +111,17 @@ def _where(channel: int | None, outputs: Sequence[str] | None) -> str | None:
     return outputs[channel] if outputs is not None else str(channel)
 
 
+def _where_effect(e: FittedEffect, outputs: Sequence[str] | None) -> str | None:
+    """The location of ``e`` as the report names it (a relative kind: ``"A-B"``)."""
+    other = getattr(e, "other", None)
+    if other is None:
+        return _where(e.channel, outputs)
+    return f"{_where(e.channel, outputs)}-{_where(other, outputs)}"
+
+
 def _label(e: FittedEffect, outputs: Sequence[str] | None) -> str:
     """``kind at location`` (record-wide kinds: with their first parameter)."""
-    where = _where(e.channel, outputs)
+    where = _where_effect(e, outputs)
     if where is None and e.parameters:
         name, value = next(iter(e.parameters.items()))
         return f"{e.kind} at record ({name}={value:.4g})"
@@ -170,12 +178,13 @@ def candidates(d: Data, f: Fit, *, config: DiagnosisConfig = DEFAULT) -> list[Ca
 
 
 def guarded_fit(d: Data, f: Fit, effects: Sequence[FittedEffect], *, linear: str | None,
-                config: DiagnosisConfig = DEFAULT) -> tuple[Fit | None, str | None]:
+                config: DiagnosisConfig = DEFAULT,
+                max_nfev: int | None = None) -> tuple[Fit | None, str | None]:
     """(fit of ``f``'s model with ``effects``, None) or (None, why it failed): an exception
     of the solver or of the simulation, or a non-finite residual."""
     try:
         with np.errstate(all="ignore"):
-            trial = fit(d, f.model, effects, linear=linear, config=config)
+            trial = fit(d, f.model, effects, linear=linear, config=config, max_nfev=max_nfev)
     except Exception as exc:  # a candidate's failure is the search's, never the user's
         return None, _failure(exc)
     if not (math.isfinite(trial.sse) and np.all(np.isfinite(trial.model.omega2))):
@@ -282,49 +291,69 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         if not first_candidates:
             first_candidates = tuple(
                 {"kind": c.effect.kind,
-                 "location": None if c.effect.channel is None else exp.outputs[c.effect.channel],
+                 "location": _where_effect(c.effect, exp.outputs),
                  "explained": c.explained} for c in cands[:6])
         best = None
         # the runner-up (the best of another kind) is fitted too when its score is close:
         # a first-order score cannot separate a delay on one channel from one on all
         # (acceleration outputs), nor a missing mode from a cubic spring (the F-16)
         other = next((c for c in cands[1:] if c.effect.kind != cands[0].effect.kind), None)
-        for i, c in enumerate([cands[0]] + ([other] if other is not None else [])):
-            if i and (best is not None and c.explained < config.runner_up * cands[0].explained):
-                break
-            # a periodic record's warm-up makes one nonlinear simulation take 2-3 s (F-16:
-            # 24 576 samples): with a structural effect in the model only the effects are
-            # fitted, the linear model held (with it, ~30 min per candidate)
+        plan = [cands[0]] + ([other] if other is not None else [])
+        if d.noise_var is not None:
+            # held fits are short and their first-order ranking is unreliable for a
+            # nonlinearity the held linear model hides (the F-16 interface: 3.9 % held, 69 %
+            # joint): the best structural candidates are all fitted
+            plan += [c for c in cands if registry.family(c.effect.kind) == "structural"
+                     and c not in plan][: config.joint_candidates]
+        for c in plan:
+            if (c is other and best is not None
+                    and c.explained < config.runner_up * cands[0].explained):
+                continue
+            # a periodic record's warm-up makes one nonlinear simulation cost a fit of the
+            # whole linear model (46 parameters on the F-16): with a structural effect in the
+            # model the effects are fitted first with the linear model held, then, when that
+            # is inconclusive, jointly with the frequencies and damping
             held = d.noise_var is not None and any(
                 registry.family(e.kind) == "structural" for e in f.effects + (c.effect,))
-            where = None if c.effect.channel is None else exp.outputs[c.effect.channel]
+            where = _where_effect(c.effect, exp.outputs)
             if progress:
                 progress(f"round {rnd}: fitting {_label(c.effect, exp.outputs)} "
                          f"(score {c.explained:.3g})")
-            trial, why = guarded_fit(d, f, f.effects + (c.effect,),
-                                     linear="none" if held else None, config=config)
-            if trial is None:
-                tried.append({"round": rnd, "kind": c.effect.kind, "location": where,
-                              "explained": c.explained, "sse_gain": float("nan"),
-                              "bic_change": float("nan"), "linear_held": bool(held),
-                              "kept": False, "failure": why})
+            attempts = [("none" if held else None, f.effects + (c.effect,), None)]
+            while attempts:
+                linear, effects, nfev = attempts.pop(0)
+                trial, why = guarded_fit(d, f, effects, linear=linear, config=config,
+                                         max_nfev=nfev)
+                row = {"round": rnd, "kind": c.effect.kind, "location": where,
+                       "explained": c.explained, "linear_held": linear == "none",
+                       "kept": False}
+                if linear == "modal":
+                    row["joint"] = True
+                if trial is None:
+                    tried.append({**row, "sse_gain": float("nan"), "bic_change": float("nan"),
+                                  "failure": why})
+                    if progress:
+                        progress(f"round {rnd}: {c.effect.kind} at {where or 'record'}: fit "
+                                 f"failed ({why}); the search goes on")
+                    continue
+                change = bic(trial, n_obs) - bic(f, n_obs)
+                tried.append({**row, "sse_gain": 1 - trial.sse / f.sse,
+                              "bic_change": float(change)})
                 if progress:
-                    progress(f"round {rnd}: {c.effect.kind} at {where or 'record'}: fit "
-                             f"failed ({why}); the search goes on")
-                continue
-            change = bic(trial, n_obs) - bic(f, n_obs)
-            tried.append({"round": rnd, "kind": c.effect.kind, "location": where,
-                          "explained": c.explained, "sse_gain": 1 - trial.sse / f.sse,
-                          "bic_change": float(change), "linear_held": bool(held),
-                          "kept": False})
-            if progress:
-                progress(f"round {rnd}: {c.effect.kind} at {where or 'record'}: removes "
-                         f"{100 * (1 - trial.sse / f.sse):.1f}% of the residual energy, BIC "
-                         f"{change:+.0f}")
-            # BIC alone accepts tiny systematic terms on long records: ask for a visible gain
-            if (change < -config.bic_margin and trial.sse < (1 - config.min_gain) * f.sse
-                    and (best is None or change < best[2])):
-                best = (c, trial, change)
+                    progress(f"round {rnd}: {c.effect.kind} at {where or 'record'}"
+                             f"{' (joint)' if linear == 'modal' else ''}: removes "
+                             f"{100 * (1 - trial.sse / f.sse):.1f}% of the residual energy, "
+                             f"BIC {change:+.0f}")
+                # BIC alone accepts tiny systematic terms on long records: ask for a
+                # visible gain
+                passes = change < -config.bic_margin and trial.sse < (1 - config.min_gain) * f.sse
+                if passes and (best is None or change < best[2]):
+                    best = (c, trial, change)
+                if (linear == "none" and not passes
+                        and registry.family(c.effect.kind) == "structural"):
+                    # inconclusive held: frequencies and damping free, from the held fit's
+                    # effect parameters
+                    attempts.append(("modal", trial.effects, config.joint_nfev))
         if best is None:
             break
         c, trial, change = best
@@ -345,6 +374,9 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         final.append(replace(fe, effect=eff, parameters_std=std_pub))
     per0, all0 = nrmse(d, first.residual)
     per1, _ = nrmse(d, f.residual)
+    if progress:
+        progress("held-out check: refitting without the held-out data")
+    held_out = heldout_nrmse(d, first, f, config=config)
     return Diagnosis(
         nrmse_before=all0, nrmse_after=overall, noise_floor=floor, consistent_with_noise=ok,
         effects=tuple(final),
@@ -356,7 +388,53 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         truth_error_after=truth_error(exp, f.model), candidates=first_candidates,
         noise_test="ljung-box" if d.noise_var is None else "F vs the spread over periods",
         noise_test_p=p_lb, notes=notes, noise_spectrum=d.noise_spectrum, lines=d.lines,
-        trials=tuple(tried))
+        trials=tuple(tried), heldout=held_out)
+
+
+def _tests(d: Data, sl: slice) -> Data:
+    """The tests ``sl`` of ``d``."""
+    return replace(d, u=d.u[sl], y=d.y[sl], weight=d.weight[sl], amplitude=d.amplitude[sl],
+                   noise_spectrum=None if d.noise_spectrum is None else d.noise_spectrum[sl])
+
+
+def heldout_nrmse(d: Data, first: Fit, final: Fit, *, fraction: float = 0.6,
+                  config: DiagnosisConfig = DEFAULT) -> dict:
+    """NRMSE before (linear model) and after (with the effects) on data the fit did not see.
+
+    Pulse records of two or more tests: both models are refitted (from their in-sample
+    fits) on all tests but the last and scored on the last. One test: refitted on its
+    first ``fraction`` of samples and scored on the rest (simulated from the start, so
+    the state carries over). Periodic records: the averaged period is all there is to fit
+    (the noise is measured from the spread over periods): reported as not available.
+    Returns ``{"nrmse_before", "nrmse_after", "held_out"}`` (words) or ``{"note"}``.
+    """
+    if d.noise_var is not None:
+        return {"note": "periodic record: one averaged period is fitted; no data held out"}
+    B, N, _ = d.u.shape
+    if B >= 2:
+        train, test, what = _tests(d, slice(0, B - 1)), _tests(d, slice(B - 1, B)), \
+            f"test {B} of {B} (fitted on the others)"
+    else:
+        cut = int(fraction * N)
+        train = replace(d, u=d.u[:, :cut], y=d.y[:, :cut])
+        test = replace(d, start=cut)
+        # the NRMSE of that part: relative to its own RMS
+        test = replace(test, weight=1.0 / np.sqrt(np.mean(test.y_scored**2, axis=1,
+                                                          keepdims=True) + 1e-300))
+        what = f"samples {cut}-{N} of the one test (fitted on the first {cut})"
+    out = {"held_out": what}
+    for key, fitted in (("nrmse_before", first), ("nrmse_after", final)):
+        # from the in-sample fit, a few iterations: the held-out part moves it little
+        refit, why = guarded_fit(train, fitted, fitted.effects, linear=None, config=config,
+                                 max_nfev=5)
+        if refit is None:
+            out[key] = float("nan")
+            out[f"{key}_failure"] = why
+            continue
+        with np.errstate(all="ignore"):
+            scored = evaluate(test, refit.model, refit.effects, config=config)
+        out[key] = nrmse(test, scored.residual)[1]
+    return out
 
 
 __all__ = ["Context", "Progress", "candidates", "diagnose", "guarded_fit", "score",
