@@ -176,3 +176,55 @@ def test_a_kind_added_by_one_module_and_the_registry_is_injected(scene, monkeypa
     lin = simulate_model(mm, (), u, 0.05)
     quad = simulate_model(mm, (term,), u, 0.05)
     assert 0 < np.abs(quad - lin).max() < 0.5 * np.abs(lin).max()
+
+
+def test_an_extra_mode_is_located_where_it_is_strongest_and_never_twice():
+    """Seen at every output, its location is the output with the largest gain relative to
+    the channel's RMS (never None); two extra modes at one frequency (a cancelling pair)
+    are refused as a fit, modes apart are not."""
+    from harness.config.diagnosis import DEFAULT
+    from harness.effects import registry
+
+    kind = registry.get("unmodeled_mode")
+    e = fx.FittedEffect("unmodeled_mode", None, {"frequency_hz": 6.6, "damping_ratio": 0.01,
+                                                 "gain_0": 2.0, "gain_1": -3.0, "gain_2": 1.0})
+    weight = np.array([1.0, 0.5, 2.0])[None, None, :]  # 1 / RMS per channel
+    loc, prm = kind.public(e, ["a", "b", "c"], weight, DEFAULT)
+    assert loc == "a"  # |g| w: 2, 1.5, 2 -> the first of the largest
+    assert prm["gain_b"] == -3.0
+    weight = np.array([1.0, 1.0, 4.0])[None, None, :]  # 2, 3, 4
+    assert kind.public(e, ["a", "b", "c"], weight, DEFAULT)[0] == "c"
+
+    twin = fx.FittedEffect("unmodeled_mode", None, {**e.parameters, "frequency_hz": 6.61})
+    assert "cancelling" in kind.check_fit((e, twin), DEFAULT)
+    apart = fx.FittedEffect("unmodeled_mode", None, {**e.parameters, "frequency_hz": 9.0})
+    assert kind.check_fit((e, apart), DEFAULT) is None
+
+
+@pytest.mark.parametrize("name, param, code, sign_free", [
+    ("relative_cubic_stiffness", "k3", 1, True), ("relative_quadratic_stiffness", "k2", 3, True),
+    ("relative_quadratic_damping", "c2", 2, False), ("relative_damping", "c1", 4, False),
+    ("quadratic_stiffness", "k2", 3, True)])
+def test_the_new_structural_kinds_are_registered_with_their_kernel_law(name, param, code,
+                                                                       sign_free):
+    """Each is parsed, has its kernel code, force law and physical bounds (a damper >= 0);
+    a relative kind is a diagnosis kind (MuJoCo injection refused naming why) whose public
+    location names both outputs."""
+    from harness.config.diagnosis import DEFAULT
+    from harness.effects import registry
+    from harness.effects.base import RelativeEffect
+
+    k = registry.get(name)
+    assert k.family == "structural" and k.kernel_code == code and tuple(k.defaults) == (param,)
+    assert k.bounds(param, 0.01, DEFAULT)[0] == (-np.inf if sign_free else 0.0)
+    d, v = np.array([0.5, -0.5]), np.array([2.0, -2.0])
+    f = k.force({param: 3.0}, d, v)
+    expected = {1: -3.0 * d**3, 2: -3.0 * v * np.abs(v), 3: -3.0 * d**2, 4: -3.0 * v}[code]
+    np.testing.assert_allclose(f, expected)
+    if k.relative:
+        e = fx.parse_effect(f"{name}:q1-q3:{param}=2")
+        with pytest.raises(ValueError, match="tendon"):
+            k.edit_joint('<joint name="q1"/>', e.parameters)
+        loc, _ = k.public(RelativeEffect(name, 0, {param: 2.0}, other=2), ["q1", "q2", "q3"],
+                          np.ones((1, 1, 3)), DEFAULT)
+        assert loc == "q1-q3"

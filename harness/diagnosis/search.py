@@ -189,6 +189,10 @@ def guarded_fit(d: Data, f: Fit, effects: Sequence[FittedEffect], *, linear: str
         return None, _failure(exc)
     if not (math.isfinite(trial.sse) and np.all(np.isfinite(trial.model.omega2))):
         return None, "the fit diverged (non-finite residual)"
+    for kind in dict.fromkeys(e.kind for e in trial.effects):
+        why = registry.get(kind).check_fit(trial.effects, config)
+        if why is not None:
+            return None, why
     return trial, None
 
 

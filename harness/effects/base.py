@@ -194,6 +194,11 @@ class EffectKind:
         return y
 
     # ------------------------------------------------------------------ search and report
+    def check_fit(self, effects: Sequence[FittedEffect], config) -> str | None:
+        """Why a fitted model with ``effects`` is not physical for this kind (the search
+        then refuses the fit, recording the reason in ``trials``), or None."""
+        return None
+
     def signature(self, ctx: SearchContext, channel: int | None) -> list[Candidate]:
         """Candidates of this kind scored on the current residual (first order)."""
         return []

@@ -90,19 +90,27 @@ class UnmodeledMode(EffectKind):
                 "the residual energy"))
         return out
 
+    def check_fit(self, effects, config):
+        # two extra modes at one frequency are one mode fitted twice: their gains cancel
+        # (+24 and -24 on every output, measured) and neither is physical
+        f = sorted(e.parameters["frequency_hz"] for e in effects if e.kind == self.name)
+        for a, b in zip(f, f[1:], strict=False):
+            if b - a <= config.peak_separation * b:
+                return (f"two extra modes at {a:.4g} and {b:.4g} Hz: one mode fitted twice "
+                        f"(a cancelling pair)")
+        return None
+
     def public(self, e, outputs, weight, config):
-        """Gains renamed by output; an extra mode whose gain (relative to each channel's
-        RMS) is concentrated on one output is located there, otherwise record-wide."""
-        loc = None if e.channel is None else outputs[e.channel]
+        """Gains renamed by output; the location is the output where the mode is strongest
+        (its gain relative to each channel's RMS), never None: an extra mode is one
+        physical mode, seen most at one place."""
         prm = dict(e.parameters)
         gains = {int(k.split("_")[1]): v for k, v in prm.items() if k.startswith("gain_")}
         prm = {k: v for k, v in prm.items() if not k.startswith("gain_")}
         w = np.mean(weight, axis=(0, 1))
         rel = {j: abs(g) * w[j] for j, g in gains.items()}
         top = max(rel, key=rel.get)
-        if loc is None and all(r <= config.single_channel * rel[top] for j, r in rel.items()
-                               if j != top):
-            loc = outputs[top]
+        loc = outputs[top] if e.channel is None else outputs[e.channel]
         prm.update({f"gain_{outputs[j]}": float(g) for j, g in gains.items()})
         return loc, prm
 
