@@ -292,6 +292,23 @@ def _condition(block: np.ndarray) -> float:
     return float(np.inf) if s[-1] == 0.0 else float(s[0] / s[-1])
 
 
+def _supported_order(u_block: np.ndarray, m: int, max_order: int, limit: float) -> int:
+    """Largest order ``<= max_order`` whose lagged-input columns ``[u[k] .. u[k-order]]``
+    (the leading ``m (order + 1)`` columns of ``u_block``) have condition number below
+    ``limit``; 0 if none. The blocks are nested, so their condition number only grows with
+    the order (singular-value interlacing): bisection."""
+    lo, hi = 0, max_order
+    if _condition(u_block[:, :m]) >= limit:
+        return 0
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if _condition(u_block[:, : m * (mid + 1)]) < limit:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
 def _r_factor(aug: np.ndarray) -> np.ndarray:
     """R of ``[Phi Y] = Q R`` (blocked Householder QR, in place; Q is never formed)."""
     return scipy.linalg.qr(aug, mode="r", overwrite_a=True, check_finite=False)[0]
@@ -417,7 +434,10 @@ def okid(
         ``n``-state system), for noisy data larger, so that ``Abar^p_o`` of the Kalman observer is
         negligible. ``None``: chosen from the data, see Notes.
     max_observer_order : largest candidate order when choosing it. Default: the largest order
-        with at least two equations per unknown and at most 1000 unknowns per output.
+        with at least two equations per unknown and at most 1000 unknowns per output. When
+        the criterion's choice is not persistently excited (a band-limited input), the order
+        is chosen again among those the input supports (condition of the lagged-input
+        block below ``input_condition_limit / 10``).
     criterion : ``"aic"`` (default; Akaike, errs towards larger orders, which only cost variance
         in OKID) or ``"bic"`` (Schwarz; consistent, smaller orders) for noisy data.
     exact_fit_tol : relative one-step residual below which the data count as reproduced exactly.
@@ -529,6 +549,15 @@ def okid(
     n_par = _n_params(order, m, q)
 
     cond_u = _condition(u_block[:, : m * (order + 1)])
+    if not cond_u < input_condition_limit and observer_order is None:
+        # the criterion chose an order the input does not excite (band-limited random force:
+        # its lagged samples become dependent past some lag): choose again among the orders
+        # the input supports, on their own equations
+        supported = _supported_order(u_block, m, order, input_condition_limit / 10)
+        if supported >= 1:
+            return okid(records, n_markov=n_markov, max_observer_order=supported,
+                        criterion=criterion, exact_fit_tol=exact_fit_tol, rcond=rcond,
+                        input_condition_limit=input_condition_limit)
     if not cond_u < input_condition_limit:
         raise IdentificationError(
             f"the input is not persistently exciting of order {order + 1}: the lagged-input block "
