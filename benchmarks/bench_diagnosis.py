@@ -23,6 +23,9 @@ Jacobian over 46 parameters); the Python loop's cost from its time per simulatio
 
 Run: ``python -m benchmarks.bench_diagnosis [--quick]`` (quick: fewer repeats, the joint
 fits with the Python loop capped at 40 iterations on (a), 3 on (c)).
+``--diagnose [--f16 F16.mcap]``: whole ``diagnose`` runs of (a) (kernel and Python loop),
+(b) as a random-force experiment (kernel; the Python loop's time estimated from its
+measured cost per nonlinear simulation and the run's count) and the F-16 record.
 
 Measured (2026-12-16, 2 shared cores at load ~13, so the ratios vary by 2x between runs):
 one simulation, Python loop / kernel: (a) 0.10 s / 0.33 ms (306x), (b) 14.6 s / 49 ms (301x),
@@ -243,6 +246,75 @@ def bench_periodic_fit(mm, u, dt, effects, period: int, python_per_simulation: f
             "joint_python_estimate_s": counted.calls * python_per_simulation}
 
 
+def random_record(n_samples: int = 40_600, noise: float = 0.01, seed: int = 0):
+    """(b) as an experiment: the one-DOF oscillator with its cubic spring under white random
+    force (first-order hold), displacement with 1 % noise, simulated by the diagnosis model."""
+    from harness.data.experiment import Experiment, Test
+
+    mm, u, dt, hold, eff = case_b(n_samples, seed)
+    y = kernel(mm, eff, u, dt, hold=hold)[0]
+    y = y + noise * np.std(y) * np.random.default_rng(seed + 1).normal(size=y.shape)
+    t = np.arange(n_samples) * dt
+    return Experiment(dt, ("f",), ("x",), "displacement", {"f": "x"},
+                      (Test("f", "arbitrary", t, u[0], y),), description="bench (b)")
+
+
+def time_diagnosis(exp, python_per_simulation: float | None = None, engine: str = "auto",
+                   **kw) -> dict:
+    """Wall time of ``diagnose(exp)``; its nonlinear simulations counted and timed. With
+    ``python_per_simulation`` (s, measured on the same record) the Python loop's time is
+    estimated as the run's time with each nonlinear simulation at that cost."""
+    from harness.diagnosis import diagnose
+
+    calls = {"n": 0, "s": 0.0}
+    inner = sim._nonlinear_states
+
+    def counted(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return inner(*a[:7], engine, **k) if len(a) >= 7 else inner(*a, engine=engine, **k)
+        finally:
+            calls["n"] += 1
+            calls["s"] += time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    with mock.patch.object(sim, "_nonlinear_states", counted):
+        dg = diagnose(exp, **kw)
+    out = {"wall_s": time.perf_counter() - t0, "nonlinear_simulations": calls["n"],
+           "nonlinear_s": calls["s"],
+           "found": ";".join(f"{e.kind}@{e.location}" for e in dg.effects) or "none"}
+    if python_per_simulation is not None:
+        out["python_estimate_s"] = (out["wall_s"] - calls["s"]
+                                    + calls["n"] * python_per_simulation)
+    return out
+
+
+def bench_diagnoses(quick: bool, f16_mcap: str | None) -> None:
+    """Whole diagnoses with the kernel (and the Python loop on (a)), BLAS pinned."""
+    import harness
+    import scenes
+    from harness.pipeline.markov import Periodic
+
+    s = scenes.load("chain", n=4)
+    exp_a = harness.simulate_experiment(s, noise=0.01, seed=1, amplitudes=(1.0, 3.0),
+                                        effects=["cubic_stiffness:q2:k3=6e9"])
+    print("(a) chain 4-DOF, 2 pulse tests, cubic at q2:")
+    _print({"engine": "kernel", **time_diagnosis(exp_a)})
+    if not quick:
+        _print({"engine": "python", **time_diagnosis(exp_a, engine="python")})
+    exp_b = random_record()
+    mmb, ub, dtb, hb, effb = case_b()
+    per_b = _best(lambda: python_loop(mmb, effb, ub, dtb, hold=hb), 1)
+    print(f"(b) one-DOF, 40,600 samples, random force, cubic (Python loop {per_b:.3g} s per "
+          f"simulation):")
+    _print({"engine": "kernel", **time_diagnosis(exp_b, per_b)})
+    if f16_mcap:
+        exp_c = harness.read_experiment(f16_mcap)
+        per = Periodic(period=8192, discard_periods=1, band_hz=(2.0, 15.0), markov_dt=0.02)
+        print("(c) F-16 full record (joint structural search):")
+        _print({"engine": "kernel", **time_diagnosis(exp_c, periodic=per)})
+
+
 def _print(row: dict) -> None:
     print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
@@ -251,10 +323,17 @@ def _print(row: dict) -> None:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--diagnose", action="store_true",
+                    help="time whole diagnoses of (a), (b) and, with --f16, the F-16")
+    ap.add_argument("--f16", help="the F-16 MCAP (python -m harness.cli measured f16 --out D)")
     args = ap.parse_args(argv)
     rp, rk = (1, 3) if args.quick else (2, 7)
     if not nk.numba_available():
         print("numba is not importable: nothing to compare")
+        return
+    if args.diagnose:
+        with threadpool_limits(limits=1, user_api="blas"):
+            bench_diagnoses(args.quick, args.f16)
         return
     with threadpool_limits(limits=1, user_api="blas"):
         print("compile:")

@@ -417,3 +417,27 @@ def test_a_relative_spring_is_the_best_candidate_between_its_two_outputs_and_fit
     assert joint.effects[0].other == 2
     assert joint.effects[0].parameters["k3"] == pytest.approx(k3, rel=0.05)
     assert joint.sse < 0.2 * lin.sse
+
+
+@pytest.mark.slow
+def test_f16_full_record_names_the_softening_interface_spring_from_the_cli(tmp_path, capsys):
+    """The F-16 whole record through the CLI (measured: 81 s on one core with the kernel):
+    after the missing 6.6 Hz mode, the joint fit (frequencies and damping free) of the cubic
+    spring at the payload (Acceleration3) is kept, softening, removing 69 % of the remaining
+    residual energy (the held fit alone: 2 %)."""
+    from harness.cli import main
+    from harness.studies import measured as ms
+
+    exp = ms.f16_import(ms.data_path("f16"))
+    path, out = tmp_path / "f16.mcap", tmp_path / "d.json"
+    harness.write_experiment(path, exp)
+    assert main(["diagnose", str(path), "--period", "8192", "--band", "2,15",
+                 "--markov-dt", "0.02", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    kinds = [(e["kind"], e["location"]) for e in doc["effects"]]
+    assert kinds[0][0] == "unmodeled_mode" and kinds[0][1] is not None
+    cubic = next(e for e in doc["effects"] if e["kind"] == "cubic_stiffness")
+    assert cubic["location"] == "Acceleration3" and cubic["parameters"]["k3"] < 0
+    assert 1 - (cubic["nrmse_after"] / cubic["nrmse_before"]) ** 2 > 0.5
+    assert any(t.get("joint") and t["kept"] for t in doc["trials"])
+    assert "cubic_stiffness at Acceleration3" in capsys.readouterr().out
