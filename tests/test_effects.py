@@ -199,6 +199,13 @@ def test_an_extra_mode_is_located_where_it_is_strongest_and_never_twice():
     assert "cancelling" in kind.check_fit((e, twin), DEFAULT)
     apart = fx.FittedEffect("unmodeled_mode", None, {**e.parameters, "frequency_hz": 9.0})
     assert kind.check_fit((e, apart), DEFAULT) is None
+    # nor is an extra mode at a structural mode of the model (it is that mode again)
+    from harness.diagnosis import ModalModel
+
+    w = 2 * np.pi * np.array([3.0, 6.62])
+    mm = ModalModel(w**2, np.diag(0.02 * w), np.eye(2), np.eye(2)[:1])
+    assert "structural mode" in kind.check_fit((e,), DEFAULT, mm)
+    assert kind.check_fit((apart,), DEFAULT, mm) is None
 
 
 @pytest.mark.parametrize("name, param, code, sign_free", [

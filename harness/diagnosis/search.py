@@ -190,7 +190,7 @@ def guarded_fit(d: Data, f: Fit, effects: Sequence[FittedEffect], *, linear: str
     if not (math.isfinite(trial.sse) and np.all(np.isfinite(trial.model.omega2))):
         return None, "the fit diverged (non-finite residual)"
     for kind in dict.fromkeys(e.kind for e in trial.effects):
-        why = registry.get(kind).check_fit(trial.effects, config)
+        why = registry.get(kind).check_fit(trial.effects, config, trial.model)
         if why is not None:
             return None, why
     return trial, None

@@ -194,9 +194,10 @@ class EffectKind:
         return y
 
     # ------------------------------------------------------------------ search and report
-    def check_fit(self, effects: Sequence[FittedEffect], config) -> str | None:
-        """Why a fitted model with ``effects`` is not physical for this kind (the search
-        then refuses the fit, recording the reason in ``trials``), or None."""
+    def check_fit(self, effects: Sequence[FittedEffect], config, mm=None) -> str | None:
+        """Why a fitted model ``mm`` (a ``ModalModel``; None: not known) with ``effects`` is
+        not physical for this kind (the search then refuses the fit, recording the reason in
+        ``trials``), or None."""
         return None
 
     def signature(self, ctx: SearchContext, channel: int | None) -> list[Candidate]:

@@ -90,7 +90,7 @@ class UnmodeledMode(EffectKind):
                 "the residual energy"))
         return out
 
-    def check_fit(self, effects, config):
+    def check_fit(self, effects, config, mm=None):
         # two extra modes at one frequency are one mode fitted twice: their gains cancel
         # (+24 and -24 on every output, measured) and neither is physical
         f = sorted(e.parameters["frequency_hz"] for e in effects if e.kind == self.name)
@@ -98,6 +98,14 @@ class UnmodeledMode(EffectKind):
             if b - a <= config.peak_separation * b:
                 return (f"two extra modes at {a:.4g} and {b:.4g} Hz: one mode fitted twice "
                         f"(a cancelling pair)")
+        # an extra mode at a structural mode of the model is that mode again (a one-test
+        # record's sensor bias was taken for a damped copy of the 0.750 Hz mode at 0.749 Hz)
+        if mm is not None:
+            for fs in np.sqrt(np.abs(mm.omega2)) / (2 * np.pi):
+                for fe in f:
+                    if abs(fe - fs) <= config.peak_separation * fs:
+                        return (f"an extra mode at {fe:.4g} Hz is the model's structural mode "
+                                f"at {fs:.4g} Hz")
         return None
 
     def public(self, e, outputs, weight, config):
