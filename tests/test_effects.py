@@ -235,3 +235,34 @@ def test_the_new_structural_kinds_are_registered_with_their_kernel_law(name, par
         loc, _ = k.public(RelativeEffect(name, 0, {param: 2.0}, other=2), ["q1", "q2", "q3"],
                           np.ones((1, 1, 3)), DEFAULT)
         assert loc == "q1-q3"
+
+
+class _Ctx:
+    """The part of a search context the damping signatures read: the residual's
+    coefficient on any regressor is ``coef``."""
+
+    def __init__(self, coef: float, p: int = 2):
+        self.coef = coef
+        self.pos = np.linspace(-1, 1, 30).reshape(1, 10, 3)[..., :p]
+        self.vel = np.cos(np.arange(10.0 * p)).reshape(1, 10, p)
+        self.have = set()
+
+    def force_response(self, channel, force):
+        return np.repeat(force[..., None], self.pos.shape[-1], axis=-1)
+
+    def regressor(self, kind, channel, x, params_from_coef, what):
+        return fx.Candidate(fx.FittedEffect(kind, channel, params_from_coef(self.coef)), 0.5,
+                            0.5, what)
+
+
+@pytest.mark.parametrize("name, param", [("quadratic_damping", "c2"),
+                                         ("relative_quadratic_damping", "c2"),
+                                         ("relative_damping", "c1")])
+def test_dampers_are_candidates_only_with_a_physical_sign(name, param):
+    from harness.effects import registry
+
+    k = registry.get(name)
+    channel = None if k.relative else 0
+    assert k.signature(_Ctx(-2.0), channel) == []
+    found = k.signature(_Ctx(2.0), channel)
+    assert found and all(c.effect.parameters[param] == 2.0 for c in found)

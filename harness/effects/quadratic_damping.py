@@ -25,9 +25,11 @@ class QuadraticDamping(EffectKind):
     def signature(self, ctx, channel):
         v = ctx.vel[..., channel]
         x = ctx.force_response(channel, -(v * np.abs(v)))
-        c = ctx.regressor(self.name, channel, x, lambda c: {"c2": max(float(c), 0.0)},
+        c = ctx.regressor(self.name, channel, x, lambda c: {"c2": float(c)},
                           f"residual vs response to a v|v| force at channel {channel}")
-        return [] if c is None else [c]
+        # scored only where its sign is physical: a damper that feeds energy in (c2 < 0)
+        # ranked first once, clipped to 0, and gained nothing
+        return [] if c is None or c.effect.parameters["c2"] < 0 else [c]
 
 
 KIND = QuadraticDamping("quadratic_damping", "structural", {"c2": None}, needs_location=True,
