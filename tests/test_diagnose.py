@@ -13,6 +13,7 @@ import pytest
 import harness
 import scenes
 from harness.diagnosis import FittedEffect, ModalModel, diagnose, frequency_response, simulate_model
+from harness.diagnosis.model import model_dict
 from harness.pipeline.markov import Periodic
 
 NOISE = 0.01
@@ -441,3 +442,35 @@ def test_f16_full_record_names_the_softening_interface_spring_from_the_cli(tmp_p
     assert 1 - (cubic["nrmse_after"] / cubic["nrmse_before"]) ** 2 > 0.5
     assert any(t.get("joint") and t["kept"] for t in doc["trials"])
     assert "cubic_stiffness at Acceleration3" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_long_random_force_record_is_diagnosed_with_the_kernel():
+    """40,600 samples of a one-DOF oscillator under white random force with a cubic spring
+    (benchmark record (b); measured: 8.6 s with the kernel, ~12 min estimated with the
+    Python loop): the spring is found at its channel, k3 within 10 % (measured 7.4 % high),
+    residual at the floor."""
+    from benchmarks.bench_diagnosis import case_b, random_record
+
+    exp = random_record()
+    k3 = case_b()[4][0].parameters["k3"]
+    dg = diagnose(exp)
+    first = dg.effects[0]
+    assert (first.kind, first.location) == ("cubic_stiffness", "x")
+    assert first.parameters["k3"] == pytest.approx(k3, rel=0.1)
+    assert dg.nrmse_after <= 1.25 * dg.noise_floor
+
+
+@pytest.mark.slow
+def test_one_pulse_test_with_a_sensor_bias_is_diagnosed(scene):
+    """One amplitude only (the CLI's default): the linear fit alone bends the 0.75 Hz mode
+    into a 0.11 Hz one with damping ratio ~1000 to absorb the offset (measured), so the
+    search starts from the identified model, and the bias is found (measured: offset
+    0.001992 of 0.002, NRMSE after 0.0100 at a floor of 0.0098; 13 s). Before, an "extra
+    mode" at 0.749 Hz (the bent mode come back) was reported instead."""
+    exp = harness.simulate_experiment(scene, noise=NOISE, seed=1, amplitudes=(1.0,),
+                                      effects=["sensor_bias:q3:offset=0.002"])
+    dg = diagnose(exp)
+    assert any("starts from the identified model" in n for n in dg.notes)
+    _check_found(dg, "sensor_bias", "q3", "offset", 0.002)
+    assert np.all(np.array(model_dict(dg.model_after)["damping_ratio"]) < 0.5)

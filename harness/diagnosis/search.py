@@ -253,6 +253,16 @@ def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: 
     return d, fit_periodic_linear(d, mm0, config=config), notes
 
 
+def _unphysical(mm) -> str | None:
+    """What is not physical in modal model ``mm`` (a mode that is not an underdamped
+    oscillation: omega2 <= 0 or damping ratio >= 1), or None."""
+    w2 = np.asarray(mm.omega2, float)
+    zeta = np.diag(mm.Xi) / (2 * np.sqrt(np.abs(w2)) + 1e-300)
+    bad = [f"mode {i + 1} at {np.sqrt(abs(a)) / (2 * np.pi):.3g} Hz with damping ratio {z:.3g}"
+           for i, (a, z) in enumerate(zip(w2, zeta, strict=True)) if a <= 0 or not z < 1]
+    return ", ".join(bad) or None
+
+
 def _public(e: FittedEffect, outputs: Sequence[str], d: Data, std: dict,
             config: DiagnosisConfig) -> tuple[Effect, dict]:
     k = registry.get(e.kind)
@@ -266,6 +276,14 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
     d, mm0, notes = _start(exp, order, periodic, hold, config)
     notes += (f"input hold between samples: {d.hold}",)
     f = fit(d, mm0, config=config)
+    bent = _unphysical(f.model)
+    if bent and not _unphysical(mm0):
+        # the linear fit bent a mode to absorb an effect (one test with a sensor bias: the
+        # 0.75 Hz mode became a 0.11 Hz one with damping ratio 1275, and the mode came back
+        # as an "extra mode"): the search starts from the identified model instead
+        notes += (f"the linear fit made {bent}; the search starts from the identified "
+                  f"model",)
+        f = evaluate(d, mm0, (), config=config)
     first = f
     n_obs = d.n_obs
     ok, overall, floor, p_lb = consistent(d, f, config=config)
