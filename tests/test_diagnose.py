@@ -447,11 +447,11 @@ def test_f16_full_record_names_the_softening_interface_spring_from_the_cli(tmp_p
 @pytest.mark.slow
 def test_a_long_random_force_record_is_diagnosed_with_the_kernel():
     """40,600 samples of a one-DOF oscillator under white random force with a cubic spring
-    (benchmark record (b); measured: 8.6 s with the kernel, ~12 min estimated with the
-    Python loop): the spring is found at its channel, k3 within 10 % (measured 7.4 % high).
-    Measured as well: the joint fit on the whole record stalls at NRMSE 0.39 (a local
-    minimum: the phase drifts over 400 periods), while its refit on the first 60 % predicts
-    the last 40 % at the noise floor (held-out NRMSE 0.011, floor 0.010)."""
+    (benchmark record (b); measured: 7.3 s with the kernel, ~12 min estimated with the
+    Python loop): the spring is found at its channel, k3 within 0.1 % (measured 1e-5), the
+    residual at the noise floor in and out of sample. Fitted on the whole record at once,
+    the joint fit stalled at NRMSE 0.39 with k3 7 % high (the phase drifts over 400
+    periods): the fit now continues from prefixes of the record."""
     from benchmarks.bench_diagnosis import case_b, random_record
 
     exp = random_record()
@@ -459,9 +459,9 @@ def test_a_long_random_force_record_is_diagnosed_with_the_kernel():
     dg = diagnose(exp)
     first = dg.effects[0]
     assert (first.kind, first.location) == ("cubic_stiffness", "x")
-    assert first.parameters["k3"] == pytest.approx(k3, rel=0.1)
+    assert first.parameters["k3"] == pytest.approx(k3, rel=1e-3)
+    assert dg.consistent_with_noise and dg.nrmse_after <= 1.25 * dg.noise_floor
     assert dg.heldout["nrmse_after"] <= 1.25 * dg.noise_floor
-    assert dg.heldout["nrmse_after"] < 0.1 * dg.heldout["nrmse_before"]
 
 
 @pytest.mark.slow

@@ -56,6 +56,8 @@ class DiagnosisConfig:
         model held), the best this many structural candidates are fitted, and each whose
         held fit is inconclusive is refitted jointly with the frequencies and damping.
     joint_nfev : solver iterations of that joint fit (each a finite-difference Jacobian).
+    continuation_samples : a time-domain fit with structural effects of a record longer than
+        this is first fitted on prefixes of this many samples (then 3x as many, ...).
     residual_cap : a weighted residual (units of the channel RMS) beyond this is a diverged
         trial: capped so the solver steps back instead of overflowing.
     """
@@ -90,6 +92,7 @@ class DiagnosisConfig:
     nfev_periodic: int = 200
     joint_candidates: int = 2
     joint_nfev: int = 8
+    continuation_samples: int = 5000
     residual_cap: float = 1e6
 
 
