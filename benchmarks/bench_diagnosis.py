@@ -23,6 +23,9 @@ Jacobian over 46 parameters); the Python loop's cost from its time per simulatio
 
 Run: ``python -m benchmarks.bench_diagnosis [--quick]`` (quick: fewer repeats, the joint
 fits with the Python loop capped at 40 iterations on (a), 3 on (c)).
+``--diagnose [--f16 F16.mcap]``: whole ``diagnose`` runs of (a) (kernel and Python loop),
+(b) as a random-force experiment (kernel; the Python loop's time estimated from its
+measured cost per nonlinear simulation and the run's count) and the F-16 record.
 
 Measured (2026-12-16, 2 shared cores at load ~13, so the ratios vary by 2x between runs):
 one simulation, Python loop / kernel: (a) 0.10 s / 0.33 ms (306x), (b) 14.6 s / 49 ms (301x),
@@ -35,6 +38,7 @@ Joint fit on (c), 10 iterations: 38 s kernel (379 simulations), ~36 min by the P
 from __future__ import annotations
 
 import argparse
+import importlib
 import time
 from dataclasses import replace
 from unittest import mock
@@ -42,16 +46,42 @@ from unittest import mock
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from benchmarks.bench_simulation import _best
 from harness import diagnosis as dg
 from harness.diagnosis import nonlinear_kernels as nk
+from harness.diagnosis import simulate as sim
+from harness.diagnosis.fit import layout
+from harness.diagnosis.linear import initial_model
+from harness.diagnosis.records import Data, pulse_data
+
+#: the module (``harness.diagnosis.fit`` the attribute is the function of that name)
+fit_module = importlib.import_module("harness.diagnosis.fit")
+
+
+def _best(fn, repeat: int) -> float:
+    """Best wall time of ``repeat`` calls of ``fn`` (s)."""
+    times = []
+    for _ in range(max(repeat, 1)):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def python_loop(*a, **k):
+    """The diagnosis model with its reference Python loop (the engine before the kernel)."""
+    return sim.simulate_model(*a, engine="python", **k)
+
+
+def kernel(*a, **k):
+    """The diagnosis model with its recursion in the compiled kernel."""
+    return sim.simulate_model(*a, engine="kernel", **k)
 
 
 def _strength(mm: dg.ModalModel, u: np.ndarray, dt: float, channel: int, hold: str,
               ratio: float = 0.1, rows: tuple[int, ...] | None = None) -> float:
     """k3 whose cubic force at the RMS displacement is ``ratio`` of the lowest mode's
     linear one (a clear, stable nonlinearity)."""
-    y = dg.simulate_model(mm, (), u, dt, hold=hold)
+    y = python_loop(mm, (), u, dt, hold=hold)
     d = y[..., channel] if rows is None else y[..., rows[0]] - y[..., rows[1]]
     return float(ratio * np.min(mm.omega2) / np.mean(d**2))
 
@@ -65,13 +95,13 @@ def case_a(seed: int = 1):
 
     s = scenes.load("chain", n=4)
     clean = harness.simulate_experiment(s, noise=0.01, seed=seed, amplitudes=(1.0, 3.0))
-    lin0 = dg.fit(dg._data(clean), dg._initial_model(clean, None)).model
+    lin0 = dg.fit(pulse_data(clean), initial_model(clean, None)).model
     peak = max(float(np.max(np.abs(t.y[:, 1]))) for t in clean.tests)
     k3 = float(f"{0.2 * np.min(lin0.omega2) / peak**2:.2g}")
     exp = harness.simulate_experiment(s, noise=0.01, seed=seed, amplitudes=(1.0, 3.0),
                                       effects=[f"cubic_stiffness:q2:k3={k3!r}"])
-    d = dg._data(exp)
-    lin = dg.fit(d, dg._initial_model(exp, None))
+    d = pulse_data(exp)
+    lin = dg.fit(d, initial_model(exp, None))
     return d, lin.model, (dg.FittedEffect("cubic_stiffness", 1, {"k3": 0.5 * k3}),), k3
 
 
@@ -123,7 +153,7 @@ def compile_times() -> dict[str, float]:
 def bench_simulation(name, mm, u, dt, hold, quantity, effects, repeat_py, repeat_k,
                      python=True) -> dict:
     def run_py():
-        return dg.simulate_model(mm, effects, u, dt, quantity, hold=hold)
+        return python_loop(mm, effects, u, dt, quantity, hold=hold)
 
     def run_k():
         return nk.simulate_model_compiled(mm, effects, u, dt, quantity, hold=hold)
@@ -154,11 +184,11 @@ def _counting(fn):
 def bench_fits(d, mm, effects, quick: bool) -> dict:
     """Seconds of one cubic candidate's fits on case (a), Python loop vs kernel."""
     out = {}
-    for name, sim, cap in (("kernel", nk.simulate_model_compiled, None),
-                           ("python", dg.simulate_model, 40 if quick else None)):
-        counted = _counting(sim)
+    for name, engine, cap in (("kernel", kernel, None),
+                              ("python", python_loop, 40 if quick else None)):
+        counted = _counting(engine)
         t0 = time.perf_counter()
-        with mock.patch.object(dg, "simulate_model", counted):
+        with mock.patch.object(fit_module, "simulate_model", counted):
             f = dg.fit(d, mm, effects, max_nfev=cap)
         out[f"joint_{name}_s"] = time.perf_counter() - t0
         out[f"joint_{name}_simulations"] = counted.calls
@@ -175,9 +205,9 @@ def bench_fits(d, mm, effects, quick: bool) -> dict:
         out[f"held_{jac}_s"] = time.perf_counter() - t0
         out[f"held_{jac}_nfev_njev"] = (res.nfev, res.njev)
         out[f"held_{jac}_k3"] = e2[0].parameters["k3"]
-    counted = _counting(dg.simulate_model)
+    counted = _counting(python_loop)
     t0 = time.perf_counter()
-    with mock.patch.object(dg, "simulate_model", counted):
+    with mock.patch.object(fit_module, "simulate_model", counted):
         fh = dg.fit(d, mm, effects, linear="none")
     out["held_python_fd_s"] = time.perf_counter() - t0
     out["held_python_fd_simulations"] = counted.calls
@@ -197,23 +227,92 @@ def bench_periodic_fit(mm, u, dt, effects, period: int, python_per_simulation: f
     y = y + 0.01 * np.std(y[:, -period:], axis=1, keepdims=True) * rng.normal(size=y.shape)
     f = np.fft.rfftfreq(period, dt)
     lines = (f >= 2.0) & (f < 60.0)
-    d0 = dg._Data(u, y, dt, "acceleration", np.ones((1, 1, y.shape[-1])),
-                  np.max(np.abs(u), axis=(1, 2)), {0: 0}, "zoh",
-                  start=u.shape[1] - period, lines=lines)
+    d0 = Data(u, y, dt, "acceleration", np.ones((1, 1, y.shape[-1])),
+              np.max(np.abs(u), axis=(1, 2)), {0: 0}, "zoh",
+              start=u.shape[1] - period, lines=lines)
     rms = np.sqrt(np.mean(d0.y_scored**2, axis=1, keepdims=True))
     d = replace(d0, weight=1.0 / rms, noise_var=np.full(y.shape[-1], 1e-4))
     start = replace(mm, omega2=mm.omega2 * 1.005)
     guess = tuple(replace(e, parameters={"k3": 0.5 * e.parameters["k3"]}) for e in effects)
-    counted = _counting(nk.simulate_model_compiled)
+    counted = _counting(kernel)
     t0 = time.perf_counter()
-    with mock.patch.object(dg, "simulate_model", counted):
+    with mock.patch.object(fit_module, "simulate_model", counted):
         fit = dg.fit(d, start, guess, max_nfev=max_nfev)
     t = time.perf_counter() - t0
-    k = len(dg._layout(d, start).pack(start)) + 1
+    k = len(layout(d, start).pack(start)) + 1
     return {"joint_kernel_s": t, "parameters": k, "max_nfev": max_nfev or 6 * (k + 1),
             "simulations": counted.calls, "per_simulation_s": t / counted.calls,
             "k3_fitted_over_true": fit.effects[0].parameters["k3"] / effects[0].parameters["k3"],
             "joint_python_estimate_s": counted.calls * python_per_simulation}
+
+
+def random_record(n_samples: int = 40_600, noise: float = 0.01, seed: int = 0):
+    """(b) as an experiment: the one-DOF oscillator with its cubic spring under white random
+    force (first-order hold), displacement with 1 % noise, simulated by the diagnosis model."""
+    from harness.data.experiment import Experiment, Test
+
+    mm, u, dt, hold, eff = case_b(n_samples, seed)
+    y = kernel(mm, eff, u, dt, hold=hold)[0]
+    y = y + noise * np.std(y) * np.random.default_rng(seed + 1).normal(size=y.shape)
+    t = np.arange(n_samples) * dt
+    return Experiment(dt, ("f",), ("x",), "displacement", {"f": "x"},
+                      (Test("f", "arbitrary", t, u[0], y),), description="bench (b)")
+
+
+def time_diagnosis(exp, python_per_simulation: float | None = None, engine: str = "auto",
+                   **kw) -> dict:
+    """Wall time of ``diagnose(exp)``; its nonlinear simulations counted and timed. With
+    ``python_per_simulation`` (s, measured on the same record) the Python loop's time is
+    estimated as the run's time with each nonlinear simulation at that cost."""
+    from harness.diagnosis import diagnose
+
+    calls = {"n": 0, "s": 0.0}
+    inner = sim._nonlinear_states
+
+    def counted(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return inner(*a[:7], engine, **k) if len(a) >= 7 else inner(*a, engine=engine, **k)
+        finally:
+            calls["n"] += 1
+            calls["s"] += time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    with mock.patch.object(sim, "_nonlinear_states", counted):
+        dg = diagnose(exp, **kw)
+    out = {"wall_s": time.perf_counter() - t0, "nonlinear_simulations": calls["n"],
+           "nonlinear_s": calls["s"],
+           "found": ";".join(f"{e.kind}@{e.location}" for e in dg.effects) or "none"}
+    if python_per_simulation is not None:
+        out["python_estimate_s"] = (out["wall_s"] - calls["s"]
+                                    + calls["n"] * python_per_simulation)
+    return out
+
+
+def bench_diagnoses(quick: bool, f16_mcap: str | None) -> None:
+    """Whole diagnoses with the kernel (and the Python loop on (a)), BLAS pinned."""
+    import harness
+    import scenes
+    from harness.pipeline.markov import Periodic
+
+    s = scenes.load("chain", n=4)
+    exp_a = harness.simulate_experiment(s, noise=0.01, seed=1, amplitudes=(1.0, 3.0),
+                                        effects=["cubic_stiffness:q2:k3=6e9"])
+    print("(a) chain 4-DOF, 2 pulse tests, cubic at q2:")
+    _print({"engine": "kernel", **time_diagnosis(exp_a)})
+    if not quick:
+        _print({"engine": "python", **time_diagnosis(exp_a, engine="python")})
+    exp_b = random_record()
+    mmb, ub, dtb, hb, effb = case_b()
+    per_b = _best(lambda: python_loop(mmb, effb, ub, dtb, hold=hb), 1)
+    print(f"(b) one-DOF, 40,600 samples, random force, cubic (Python loop {per_b:.3g} s per "
+          f"simulation):")
+    _print({"engine": "kernel", **time_diagnosis(exp_b, per_b)})
+    if f16_mcap:
+        exp_c = harness.read_experiment(f16_mcap)
+        per = Periodic(period=8192, discard_periods=1, band_hz=(2.0, 15.0), markov_dt=0.02)
+        print("(c) F-16 full record (joint structural search):")
+        _print({"engine": "kernel", **time_diagnosis(exp_c, periodic=per)})
 
 
 def _print(row: dict) -> None:
@@ -224,10 +323,17 @@ def _print(row: dict) -> None:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--diagnose", action="store_true",
+                    help="time whole diagnoses of (a), (b) and, with --f16, the F-16")
+    ap.add_argument("--f16", help="the F-16 MCAP (python -m harness.cli measured f16 --out D)")
     args = ap.parse_args(argv)
     rp, rk = (1, 3) if args.quick else (2, 7)
     if not nk.numba_available():
         print("numba is not importable: nothing to compare")
+        return
+    if args.diagnose:
+        with threadpool_limits(limits=1, user_api="blas"):
+            bench_diagnoses(args.quick, args.f16)
         return
     with threadpool_limits(limits=1, user_api="blas"):
         print("compile:")

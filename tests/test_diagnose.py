@@ -13,6 +13,7 @@ import pytest
 import harness
 import scenes
 from harness.diagnosis import FittedEffect, ModalModel, diagnose, frequency_response, simulate_model
+from harness.diagnosis.model import model_dict
 from harness.pipeline.markov import Periodic
 
 NOISE = 0.01
@@ -97,7 +98,19 @@ def test_diagnose_verb_writes_the_pinned_json(scene, tmp_path, capsys):
     assert (e["kind"], e["location"]) == ("sensor_bias", "q3")
     assert set(e["parameters"]) == {"offset", "drift"}
     assert "truth_error_before" in doc and "truth_error_after" in doc
-    assert "sensor_bias at q3" in capsys.readouterr().out
+    # the modal result before/after with its truth errors, under its own key
+    modal = doc["modal"]
+    for when in ("before", "after"):
+        assert len(modal[when]["frequency_hz"]) == len(modal[when]["damping_ratio"]) == 3
+        assert np.shape(modal[when]["Xi"]) == (3, 3)
+        assert all(0 < z < 0.5 for z in modal[when]["damping_ratio"])
+    assert modal["truth_error_after"] == doc["truth_error_after"]
+    # the bias is real on the held-out test too: the model with it predicts it better
+    ho = doc["heldout"]
+    assert ho["held_out"].startswith("test 2 of 2")
+    assert ho["nrmse_after"] < 0.8 * ho["nrmse_before"], ho
+    text = capsys.readouterr().out
+    assert "sensor_bias at q3" in text and "held-out data" in text
 
 
 def test_diagnose_refuses_unusable_records(scene):
@@ -339,3 +352,128 @@ def test_a_diverging_candidate_fit_is_capped_not_fatal(scene):
     trial, why = guarded_fit(d, f, (FittedEffect("cubic_stiffness", 0, {"k3": -1e12}),),
                              linear="none")
     assert trial is None and "diverged" in why
+
+
+def test_a_held_fit_moves_a_large_cubic_coefficient():
+    """A stiff cubic spring at small displacements: k3 ~ 1e12 and dr/dk3 ~ 1e-12. The held
+    fit (linear model fixed) recovers it from 30 % of its value: the solver's variables are
+    the scaled ones (scipy's gtol test ignores x_scale and stopped it at its start)."""
+    from harness.diagnosis import fit
+    from harness.diagnosis.records import Data
+
+    w = 2 * np.pi * 1.5
+    mm = ModalModel(np.array([w * w]), np.array([[2 * 0.1 * w]]), np.ones((1, 1)),
+                    np.ones((1, 1)))
+    dt, k3 = 0.01, 3e12
+    u = 3e-4 * np.random.default_rng(0).normal(size=(1, 1000, 1))
+    y = simulate_model(mm, (FittedEffect("cubic_stiffness", 0, {"k3": k3}),), u, dt)
+    lin = simulate_model(mm, (), u, dt)
+    assert np.max(np.abs(y - lin)) > 0.1 * np.max(np.abs(y))  # the spring matters
+    d = Data(u, y, dt, "displacement", 1 / np.sqrt(np.mean(y**2, axis=1, keepdims=True)),
+             np.max(np.abs(u), axis=(1, 2)), {})
+    f = fit(d, mm, (FittedEffect("cubic_stiffness", 0, {"k3": 0.3 * k3}),), linear="none")
+    assert f.effects[0].parameters["k3"] == pytest.approx(k3, rel=1e-6)
+
+
+def _relative_record(seed: int = 0, k3: float = 0.0, noise: float = 0.01):
+    """Data of a 3-mode model (input collocated with output 0) under two random-force
+    tests, with a cubic spring between outputs 0 and 2, simulated by the diagnosis model."""
+    from harness.diagnosis.records import Data
+    from harness.effects.base import RelativeEffect
+
+    rng = np.random.default_rng(seed)
+    w = 2 * np.pi * np.array([1.0, 2.3, 3.6])
+    phi_y = np.array([[0.5, 0.4, 0.3], [0.6, -0.2, -0.5], [0.4, -0.6, 0.5]])
+    mm = ModalModel(w**2, np.diag(2 * 0.03 * w), phi_y, phi_y[:1].copy())
+    dt = 0.02
+    u = rng.normal(size=(2, 1500, 1)) * np.array([1.0, 3.0])[:, None, None]
+    truth = RelativeEffect("relative_cubic_stiffness", 0, {"k3": k3}, other=2)
+    y = simulate_model(mm, (truth,), u, dt)
+    y = y + noise * np.std(y, axis=1, keepdims=True) * rng.normal(size=y.shape)
+    d = Data(u, y, dt, "displacement", 1 / np.sqrt(np.mean(y**2, axis=1, keepdims=True)),
+             np.max(np.abs(u), axis=(1, 2)), {0: 0})
+    return d, mm
+
+
+def test_a_relative_spring_is_the_best_candidate_between_its_two_outputs_and_fits():
+    """Scored on the linear fit's residual, the relative cubic spring between outputs 0
+    and 2 ranks first (its pair named), every damping candidate has a physical sign, and
+    its joint fit recovers k3."""
+    from harness.diagnosis import fit, score_candidates
+
+    d, mm = _relative_record(k3=0.0)
+    disp = simulate_model(mm, (), d.u, d.dt)
+    k3 = float(0.3 * np.min(mm.omega2) / np.mean((disp[..., 0] - disp[..., 2]) ** 2))
+    d, mm = _relative_record(k3=k3)
+    lin = fit(d, mm)
+    cands, failed = score_candidates(d, lin)
+    assert not failed
+    best = cands[0].effect
+    assert (best.kind, best.channel, best.other) == ("relative_cubic_stiffness", 0, 2), \
+        [(c.effect.kind, c.effect.channel, c.explained) for c in cands[:5]]
+    for c in cands:
+        for name in ("c1", "c2"):
+            assert c.effect.parameters.get(name, 0.0) >= 0.0, c
+    joint = fit(d, lin.model, (best,))
+    assert joint.effects[0].other == 2
+    assert joint.effects[0].parameters["k3"] == pytest.approx(k3, rel=0.05)
+    assert joint.sse < 0.2 * lin.sse
+
+
+@pytest.mark.slow
+def test_f16_full_record_names_the_softening_interface_spring_from_the_cli(tmp_path, capsys):
+    """The F-16 whole record through the CLI (measured: 81 s on one core with the kernel):
+    after the missing 6.6 Hz mode, the joint fit (frequencies and damping free) of the cubic
+    spring at the payload (Acceleration3) is kept, softening, removing 69 % of the remaining
+    residual energy (the held fit alone: 2 %)."""
+    from harness.cli import main
+    from harness.studies import measured as ms
+
+    exp = ms.f16_import(ms.data_path("f16"))
+    path, out = tmp_path / "f16.mcap", tmp_path / "d.json"
+    harness.write_experiment(path, exp)
+    assert main(["diagnose", str(path), "--period", "8192", "--band", "2,15",
+                 "--markov-dt", "0.02", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    kinds = [(e["kind"], e["location"]) for e in doc["effects"]]
+    assert kinds[0][0] == "unmodeled_mode" and kinds[0][1] is not None
+    cubic = next(e for e in doc["effects"] if e["kind"] == "cubic_stiffness")
+    assert cubic["location"] == "Acceleration3" and cubic["parameters"]["k3"] < 0
+    assert 1 - (cubic["nrmse_after"] / cubic["nrmse_before"]) ** 2 > 0.5
+    assert any(t.get("joint") and t["kept"] for t in doc["trials"])
+    assert "cubic_stiffness at Acceleration3" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_long_random_force_record_is_diagnosed_with_the_kernel():
+    """40,600 samples of a one-DOF oscillator under white random force with a cubic spring
+    (benchmark record (b); measured: 7.3 s with the kernel, ~12 min estimated with the
+    Python loop): the spring is found at its channel, k3 within 0.1 % (measured 1e-5), the
+    residual at the noise floor in and out of sample. Fitted on the whole record at once,
+    the joint fit stalled at NRMSE 0.39 with k3 7 % high (the phase drifts over 400
+    periods): the fit now continues from prefixes of the record."""
+    from benchmarks.bench_diagnosis import case_b, random_record
+
+    exp = random_record()
+    k3 = case_b()[4][0].parameters["k3"]
+    dg = diagnose(exp)
+    first = dg.effects[0]
+    assert (first.kind, first.location) == ("cubic_stiffness", "x")
+    assert first.parameters["k3"] == pytest.approx(k3, rel=1e-3)
+    assert dg.consistent_with_noise and dg.nrmse_after <= 1.25 * dg.noise_floor
+    assert dg.heldout["nrmse_after"] <= 1.25 * dg.noise_floor
+
+
+@pytest.mark.slow
+def test_one_pulse_test_with_a_sensor_bias_is_diagnosed(scene):
+    """One amplitude only (the CLI's default): the linear fit alone bends the 0.75 Hz mode
+    into a 0.11 Hz one with damping ratio ~1000 to absorb the offset (measured), so the
+    search starts from the identified model, and the bias is found (measured: offset
+    0.001992 of 0.002, NRMSE after 0.0100 at a floor of 0.0098; 13 s). Before, an "extra
+    mode" at 0.749 Hz (the bent mode come back) was reported instead."""
+    exp = harness.simulate_experiment(scene, noise=NOISE, seed=1, amplitudes=(1.0,),
+                                      effects=["sensor_bias:q3:offset=0.002"])
+    dg = diagnose(exp)
+    assert any("starts from the identified model" in n for n in dg.notes)
+    _check_found(dg, "sensor_bias", "q3", "offset", 0.002)
+    assert np.all(np.array(model_dict(dg.model_after)["damping_ratio"]) < 0.5)
