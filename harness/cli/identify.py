@@ -114,8 +114,9 @@ def _write(out: Path, exp, ident, s: dict, scores: dict | None, source: str) -> 
     import numpy as np
 
     from harness.data.atomic import write_text
+    from harness.data.experiment import unit_label
     from harness.pipeline import figures
-    from harness.pipeline.run_job import _stabilization_figure
+    from harness.pipeline.run_job import _stabilization_figure, data_units_line
 
     out.mkdir(parents=True, exist_ok=True)
     files = [write_text(out / "identification.json", json.dumps(s, indent=2) + "\n"),
@@ -137,9 +138,10 @@ def _write(out: Path, exp, ident, s: dict, scores: dict | None, source: str) -> 
     files += list(figs.values())
     lines = [f"# Identification report: {source}", "",
              f"{len(exp.tests)} test(s), {len(exp.inputs)} input(s) {list(exp.inputs)}, "
-             f"{len(exp.outputs)} outputs ({exp.output_quantity}), dt = {exp.dt:g} s. "
+             f"{len(exp.outputs)} outputs ({exp.output_quantity}"
+             f"{unit_label(exp.output_units)}), dt = {exp.dt:g} s. "
              f"ERA order {s['era_order']}, {s['n_modes']} physical modes.", "",
-             "```", table(s), "```", ""]
+             data_units_line(exp), "", "```", table(s), "```", ""]
     if s["correction_error"]:
         lines += [f"Correction failed: {s['correction_error']}", ""]
     for cap, path in figs.items():
@@ -151,6 +153,7 @@ def _write(out: Path, exp, ident, s: dict, scores: dict | None, source: str) -> 
 def run(args: argparse.Namespace) -> int:
     import harness
     from harness.pipeline.identify import identify
+    from harness.pipeline.run_job import data_units_line
 
     from .run import parse_sensors, parse_subset
 
@@ -168,10 +171,8 @@ def run(args: argparse.Namespace) -> int:
         from harness.pipeline.scoring import score_experiment
 
         scores = score_experiment(ident, exp)
-    y_unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}.get(
-        exp.output_quantity, "?")
-    print(f"units (SI, docs/mcap-format.md): inputs N, outputs {y_unit} "
-          f"({exp.output_quantity}); frequencies Hz, damping ratios dimensionless")
+    print(data_units_line(exp))
+    print("frequencies Hz, damping ratios, MPC and EMAC dimensionless")
     print(table(s))
     if args.out is not None:
         print(f"writing {args.out}", file=sys.stderr, flush=True)

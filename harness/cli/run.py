@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_job(sc, noise=args.noise, seed=args.seed,
                      sensors=parse_sensors(args.sensors, sc.output_names), out=args.out,
                      order=args.order, subset=parse_subset(args.subset), progress=True)
-    print(modal_table(result.scores))
+    print(modal_table(result.scores, result.experiment))
     print()
     print(f"report: {result.files['report']}")
     print(f"scores: {result.files['scores.json']} and {result.files['scores.csv']}")

@@ -8,6 +8,9 @@ import numpy as np
 
 OUTPUT_QUANTITIES = ("displacement", "velocity", "acceleration")
 EXCITATIONS = ("pulse", "arbitrary")
+#: SI units of a force input and of each output quantity (what a simulation records).
+SI_INPUT_UNITS = "N"
+SI_OUTPUT_UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}
 
 
 class ExperimentError(ValueError):
@@ -74,6 +77,8 @@ class Experiment:
     tests : the tests; each t is uniform with step dt.
     scene, description : optional labels.
     truth : the simulation truth, or None for measured data.
+    input_units, output_units : units of every column of u and of y (e.g. "N", "m/s^2"),
+        or None when not known (files written before the keys existed).
     """
 
     dt: float
@@ -85,8 +90,16 @@ class Experiment:
     scene: str | None = None
     description: str | None = None
     truth: TruthRecord | None = None
+    input_units: str | None = None
+    output_units: str | None = None
 
     def __post_init__(self) -> None:
+        for label in ("input_units", "output_units"):
+            value = getattr(self, label)
+            if value is not None and not (isinstance(value, str) and value.strip()):
+                raise ExperimentError(
+                    f"{label} must be a non-empty unit name such as 'N' or 'm/s^2', or None "
+                    f"when unknown; got {value!r}")
         dt = float(self.dt)
         if not (np.isfinite(dt) and dt > 0):
             raise ExperimentError(f"dt must be a positive number of seconds, got {self.dt!r}")
@@ -143,3 +156,8 @@ class Experiment:
                 "record or fix dt"
             )
         return Test(test.input, test.excitation, t, u, y, topic)
+
+
+def unit_label(units: str | None) -> str:
+    """`` [units]`` for a column header or axis label, or "" when the units are unknown."""
+    return f" [{units}]" if units else ""

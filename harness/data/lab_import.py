@@ -27,7 +27,14 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.data.experiment import OUTPUT_QUANTITIES, Experiment, ExperimentError, Test
+from harness.data.experiment import (
+    OUTPUT_QUANTITIES,
+    SI_INPUT_UNITS,
+    SI_OUTPUT_UNITS,
+    Experiment,
+    ExperimentError,
+    Test,
+)
 
 #: Units accepted for forces, and their factor to N.
 FORCE_UNITS = {"N": 1.0, "kN": 1e3, "mN": 1e-3, "lbf": 4.4482216152605}
@@ -448,7 +455,9 @@ def experiment_from_table(table: Table, opts: ImportOptions) -> Experiment:
                 t=np.arange(n) * dt if t is None else t, u=u, y=y, topic="/test/0")
     return Experiment(dt=dt, inputs=tuple(ins), outputs=tuple(outs),
                       output_quantity=opts.quantity, collocated=colloc, tests=(test,),
-                      scene=opts.scene, description=desc)
+                      scene=opts.scene, description=desc,
+                      # the numbers were scaled to SI above, whatever units the file used
+                      input_units=SI_INPUT_UNITS, output_units=SI_OUTPUT_UNITS[opts.quantity])
 
 
 # --------------------------------------------------------------------------- FRF records
@@ -574,7 +583,9 @@ def experiment_from_frf(tab: FrfTable, opts: ImportOptions) -> Experiment:
         f" wrap-around), {opts.quantity} per force, SI")
     return Experiment(dt=fm.dt, inputs=tuple(pick_in), outputs=tuple(pick_out),
                       output_quantity=opts.quantity, collocated=colloc, tests=tuple(tests),
-                      scene=opts.scene, description=desc)
+                      scene=opts.scene, description=desc,
+                      # the numbers were scaled to SI above, whatever units the file used
+                      input_units=SI_INPUT_UNITS, output_units=SI_OUTPUT_UNITS[opts.quantity])
 
 
 def import_csv(path: str | os.PathLike, opts: ImportOptions,

@@ -196,6 +196,11 @@ def write_experiment(path: str | os.PathLike, exp: Experiment, *,
         meta["scene"] = exp.scene
     if exp.description is not None:
         meta["description"] = exp.description
+    # optional keys (v1 readers ignore unknown keys): written only when the units are known
+    if exp.input_units is not None:
+        meta["input_units"] = exp.input_units
+    if exp.output_units is not None:
+        meta["output_units"] = exp.output_units
     truth_meta = None
     if exp.truth is not None:
         tr = exp.truth
@@ -395,7 +400,9 @@ def read_experiment(path: str | os.PathLike) -> Experiment:
         return Experiment(dt=dt, inputs=tuple(inputs), outputs=tuple(outputs),
                           output_quantity=meta["output_quantity"], collocated=collocated,
                           tests=tuple(tests), scene=meta.get("scene"),
-                          description=meta.get("description"), truth=truth)
+                          description=meta.get("description"), truth=truth,
+                          input_units=meta.get("input_units"),
+                          output_units=meta.get("output_units"))
     except MCAPFormatError:
         raise
     except ExperimentError as exc:

@@ -30,7 +30,7 @@ def damping_matrix(xi: np.ndarray, title: str, path: Path, vmax: float | None = 
     ax.set_title(title)
     ax.set_xlabel("mode")
     ax.set_ylabel("mode")
-    fig.colorbar(im, ax=ax, label="Xi (rad/s)")
+    fig.colorbar(im, ax=ax, label="Xi [rad/s]")
     return _save(fig, path)
 
 
@@ -47,8 +47,12 @@ def polar_mode(psi: np.ndarray, labels: list[str], title: str, path: Path) -> Pa
 
 
 def mode_shapes(exact: np.ndarray, cbsi: np.ndarray, corrected: np.ndarray | None,
-                labels: list[str], title: str, path: Path) -> Path:
-    """Exact, CBSI and corrected real shape of one mode at the sensors (the paper's Fig. 5)."""
+                labels: list[str], title: str, path: Path, units: str | None = None) -> Path:
+    """Exact, CBSI and corrected real shape of one mode at the sensors (the paper's Fig. 5).
+
+    ``units`` (of y, e.g. "m") goes on the axis label: each shape is scaled to unit norm,
+    so the plotted numbers are dimensionless ratios of the sensors' y.
+    """
     def unit(v: np.ndarray, ref: np.ndarray) -> np.ndarray:
         v = v / np.linalg.norm(v)
         return v * (1.0 if v @ ref >= 0 else -1.0)
@@ -61,7 +65,9 @@ def mode_shapes(exact: np.ndarray, cbsi: np.ndarray, corrected: np.ndarray | Non
     if corrected is not None:
         ax.plot(x, unit(corrected, ref), ":^", color="tab:green", label="corrected", ms=4)
     ax.set_xticks(x, labels, rotation=70, fontsize=7)
-    ax.set_ylabel("normalized shape")
+    ax.set_ylabel("normalized shape [-]" if units is None
+                  else f"normalized shape (y in {units}, unit norm) [-]")
+    ax.set_xlabel("sensor")
     ax.set_title(title)
     ax.legend()
     ax.grid(alpha=0.3)
@@ -89,12 +95,12 @@ def stabilization(orders: list[int], freqs: list[np.ndarray], stable: list[np.nd
     s = singular_values / singular_values[0]
     ax0.semilogy(np.arange(1, s.size + 1), s, ".-", ms=3)
     ax0.set_xlabel("index")
-    ax0.set_ylabel("Hankel singular value / first")
+    ax0.set_ylabel("Hankel singular value / first [-]")
     ax0.grid(alpha=0.3)
     for order, f, ok in zip(orders, freqs, stable, strict=True):
         ax1.plot(f[~ok], np.full((~ok).sum(), order), "x", color="0.6", ms=3)
         ax1.plot(f[ok], np.full(ok.sum(), order), "o", color="tab:red", ms=3, mfc="none")
-    ax1.set_xlabel("frequency (Hz)")
+    ax1.set_xlabel("frequency [Hz]")
     ax1.set_ylabel("model order")
     if f_max:
         ax1.set_xlim(0, f_max)

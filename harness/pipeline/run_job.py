@@ -16,7 +16,7 @@ import numpy as np
 
 import scenes
 from harness.data.atomic import write_text
-from harness.data.experiment import Experiment
+from harness.data.experiment import SI_OUTPUT_UNITS, Experiment, unit_label
 from harness.data.mcap_io import read_experiment, write_experiment
 from harness.errors import HarnessError
 from harness.pipeline import figures as plots
@@ -149,13 +149,32 @@ def _half_width(ci: list | None) -> str:
     return "" if not ci else f"+-{(ci[1] - ci[0]) / 2:.2g}"
 
 
-def modal_table(scores: dict) -> str:
+#: The run table's columns: (name, unit); "-" dimensionless.
+RUN_COLUMNS = (("mode", "", 4), ("f exact", "Hz", 10), ("f ident", "Hz", 10), ("90%", "Hz", 8),
+               ("zeta ex", "-", 8), ("zeta id", "-", 8), ("90%", "-", 8), ("MPC", "-", 6),
+               ("MAC std", "-", 8), ("MAC CBSI", "-", 8), ("MAC corr", "-", 8),
+               ("method", "", 9))
+
+
+def data_units_line(exp: Experiment) -> str:
+    """One line naming the units of u and y as the experiment records them (or that the
+    file does not say: files written before the units keys existed)."""
+    if exp.input_units is None and exp.output_units is None:
+        return (f"units of u and y: not recorded in the file (harness data are SI: u in N, "
+                f"y in {SI_OUTPUT_UNITS[exp.output_quantity]})")
+    return (f"units: u{unit_label(exp.input_units) or ' [not recorded]'}, "
+            f"y{unit_label(exp.output_units) or ' [not recorded]'} ({exp.output_quantity})")
+
+
+def modal_table(scores: dict, exp: Experiment | None = None) -> str:
     """The modal table the CLI prints: one line per paired exact mode, with the 90 %
-    half-widths of the identified frequency and damping and the method reported."""
-    head = (f"{'mode':>4} {'f exact Hz':>10} {'f ident Hz':>10} {'90%':>8} {'zeta ex':>8} "
-            f"{'zeta id':>8} {'90%':>8} {'MPC':>6} {'MAC std':>8} {'MAC CBSI':>8} "
-            f"{'MAC corr':>8} {'method':>9}")
-    lines = [head, "-" * len(head)]
+    half-widths of the identified frequency and damping and the method reported. The
+    header's second line gives each column's unit; with ``exp``, a first line gives the
+    units of u and y (:func:`data_units_line`)."""
+    head = " ".join(f"{n:>{w}}" for n, _, w in RUN_COLUMNS)
+    unit_row = " ".join(f"{('[' + u + ']') if u else '':>{w}}"
+                        for _, u, w in RUN_COLUMNS).rstrip()
+    lines = ([] if exp is None else [data_units_line(exp)]) + [head, unit_row, "-" * len(head)]
     for m in scores["modes"]:
         corr = m["mac"]["corrected"]
         lines.append(
@@ -241,7 +260,7 @@ def write_report(out: Path, sc: Scene, exp: Experiment, ident: Identification,
         files["fig_shape"] = plots.mode_shapes(
             ex.phi_s[:, e], cb.phi_y[:, k], corrected, labels,
             f"mode {e + 1} ({f_k:.2f} Hz): exact, CBSI and corrected shape",
-            fig / "shape_most_complex.png")
+            fig / "shape_most_complex.png", units=exp.output_units)
     if cm is not None:
         files["fig_mac"] = plots.mac_matrix(
             ex.phi_s, cm.phi_y, "corrected mode", "exact mode", "MAC: exact vs corrected",
@@ -276,7 +295,8 @@ def _report_text(sc: Scene, exp: Experiment, scores: dict, files: dict[str, Path
         f"# Identification report: {sc.name}",
         "",
         f"{sc.description}. {sc.n} DOF, {len(exp.inputs)} input(s) {list(exp.inputs)}, "
-        f"{len(exp.outputs)} displacement sensors, dt = {exp.dt:g} s, "
+        f"{len(exp.outputs)} {exp.output_quantity} sensors{unit_label(exp.output_units)}, "
+        f"dt = {exp.dt:g} s, "
         f"{exp.tests[0].y.shape[0]} samples per test, measurement noise "
         f"{scores['noise']:g} of RMS (seed {scores.get('seed')}).",
         "",
@@ -284,7 +304,7 @@ def _report_text(sc: Scene, exp: Experiment, scores: dict, files: dict[str, Path
         f"(EMAC), correction subset {len(scores['subset'])} lowest-MPC modes.",
         "",
         "```",
-        modal_table(scores),
+        modal_table(scores, exp),
         "```",
         "",
     ]

@@ -16,7 +16,13 @@ import numpy as np
 
 import scenes
 from harness import effects as _effects
-from harness.data.experiment import Experiment, Test, TruthRecord
+from harness.data.experiment import (
+    SI_INPUT_UNITS,
+    SI_OUTPUT_UNITS,
+    Experiment,
+    Test,
+    TruthRecord,
+)
 from harness.simulation.effect_injection import effect_model
 from scenes import Scene
 
@@ -373,7 +379,8 @@ def simulate_batch(scene: Scene, seeds: Sequence[int | None], *, noise: float = 
                 dt=s.dt, inputs=scene.input_names, outputs=scene.output_names,
                 output_quantity=output_quantity, collocated=scene.collocated_names,
                 tests=tests, scene=scene.name, description=scene.description,
-                truth=truth_record(sc, noise_info, [e.as_dict() for e in effects])))
+                truth=truth_record(sc, noise_info, [e.as_dict() for e in effects]),
+                input_units=SI_INPUT_UNITS, output_units=SI_OUTPUT_UNITS[output_quantity]))
     return out
 
 
