@@ -113,6 +113,11 @@ CLI_USAGE = [
                "--quantity", "displacement", "--units", "N,m", "--fs", "10",
                "--excitation", "pulse", "--out", "OUT"], ["zero throughout"]),
     ("BI-28", ["identify", "TRUNC", "--out", "DIR"], ["truncated or corrupted"]),
+    ("BI-51", ["sweep", "chain:n=abc", "--trials", "1", "--out", "DIR"],
+     ["n must be an integer, got 'abc'"]),
+    ("BI-52", ["sweep", "chain:foo=1", "--trials", "1", "--out", "DIR"], ["foo"]),
+    ("BI-54", ["table1", "chain:n=3", "--out", "DIR"], ["without keywords", "'chain'"]),
+    ("BI-55", ["table1", "bridge", "--out", "DIR"], ["unknown scene 'bridge'"]),
 ]
 
 
@@ -307,3 +312,61 @@ def test_BI_45_the_true_collocated_pair_still_passes():
     """The collocation check refuses {0: 0} (force at q2, sensor at q1) and keeps {0: 1}."""
     cb = idn.cbsi(R, collocated={0: 1})
     assert cb.n_modes == 3
+
+
+# ------------------------------------------------- sweep specs, table1 help, progress lines
+
+def test_BI_53_sweep_takes_a_scene_spec_and_passes_its_keywords(tmp_path, capsys):
+    """``sweep chain:n=3`` (was: "unknown scene 'chain:n=3'") sweeps the 3-mass chain."""
+    import json
+
+    from harness.studies.sweep import scene_fingerprint
+
+    rc, out, err = cli(["sweep", "chain:n=3", "--noise", "0.01", "--trials", "1",
+                        "--scheduler", "processes", "--workers", "1", "--out", tmp_path / "S"],
+                       capsys)
+    assert rc == 0, err
+    config = json.loads((tmp_path / "S" / "sweep.json").read_text())["config"]
+    assert config["scene"] == "chain"
+    # the keywords reached the scene: n=3, not the chain's default
+    assert config["scene_fingerprint"] == scene_fingerprint(scenes.load("chain", n=3))
+    assert config["scene_fingerprint"] != scene_fingerprint(scenes.load("chain"))
+
+
+def test_BI_56_table1_help_says_it_takes_any_scene(capsys):
+    rc, out, _ = cli(["--help"], capsys)
+    assert "36-DOF truss:" not in out
+    rc, out, _ = cli(["table1", "--help"], capsys)
+    assert rc == 0 and "any scene" in " ".join(out.split())
+
+
+def test_BI_57_measured_prints_its_stages_at_once_when_piped(tmp_path):
+    """``measured beam`` piped (was: nothing for 35 s): each stage is a flushed stderr line,
+    read while the study is still running; stdout keeps only the results."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "measured", "beam", "--excerpt", "--out",
+         str(tmp_path / "beam")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=Path(__file__).parent.parent)
+    try:
+        first = proc.stderr.readline()
+        running = proc.poll() is None
+        err = proc.stderr.read()  # stdout holds a short table: its pipe cannot fill
+        rest = proc.stdout.read()
+        proc.wait(timeout=600)
+    finally:
+        proc.kill()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert first.startswith("[1/3] reading the beam FRFs"), first
+    assert running, "the first stage line came only when the process ended"
+    lines = [first.strip()] + err.splitlines()
+    assert [ln[:5] for ln in lines if ln.startswith("[")] == ["[1/3]", "[2/3]", "[3/3]"]
+    assert "[1/3]" not in rest and "wrote " in rest
+
+
+def test_BI_58_units_are_recorded_and_shown(tmp_path, record, capsys):
+    """Units of u and y (was: not in the file, tables or figures): see tests/test_units.py;
+    here the CLI side: the identify table of a simulated file names them."""
+    rc, out, err = cli(["identify", record], capsys)
+    assert rc == 0, err
+    assert "units: u [N], y [m] (displacement)" in out

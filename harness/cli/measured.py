@@ -35,6 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "split-record check; beam: no window simulation (CI)")
 
 
+def _stage(k: int, n: int, msg: str) -> None:
+    """A progress line on stderr, flushed: seen at once when the output is piped (the
+    library functions print nothing; the stages of the beam take tens of seconds)."""
+    print(f"[{k}/{n}] {msg}", file=sys.stderr, flush=True)
+
+
 def _print_table(result, file=None) -> None:
     from harness.studies.measured import mode_rows
 
@@ -80,9 +86,14 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
 
     csv = Path(args.data) if args.data else ms.data_path("f16")
     periods = 3 if args.excerpt else None
+    n = 4 if args.excerpt else 5
+    _stage(1, n, f"importing {csv.name}" + (" (first 3 periods)" if args.excerpt else ""))
     exp = ms.f16_import(csv, periods=periods)
+    _stage(2, n, f"writing and reading back {out / 'f16.mcap'}")
     mcap = harness.write_experiment(out / "f16.mcap", exp)
     exp = harness.read_experiment(mcap)
+    _stage(3, n, "identifying: FRF route, ERA stabilization, CBSI, correction, "
+                 "90 % intervals")
     result = ms.f16_study(exp)
     extra: dict = {"mcap": str(mcap)}
     if result.corrected is not None:
@@ -102,6 +113,8 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
         # split record: periods 2-5 and 6-9 (each after its own transient period) identified
         # separately; the spread of Xi says what of it is data rather than noise
         # (point estimates: the intervals of the whole record are the reported ones)
+        _stage(4, n, "split-record check: periods 2-5, 6-9 and the 2.5-14 Hz band "
+                     "identified separately")
         halves = [ms.f16_study(exp, n_periods=4, n_boot=0),
                   ms.f16_study(exp, first_period=4, n_periods=4, n_boot=0)]
         variants = halves + [ms.f16_study(exp, band_hz=(2.5, 14.0), n_boot=0)]
@@ -119,6 +132,7 @@ def _f16(args: argparse.Namespace, out: Path) -> dict:
         if xis and result.corrected is not None:
             stack = np.array(xis + [result.corrected.Xi])
             extra["Xi_spread_over_variants"] = (stack.max(axis=0) - stack.min(axis=0)).tolist()
+    _stage(n, n, f"writing report, results and figures to {out}")
     paths = ms.write_outputs(result, out, extra, f_max=15.0)
     _print_table(result)
     _print_gate(result)
@@ -153,19 +167,27 @@ def _beam(args: argparse.Namespace, out: Path) -> dict:
     from harness.studies import measured as ms
 
     folder = Path(args.data) if args.data else ms.data_path("beam")
+    n = 3 if args.excerpt else 5
+    _stage(1, n, f"reading the beam FRFs from {folder}")
     f, H = ms.beam_frf(folder)
+    _stage(2, n, "identifying: inverse FFT, ERA, 90 % intervals")
     result = ms.beam_study(f, H)
     noise = ms.fit_residual(result)
     extra: dict = {"era_fit_residual": noise}
     if not args.excerpt:
         # the same data at higher orders: how far the damping moves with the model order
+        _stage(3, n, "the same data at ERA orders 2-80")
         high = ms.beam_study(f, H, orders=tuple(range(2, 81, 2)))
         pairs = ms.match_modes(result.frequency_hz, high.frequency_hz, rel_tol=0.002)
         extra["orders_2_80"] = {"order": high.physical.order,
                                 "pairs": [[int(i), float(high.frequency_hz[j]),
                                            float(high.damping[j])] for i, j in pairs]}
         rows = []
-        for fr, z in zip(result.frequency_hz, result.damping, strict=True):
+        _stage(4, n, f"window study: {len(result.frequency_hz)} mode(s) simulated in a 1 s "
+                     "record, 5 seeds each")
+        for k, (fr, z) in enumerate(zip(result.frequency_hz, result.damping, strict=True)):
+            print(f"  mode {k + 1}/{len(result.frequency_hz)}: {float(fr):.2f} Hz",
+                  file=sys.stderr, flush=True)
             w = ms.window_study(float(fr), float(z), noise=noise, seeds=5)
             rows.append({"frequency_hz": float(fr), "zeta": float(z),
                          "zeta_periodic_mean": float(w.zeta_periodic.mean()),
@@ -177,6 +199,7 @@ def _beam(args: argparse.Namespace, out: Path) -> dict:
         extra["window_study"] = rows
         sigma = result.damping * 2 * np.pi * result.frequency_hz
         extra["decay_rate_per_s"] = sigma.tolist()
+    _stage(n, n, f"writing report, results and figures to {out}")
     paths = ms.write_outputs(result, out, extra, f_max=1000.0)
     _print_table(result)
     for row in extra.get("window_study", []):
@@ -199,10 +222,14 @@ def _periodic(args: argparse.Namespace, out: Path) -> dict:
         raise UserError("measured periodic needs --data FILE.mcap and --period SAMPLES")
     periodic = periodic_from_args(args)
     band = periodic.band_hz
+    _stage(1, 3, f"reading {args.data}")
     exp = harness.read_experiment(args.data)
+    _stage(2, 3, f"identifying: period {periodic.period} samples, FRF route, ERA, CBSI, "
+                 "correction, 90 % intervals")
     result = ms.periodic_study(exp, period=periodic.period,
                                discard_periods=periodic.discard_periods, band_hz=band,
                                markov_dt=periodic.markov_dt, name=Path(args.data).stem)
+    _stage(3, 3, f"writing report, results and figures to {out}")
     paths = ms.write_outputs(result, out, f_max=None if band is None else band[1])
     _print_table(result)
     return paths

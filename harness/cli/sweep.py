@@ -13,7 +13,8 @@ HELP = ("Monte Carlo over noise seeds: error statistics of the standard techniqu
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", help="scene name (list them with 'modal-harness scenes')")
+    p.add_argument("scene", help="scene name or spec with keywords, e.g. planar_truss_36dof or "
+                                 "chain:n=3 (list them with 'modal-harness scenes')")
     p.add_argument("--noise", default="0,0.005,0.01,0.02,0.05",
                    help="comma-separated measurement noise levels, fractions of each "
                         "channel's RMS (default 0,0.005,0.01,0.02,0.05)")
@@ -25,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "pool (default: local)")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder; an interrupted sweep resumes from it "
-                        "(default runs/sweep-SCENE)")
+                        "(default runs/sweep-SCENE, ':' in a spec written as '_')")
     p.add_argument("--seed0", default="0", help="first seed (default 0)")
     p.add_argument("--workers", default=None,
                    help="local worker processes (default one per core; ignored with "
@@ -70,21 +71,24 @@ def run(args: argparse.Namespace) -> int:
     seed0 = _int("--seed0", args.seed0, 0)
     workers = _int("--workers", args.workers, 1)
     chunk = _int("--chunk", args.chunk, 1)
-    if args.scene not in scenes.names():
-        raise ValueError(f"unknown scene {args.scene!r}; scenes: {', '.join(scenes.names())}")
+    # a spec such as chain:n=3, as run/simulate/dataset take it; building the scene here
+    # refuses an unknown name or keyword before a cluster starts
+    name, scene_kw = scenes.parse_spec(args.scene)
+    scenes.load(name, **scene_kw)
     if args.scheduler not in (None, "local", "processes") and "://" not in args.scheduler:
         raise ValueError(f"--scheduler must be an address like tcp://host:8786, 'local' or "
                          f"'processes', got {args.scheduler!r}")
     identify_kw = {k: v for k, v in (("order", _int("--order", args.order, 2)),
                                      ("rows", _int("--rows", args.rows, 1)),
                                      ("cols", _int("--cols", args.cols, 1))) if v is not None}
-    out = args.out if args.out is not None else Path("runs") / f"sweep-{args.scene}"
+    out = args.out if args.out is not None else \
+        Path("runs") / f"sweep-{args.scene.strip().replace(':', '_')}"
     command = "modal-harness " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if sys.argv and sys.argv[0].endswith("modal-harness") else None
     t0 = time.perf_counter()
-    res = run_sweep(args.scene, levels, trials, out, scheduler=args.scheduler, seed0=seed0,
+    res = run_sweep(name, levels, trials, out, scheduler=args.scheduler, seed0=seed0,
                     n_workers=workers, progress=to_stderr, chunk=chunk, identify_kw=identify_kw,
-                    command=command)
+                    command=command, scene_kw=scene_kw)
     wall = time.perf_counter() - t0
     print(summary_table(res.summary))
     print()
