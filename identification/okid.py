@@ -1,5 +1,8 @@
 """Markov parameters from arbitrary input/output data: OKID.
 
+(Over 500 lines on purpose: the observer fit, the order criterion, the persistent-excitation
+checks and Juang's recursion are one estimator whose steps share the regressor layout.)
+
 Observer/Kalman filter identification (OKID; Juang, Phan, Horta & Longman, "Identification of
 observer/Kalman filter Markov parameters: theory and experiments", J. Guidance, Control and
 Dynamics 16(2), 1993; Juang, *Applied System Identification*, Prentice Hall 1994, Ch. 6).

@@ -161,10 +161,13 @@ def test_one_threshold_per_meaning():
 
     t = PIPELINE.identify
     assert (ident.EMAC_MIN, ident.ZETA_MAX, ident.MPC_COMPLEX, ident.ORDER_MARGIN,
-            ident.CLUSTER_GAP, ident.STABLE_ORDERS) == (
-        t.emac_min, t.zeta_max, t.mpc_complex, t.order_margin, t.cluster_gap,
-        t.stable_orders)
+            ident.STABLE_ORDERS, ident.MIN_SNR) == (
+        t.emac_min, t.zeta_max, t.mpc_complex, t.order_margin, t.stable_orders, t.min_snr)
     assert dataset.COMPLEX_MPC is regress.LOW_MPC is MPC_COMPLEX
+    from identification import mode_selection
+
+    assert t.mpc_complex == mode_selection.MPC_COMPLEX
+    assert t.cluster_gap == mode_selection.CLUSTER_GAP
 
 
 def test_complex_modes_subset_keeps_every_field(truss_run):

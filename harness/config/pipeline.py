@@ -8,6 +8,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+# identification is the lower layer: its mode-selection thresholds are the ones used
+from identification.mode_selection import CLUSTER_GAP as MODE_SELECTION_CLUSTER_GAP
+from identification.mode_selection import MPC_COMPLEX as MODE_SELECTION_MPC_COMPLEX
+
 
 @dataclass(frozen=True)
 class IdentifyThresholds:
@@ -20,14 +24,20 @@ class IdentifyThresholds:
     #: Modes below this MPC are "complex" (low-MPC): the "auto" correction subset couples
     #: them, the regression's low-MPC metrics average over the exact ones, a dataset's
     #: truth summary counts them. The one definition of "low-MPC".
-    mpc_complex: float = 0.85
+    mpc_complex: float = MODE_SELECTION_MPC_COMPLEX
     #: Extra states ERA is asked for beyond the suggested order (noise modes absorb noise).
     order_margin: int = 48
-    #: Complex modes closer than this relative frequency gap are corrected together.
-    cluster_gap: float = 0.1
+    #: Complex modes closer than this relative frequency gap are corrected together
+    #: (identification.mode_selection.frequency_groups).
+    cluster_gap: float = MODE_SELECTION_CLUSTER_GAP
     #: Consecutive stable orders of the stabilization diagram that make a pole physical
     #: (noise poles on the truss at 1 % noise chained for at most 5).
     stable_orders: int = 8
+    #: Below this median signal-to-noise ratio (RMS of the realization's pulse response
+    #: over the noise std the ERA residual shows, per channel) a record is refused as too
+    #: noisy. Measured (3-DOF and chain, seed 0): 98-100 at 1 % noise, 5-20 at 5-20 %, 0.8
+    #: at 100 %, 0.09-0.17 at 500 %, where ERA's stable "modes" (31 on the 3-DOF) are noise.
+    min_snr: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,8 @@
 """Lab files -> :class:`Experiment` (MCAP format v1): CSV tables and UFF 58 records.
 
+(Over 500 lines on purpose: the two file kinds share the options, the unit table, the
+channel selection and every check of what a file does not state; a split would restate them.)
+
 A lab file says less than an experiment record needs: which columns are forces and which are
 responses, what the responses measure, in what units, which force is collocated with which
 sensor, and often the sampling. Nothing of that is guessed here: what the file does not state

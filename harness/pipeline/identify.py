@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import identification as idn
+from harness.config.pipeline import PIPELINE
 from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.markov import Periodic, markov_estimate
 from harness.pipeline.trust import N_BOOT, Trust, assess
@@ -39,19 +40,14 @@ from identification.stabilization import (
     physical_modes,
 )
 
-#: Modes below this EMAC are treated as noise (Pappa et al. 1993 use 0.5 .. 0.8).
-EMAC_MIN = 0.5
-#: Modes more damped than this are not structural (the paper's 3-DOF example reaches 0.39).
-ZETA_MAX = 0.6
-#: Modes below this MPC are coupled by the "auto" correction subset.
-MPC_COMPLEX = 0.85
-#: Extra states ERA is asked for beyond the suggested order (noise modes absorb the noise).
-ORDER_MARGIN = 48
-#: Complex modes closer than this relative frequency gap are corrected together.
-CLUSTER_GAP = 0.1
-#: Consecutive stable orders of the stabilization diagram that make a pole physical
-#: (noise poles on the truss at 1 % noise chained for at most 5).
-STABLE_ORDERS = 8
+# The thresholds are defined once, with their meaning, in harness.config.pipeline; these
+# names are the module's short handles on them.
+_T = PIPELINE.identify
+EMAC_MIN = _T.emac_min
+ZETA_MAX = _T.zeta_max
+MPC_COMPLEX = _T.mpc_complex
+ORDER_MARGIN = _T.order_margin
+STABLE_ORDERS = _T.stable_orders
 
 
 @dataclass(frozen=True)
@@ -181,11 +177,7 @@ class DataTooNoisy(ExperimentError):
     verdict = "too_noisy"
 
 
-#: Below this median signal-to-noise ratio (RMS of the realization's pulse response over
-#: the noise std the data show, per channel) the record is refused as too noisy. Measured
-#: (3-DOF and chain, seed 0): 98-100 at 1 % noise, 5-20 at 5-20 %, 0.8 at 100 %, 0.09-0.17
-#: at 500 %, where ERA's stable "modes" (31 on the 3-DOF) are noise.
-MIN_SNR = 1.0
+MIN_SNR = _T.min_snr
 
 
 def _refuse_noise_dominated(markov: np.ndarray, r: idn.EraResult) -> None:

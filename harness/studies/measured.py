@@ -1,5 +1,9 @@
 """Measured-data studies: the F-16 ground-vibration test and the beam accelerance FRFs.
 
+(Just over 500 lines: the two studies share the result type, the mode table, the report
+and the window study that qualifies the beam's damping; the identification itself is
+:mod:`harness.pipeline.periodic`.)
+
 Both go through the FRF route (identification.frf) and the stability rule of the one periodic
 route, :mod:`harness.pipeline.periodic` (the F-16 through all of it, the beam through its
 stabilization diagram with its own tolerances); nothing reads a truth, there is none. The F-16
