@@ -63,6 +63,14 @@ def summary(ident) -> dict:
                 "cbsi": float(np.sqrt(cb.omega2[k]) / (2 * np.pi)),
                 "corrected": None if f_cm is None else float(f_cm[k])},
         })
+    trust = ident.trust
+    if trust is not None:
+        iv = trust.intervals
+        for k, m in enumerate(modes):
+            m["method"] = trust.methods[k]
+            if iv is not None and np.isfinite(iv.freq_hz_lo[k]) and np.isfinite(iv.zeta_lo[k]):
+                m["freq_hz_ci90"] = [float(iv.freq_hz_lo[k]), float(iv.freq_hz_hi[k])]
+                m["zeta_ci90"] = [float(iv.zeta_lo[k]), float(iv.zeta_hi[k])]
     out = {"era_order": int(ident.era.order), "n_modes": len(modes), "modes": modes,
            "sensors": list(ident.sensors), "subset": list(ident.subset),
            "correction_error": ident.correction_error, "notes": list(ident.notes),
@@ -76,6 +84,9 @@ def summary(ident) -> dict:
                             "m_positive_definite": bool(d.m_positive_definite),
                             "d_positive_semidefinite": bool(d.d_positive_semidefinite)}
         out["xi"] = cm.Xi.tolist()
+    if trust is not None:
+        out["correction"] = trust.gate.to_json()
+        out["verdict"], out["verdict_reason"] = trust.verdict.verdict, trust.verdict.reason
     return out
 
 
@@ -92,12 +103,13 @@ def table(s: dict) -> str:
                      f"{m['emac']:>6.3f} {_f(fu['corrected'], '.4f'):>10}")
     lines.append("f |lambda|: the complex mode's natural frequency (= CBSI's sqrt(Om2)); "
                  "f_n corr: the corrected undamped normal mode's ('run' calls it f ident)")
-    r = s.get("residuals")
-    if r:
-        lines.append(f"correction: {r['case']}, Eq. 22 residuals theta_y {r['theta_y']:.2e} "
-                     f"theta_u {r['theta_u']:.2e}, Eq. 29 residual {r['consistency']:.2e}, "
-                     f"K>0 {r['k_positive_definite']}, M>0 {r['m_positive_definite']}, "
-                     f"D>=0 {r['d_positive_semidefinite']}")
+    from harness.pipeline.run_job import correction_lines
+
+    lines += [f"{m['mode']:>4} 90 % intervals: f {m['freq_hz_ci90'][0]:.4f}-"
+              f"{m['freq_hz_ci90'][1]:.4f} Hz, zeta {m['zeta_ci90'][0]:.5f}-"
+              f"{m['zeta_ci90'][1]:.5f}; reported shape: {m.get('method', '-')}"
+              for m in s["modes"] if "freq_hz_ci90" in m]
+    lines += correction_lines(s)
     return "\n".join(lines)
 
 
@@ -178,7 +190,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"writing {args.out}", file=sys.stderr, flush=True)
         files = _write(args.out, exp, ident, s, scores, args.file)
         print(f"report: {files[-1]}")
-    if ident.correction_error:
+    if s.get("verdict") == "too_noisy":
+        print(f"modal-harness identify: error: the data are too noisy for their modes "
+              f"({s.get('verdict_reason')})", file=sys.stderr)
+        return 3
+    explicit = args.sensors is not None or args.subset != "auto"
+    if ident.correction_error and explicit:
+        # the correction the user asked for failed; with the automatic subset the modes
+        # fall back to CBSI / standard and the gates line says why
         print(f"modal-harness identify: error: correction failed: {ident.correction_error}",
               file=sys.stderr)
         return 1

@@ -166,6 +166,29 @@ def data_units_line(exp: Experiment) -> str:
             f"y{unit_label(exp.output_units) or ' [not recorded]'} ({exp.output_quantity})")
 
 
+def correction_lines(d: dict) -> list[str]:
+    """The correction's residuals (Eqs. 22, 29), its error and what its gates decided, from
+    a dictionary with the ``residuals``, ``correction_error`` and ``correction`` keys (the
+    scores, or ``identify``'s truth-free summary)."""
+    lines = []
+    res = d.get("residuals")
+    if res:
+        lines.append(f"correction: {res['case']}, Eq. 22 residuals theta_y {res['theta_y']:.2e} "
+                     f"theta_u {res['theta_u']:.2e}, Eq. 29 residual {res['consistency']:.2e}, "
+                     f"K>0 {res['k_positive_definite']}, M>0 {res['m_positive_definite']}, "
+                     f"D>=0 {res['d_positive_semidefinite']}")
+    if d.get("correction_error"):
+        lines.append(f"correction failed: {d['correction_error']}")
+    gate = d.get("correction")
+    if gate:
+        why = f": {gate['reason']}" if gate["reason"] else ""
+        lines.append(f"correction gates (Eqs. 22, 29, Mh > 0, Xi >= 0): {gate['status']}{why}")
+    if d.get("verdict"):
+        why = f": {d['verdict_reason']}" if d.get("verdict_reason") else ""
+        lines.append(f"verdict: {d['verdict']}{why}")
+    return lines
+
+
 def modal_table(scores: dict, exp: Experiment | None = None) -> str:
     """The modal table the CLI prints: one line per paired exact mode, with the 90 %
     half-widths of the identified frequency and damping and the method reported. The
@@ -196,26 +219,12 @@ def modal_table(scores: dict, exp: Experiment | None = None) -> str:
     if xs.get("corrected") is not None:
         lines.append(f"  on the {len(scores['subset'])} coupled modes alone: CBSI "
                      f"{fmt(xs['cbsi'])}, corrected {fmt(xs['corrected'])}")
-    res = scores.get("residuals")
-    if res:
-        lines.append(f"correction: {res['case']}, Eq. 22 residuals theta_y {res['theta_y']:.2e} "
-                     f"theta_u {res['theta_u']:.2e}, Eq. 29 residual {res['consistency']:.2e}, "
-                     f"K>0 {res['k_positive_definite']}, M>0 {res['m_positive_definite']}, "
-                     f"D>=0 {res['d_positive_semidefinite']}")
-    if scores.get("correction_error"):
-        lines.append(f"correction failed: {scores['correction_error']}")
-    gate = scores.get("correction")
-    if gate:
-        why = f": {gate['reason']}" if gate["reason"] else ""
-        lines.append(f"correction gates (Eqs. 22, 29, Mh > 0, Xi >= 0): {gate['status']}{why}")
+    lines += correction_lines(scores)
     reported = [m["mac"].get("reported") for m in scores["modes"]]
     if reported and all(r is not None for r in reported):
         mean = lambda key: sum(m["mac"][key] for m in scores["modes"]) / len(reported)  # noqa: E731
         lines.append(f"mean MAC of the reported shapes {sum(reported) / len(reported):.4f} "
                      f"(standard {mean('standard'):.4f}, CBSI {mean('cbsi'):.4f})")
-    if scores.get("verdict"):
-        why = f": {scores['verdict_reason']}" if scores.get("verdict_reason") else ""
-        lines.append(f"verdict: {scores['verdict']}{why}")
     if scores["unpaired"]:
         ex = [u for u in scores["unpaired"] if "exact" in u]
         idd = [u for u in scores["unpaired"] if "identified" in u]
