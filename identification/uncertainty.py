@@ -203,6 +203,14 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
 _WARM_EXTRA = 10
 
 
+def corrected_owner(corrected: CorrectedModel | None) -> np.ndarray:
+    """(n_corrected,) the CBSI mode each corrected mode comes from: T mixes modes only
+    within a group, so its largest entry per column names it (empty without a model)."""
+    if corrected is None:
+        return np.zeros(0, dtype=int)
+    return np.argmax(np.abs(corrected.T), axis=0).astype(int)
+
+
 def _warm_start(r0: DiscreteRealization, rows: int, cols: int, seed: int) -> np.ndarray | None:
     """The start basis of the replicates' subspace iteration: the leading singular subspace
     of the noise-free model's Hankel ``O Ctrl`` on the side the iteration runs on (the row
@@ -376,7 +384,7 @@ def modal_intervals(
     fc = np.full((n_boot, n), nan)
     n_corr = 0
     # the CBSI mode each nominal corrected mode comes from (T mixes only within groups)
-    owner0 = np.argmax(np.abs(co0.T), axis=0) if co0 is not None else np.zeros(0, dtype=int)
+    owner0 = corrected_owner(co0)
     start = _warm_start(r0, r0.rows, r0.cols, seed)
     for b in range(n_boot):
         noisy = clean + sigma[None] * rng.standard_normal(clean.shape)

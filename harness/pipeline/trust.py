@@ -30,7 +30,7 @@ from identification.mode_selection import (
     mode_methods,
     shape_uncertainty,
 )
-from identification.uncertainty import ModalIntervals, modal_intervals
+from identification.uncertainty import ModalIntervals, corrected_owner, modal_intervals
 
 #: Bootstrap replicates of an identification (50-100 give the 5 % / 95 % bounds to a few
 #: per cent of their width; 30 replicates cost about 8 s on the truss, see benchmarks).
@@ -95,13 +95,6 @@ class Trust:
         if iv is None:
             return xi, None, None
         return xi, np.diag(iv.xi_cbsi_lo), np.diag(iv.xi_cbsi_hi)
-
-
-def corrected_owner(corrected: idn.CorrectedModel | None) -> np.ndarray:
-    """(n_corrected,) the CBSI mode each corrected mode comes from."""
-    if corrected is None:
-        return np.zeros(0, dtype=int)
-    return np.argmax(np.abs(corrected.T), axis=0).astype(int)
 
 
 def assess(
