@@ -22,6 +22,15 @@ Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
    Monte Carlo one within 5 %). ``kind="basic"`` reflects the quantiles about the nominal
    value, ``[2 q0 - q_hi, 2 q0 - q_lo]`` (Davison & Hinkley 1997, Eq. 5.6);
    ``kind="percentile"`` gives ``[q_lo, q_hi]``; both want B of several hundred.
+   The half-width is ``t s sqrt(1 + 1/B)``: the centre ``2 q0 - mean`` carries the
+   replicates' mean's own scatter ``s^2 / B``. Where ``|bias| > s`` the estimator is far
+   from linear at this model and the bias at the truth may differ from the bias at the
+   estimate by as much as the bias itself: the interval is then the hull of the corrected
+   and the uncorrected one, so it always contains ``q0`` (the F-16's mode 4 was corrected
+   by 7 s, away from its own estimate).
+5. A mode is resolved, and has bounds, when it paired in at least ``level`` of the
+   replicates: the replicates that lose a mode are its worst ones, and more than the
+   interval's tail mass ``1 - level`` of them missing could hide a whole tail.
 
 Everything is a pure function of its arguments and the seed.
 """
@@ -257,9 +266,15 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
     return factorization_from_svd(noisy, dt, rows, cols, svd, states=order).realization(order)
 
 
-def _interval(samples: np.ndarray, nominal: np.ndarray, level: float, kind: str,
-              min_valid: int) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds over axis 0 of ``samples`` (NaN = replicate missing)."""
+def replicate_interval(samples: np.ndarray, nominal: np.ndarray, level: float, kind: str,
+                       min_valid: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds over axis 0 of the replicates ``samples`` (NaN = replicate missing).
+
+    ``kind="normal"``: ``q0 - bias +- t sd sqrt(1 + 1/B)`` (the module docstring), or, where
+    the bias exceeds one sd, the hull of that and ``q0 +- t sd sqrt(1 + 1/B)``: the
+    interval always contains the estimate ``nominal``. Entries with fewer than
+    ``min_valid`` finite replicates are NaN.
+    """
     a = (1.0 - level) / 2.0
     valid = np.sum(np.isfinite(samples), axis=0)
     with np.errstate(all="ignore"):
@@ -281,8 +296,15 @@ def _interval(samples: np.ndarray, nominal: np.ndarray, level: float, kind: str,
             sd = np.nanstd(clean, axis=0, ddof=1)
             kept = np.sum(np.isfinite(clean), axis=0)
         t = student_t.ppf(1.0 - a, np.maximum(kept - 1, 1))
-        centre = 2 * nominal - mean
-        lo, hi = centre - t * sd, centre + t * sd
+        bias = mean - nominal
+        # The centre 2 q0 - mean carries the replicates' mean's own scatter, sd^2 / B.
+        half = t * sd * np.sqrt(1.0 + 1.0 / np.maximum(kept, 1))
+        # A bias beyond one sd says the estimator is far from linear here, so the bias at
+        # the truth may differ from the bias at the estimate by as much: the interval is
+        # then the hull of the corrected and the uncorrected one (it contains q0).
+        large = np.abs(bias) > sd
+        lo = np.where(large, np.minimum(nominal, nominal - bias), nominal - bias) - half
+        hi = np.where(large, np.maximum(nominal, nominal - bias), nominal - bias) + half
     if kind == "basic":
         lo, hi = 2 * nominal - hi, 2 * nominal - lo
     bad = valid < min_valid
@@ -336,7 +358,8 @@ def modal_intervals(
     seed : seed of the replicate noise.
     level : two-sided coverage of the intervals, in (0, 1).
     kind : "normal" (bias-corrected mean +- t sd, default), "basic" or "percentile".
-    min_valid : replicates a mode must pair in for its bounds (default half of ``n_boot``).
+    min_valid : replicates a mode must pair in for its bounds (default ``level * n_boot``:
+        a mode lost by more than the tail mass of the replicates is not resolved).
     output_quantity : what ``markov`` measures ("displacement", "velocity" or
         "acceleration"); the modes are converted to displacement shapes before CBSI, in the
         nominal and in every replicate, as the identification does.
@@ -359,7 +382,11 @@ def modal_intervals(
     if int(n_boot) < 2:
         raise IdentificationError(f"n_boot must be at least 2, got {n_boot!r}")
     n_boot = int(n_boot)
-    min_valid = n_boot // 2 if min_valid is None else int(min_valid)
+    # A mode is resolved when at most the interval's tail mass (1 - level) of the
+    # replicates lose it: more missing replicates (they are the worst ones) could carry a
+    # whole tail, and the interval of the kept ones would be too short.
+    min_valid = (int(np.ceil(level * n_boot - 1e-9)) if min_valid is None
+                 else int(min_valid))
     markov = np.asarray(markov, dtype=float)
     nom = nominal_identification(markov, dt, order, collocated, rows=rows, cols=cols,
                                  modes=modes, sensors=sensors, groups=groups, weights=weights,
@@ -448,17 +475,18 @@ def modal_intervals(
     m0 = np.atleast_1d(mpc(cm0.c))
     iv = {}
     for key, samples, nominal in (("freq_hz", f, f0), ("zeta", z, z0), ("mpc", mp, m0)):
-        iv[key] = _interval(samples, nominal, level, kind, min_valid)
+        iv[key] = replicate_interval(samples, nominal, level, kind, min_valid)
     if cb0 is not None:
-        iv["phi_y"] = _interval(py, cb0.phi_y, level, kind, min_valid)
-        iv["xi_cbsi"] = _interval(xc, cb0.xi, level, kind, min_valid)
+        iv["phi_y"] = replicate_interval(py, cb0.phi_y, level, kind, min_valid)
+        iv["xi_cbsi"] = replicate_interval(xc, cb0.xi, level, kind, min_valid)
     else:
         iv["phi_y"] = (np.full((p, n), nan),) * 2
         iv["xi_cbsi"] = (np.full(n, nan),) * 2
     if co0 is not None:
-        iv["xi"] = _interval(xi, co0.Xi, level, kind, min_valid)
-        iv["phi_c"] = _interval(pc, co0.phi_y, level, kind, min_valid)
-        iv["freq_c"] = _interval(fc, np.sqrt(co0.omega2) / (2 * np.pi), level, kind, min_valid)
+        iv["xi"] = replicate_interval(xi, co0.Xi, level, kind, min_valid)
+        iv["phi_c"] = replicate_interval(pc, co0.phi_y, level, kind, min_valid)
+        iv["freq_c"] = replicate_interval(fc, np.sqrt(co0.omega2) / (2 * np.pi), level, kind,
+                                          min_valid)
     else:
         iv["freq_c"] = (np.full(n, nan),) * 2
         iv["xi"] = (np.full((n, n), nan),) * 2

@@ -66,6 +66,20 @@ def test_truss_intervals_contain_most_exact_damping_ratios(truss_1pct):
     assert len(inside) >= 30 and np.mean(inside) >= 0.6
 
 
+def test_truss_frequency_intervals_bound_the_quantity_they_name(truss_1pct):
+    """A frequency interval bounds what the mode reports: a corrected mode's undamped
+    sqrt(Om2) ("normal_mode", against ``exact``) or a CBSI / standard mode's complex-pole
+    |lambda| ("pole", against ``exact_pole``; on the 3-DOF the two differ by 15 %)."""
+    inside = []
+    for m in truss_1pct["modes"]:
+        f = m["freq_hz"]
+        assert f["ci90_of"] in ("normal_mode", "pole")
+        if f["ci90"]:
+            x = f["exact"] if f["ci90_of"] == "normal_mode" else f["exact_pole"]
+            inside.append(f["ci90"][0] <= x <= f["ci90"][1])
+    assert len(inside) >= 30 and np.mean(inside) >= 0.6
+
+
 def test_a_failing_gate_falls_back_and_says_which_gate():
     """An indefinite corrected Xi is not presented as the result: status fallback, the
     gate named, no mode reported as corrected."""

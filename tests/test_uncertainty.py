@@ -10,7 +10,12 @@ from hypothesis import strategies as st
 from systems import paper_system
 
 import identification as idn
-from identification.uncertainty import modal_intervals, noise_level, nominal_identification
+from identification.uncertainty import (
+    modal_intervals,
+    noise_level,
+    nominal_identification,
+    replicate_interval,
+)
 
 DT = 0.1
 N_MARKOV = 200
@@ -78,6 +83,39 @@ def test_intervals_are_reproducible_for_a_seed():
     a = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=10, seed=5, **KW)
     b = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=10, seed=5, **KW)
     assert np.array_equal(a.zeta_lo, b.zeta_lo, equal_nan=True)
+
+
+@settings(max_examples=60, deadline=None)
+@given(b=st.integers(5, 80), shift=st.floats(-50.0, 50.0), scale=st.floats(1e-9, 1e3),
+       lost=st.floats(0.0, 0.5), seed=st.integers(0, 10_000))
+def test_normal_interval_contains_its_estimate_and_needs_resolved_modes(b, shift, scale, lost,
+                                                                        seed):
+    """Whatever the replicates' bias (``shift`` sd, e.g. the F-16's mode 4 at 7 sd), the
+    interval contains the point estimate; a quantity lost in more than the tail mass
+    (1 - level) of the replicates has no bounds."""
+    rng = np.random.default_rng(seed)
+    q0 = rng.standard_normal(4)
+    samples = q0 + scale * (shift + rng.standard_normal((b, 4)))
+    samples[rng.random((b, 4)) < lost] = np.nan
+    need = int(np.ceil(0.9 * b - 1e-9))
+    lo, hi = replicate_interval(samples, q0, 0.9, "normal", need)
+    have = np.sum(np.isfinite(samples), axis=0) >= need
+    assert np.array_equal(np.isfinite(lo), have) and np.array_equal(np.isfinite(hi), have)
+    assert np.all((lo[have] <= q0[have]) & (q0[have] <= hi[have]))
+
+
+def test_small_bias_is_corrected_and_large_bias_widens():
+    """Bias below one sd: the interval is centred on q0 - bias; above: it spans both q0 and
+    q0 - bias (the hull), never excluding the estimate."""
+    z = np.random.default_rng(0).standard_normal(200)
+    z = (z - z.mean()) / z.std(ddof=1)  # replicates with mean exactly 0 and sd exactly 1
+    for bias in (0.5, 3.0):
+        lo, hi = replicate_interval((bias + z)[:, None], np.zeros(1), 0.9, "normal", 1)
+        half = 1.6525 * np.sqrt(1 + 1 / 200)  # t(0.95, 199) sd sqrt(1 + 1/B)
+        if bias < 1:
+            assert np.allclose([lo[0], hi[0]], [-bias - half, -bias + half], atol=1e-3)
+        else:
+            assert np.allclose([lo[0], hi[0]], [-bias - half, half], atol=1e-3)
 
 
 @pytest.mark.parametrize("kw, word", [({"kind": "bayes"}, "kind"), ({"level": 1.5}, "level"),

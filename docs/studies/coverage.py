@@ -1,17 +1,24 @@
 """Coverage of the bootstrap's 90 % intervals (identification.uncertainty) on simulated data.
 
-For each scene and noise level: the scene's exact Markov parameters plus white noise of a
-fraction of each channel's RMS (as harness.simulation.mujoco_tests.add_measurement_noise
-adds it), identified at the true order; the fraction of Monte Carlo trials whose interval
-contains the exact value, per quantity (all modes and entries pooled).
+For each scene and noise level: the scene's exact Markov parameters over the harness's
+record (``scene.n_samples``) plus white noise of a fraction of each channel's RMS (as
+harness.simulation.mujoco_tests.add_measurement_noise adds it), identified by ERA at the
+true order with ERA's default blocks (what the harness uses); the fraction of Monte Carlo
+trials whose interval contains the exact value, per quantity (modes and entries pooled).
 
-Exact values: frequency |lam|/2pi, damping ratio, MPC at the sensors, CBSI Xi = -2 Re(lam)
-and the CBSI shapes from the scene's truth (CBSI of the exact complex modes); the corrected
-Xi against the truth's Phi^T D Phi where the correction is exact on exact data (sensors >=
-modes: 3-DOF, chain), else against the noise-free correction (the method's own estimand;
-the truss couples a subset with 18 sensors for 36 modes).
+Exact values are the estimand, what the estimator converges to without noise: the
+complex-pole frequency |lam|/2pi, damping ratio -Re(lam)/|lam|, MPC at the sensors, CBSI
+Xi = -2 Re(lam) and the CBSI shapes of the exact complex modes (CBSI of the noise-free
+identification); the corrected Xi of the noise-free correction (on the 3-DOF and the
+chain, sensors = modes, that is the physical Phi^T D Phi to round-off). ``--bias`` prints
+how far that estimand is from the physical normal-mode truth.
 
-    PYTHONPATH=. python docs/studies/coverage.py --trials 40 --boot 50
+A mode is scored when the trial's nominal identification has it (Hungarian pairing on
+the eigenvalue, within 10 %) and the bootstrap resolves it (paired in at least 90 % of the
+replicates): the table counts the modes lost and the modes unresolved. The +- is 1.96
+standard errors of the coverage, clustered by trial (entries of one trial are correlated).
+
+    PYTHONPATH=. python docs/studies/coverage.py --trials 40 --boot 40 --scenes spring_mass_3dof
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import time
 import warnings
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 from threadpoolctl import threadpool_limits
 
 import identification as idn
@@ -28,117 +36,152 @@ import scenes
 from identification.mode_selection import auto_subset
 from identification.uncertainty import modal_intervals, nominal_identification
 
-#: ERA block rows/cols per scene (the bootstrap re-runs ERA n_boot times: moderate Hankels),
-#: Markov parameters used.
-SETUP = {
-    "spring_mass_3dof": dict(rows=40, cols=120, n_markov=200),
-    "chain": dict(rows=30, cols=180, n_markov=260),
-    "planar_truss_36dof": dict(rows=40, cols=400, n_markov=1000),
-}
+KEYS = ("freq", "zeta", "mpc", "xi_cbsi", "phi_cbsi", "xi_corrected")
 
 
-def _exact(scene, setup):
-    mk = scenes.markov_parameters(scene, n=setup["n_markov"])
+def _exact(scene):
+    mk = scenes.markov_parameters(scene)
     n = scene.n
-    nom = nominal_identification(mk, scene.dt, 2 * n, scene.collocated, rows=setup["rows"],
-                                 cols=setup["cols"])
+    nom = nominal_identification(mk, scene.dt, 2 * n, scene.collocated)
     cb = nom.cbsi
     w = np.sqrt(cb.omega2)
     groups = auto_subset(idn.mpc(nom.modes.c), np.ones(n), w, cb.xi / (2 * w), len(scene.sensors))
-    nom = nominal_identification(mk, scene.dt, 2 * n, scene.collocated, rows=setup["rows"],
-                                 cols=setup["cols"], groups=groups)
-    tr = scene.truth()
-    return mk, nom, groups, tr
+    nom = nominal_identification(mk, scene.dt, 2 * n, scene.collocated, groups=groups)
+    return mk, nom, groups, scene.truth()
 
 
-def _covered(lo, hi, x):
-    ok = np.isfinite(lo) & np.isfinite(hi)
-    return ((lo[ok] <= x[ok]) & (x[ok] <= hi[ok])).tolist(), int(np.sum(~ok))
+def estimand_bias(name: str) -> dict:
+    """How far the noise-free estimand is from the physical truth (normal modes)."""
+    scene = scenes.load(name)
+    _, nom, _, tr = _exact(scene)
+    f_pole = np.abs(nom.modes.lam) / (2 * np.pi)
+    f_undamped = np.sqrt(tr.omega2) / (2 * np.pi)
+    phi_s = tr.phi[list(scene.sensors)]
+    out = {"freq_pole_vs_undamped": float(np.max(np.abs(f_pole / f_undamped - 1))),
+           "cbsi_xi_vs_diag": float(np.linalg.norm(nom.cbsi.xi - np.diag(tr.Xi))
+                                    / np.linalg.norm(tr.Xi)),
+           "cbsi_mac_min": float(np.min(np.diag(idn.mac(phi_s, nom.cbsi.phi_y))))}
+    if nom.corrected is not None:
+        g = nom.corrected.modes
+        out["corrected_xi_vs_truth_block"] = float(
+            np.linalg.norm(np.abs(nom.corrected.Xi[np.ix_(g, g)]) - np.abs(tr.Xi[np.ix_(g, g)]))
+            / np.linalg.norm(tr.Xi[np.ix_(g, g)]))
+    return out
+
+
+def _pair(lam: np.ndarray, lam_t: np.ndarray, tol: float = 0.1) -> np.ndarray:
+    """For each identified mode the exact one (Hungarian on relative distance), or -1."""
+    rel = np.abs(lam[:, None] - lam_t[None, :]) / np.abs(lam_t)[None, :]
+    out = np.full(lam.size, -1)
+    for i, j in zip(*linear_sum_assignment(rel), strict=True):
+        if rel[i, j] <= tol:
+            out[i] = j
+    return out
+
+
+def _clustered(per_trial: list[tuple[int, int]]) -> tuple[float, float, int]:
+    """Pooled coverage, its 1.96 standard errors clustered by trial, and the entry count."""
+    c = np.array([a for a, _ in per_trial], float)
+    m = np.array([b for _, b in per_trial], float)
+    if m.sum() == 0:
+        return float("nan"), float("nan"), 0
+    p = c.sum() / m.sum()
+    k = np.count_nonzero(m)
+    se = np.sqrt(np.sum((c - p * m) ** 2) * k / max(k - 1, 1)) / m.sum()
+    return float(p), float(1.96 * se), int(m.sum())
 
 
 def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0) -> dict:
     scene = scenes.load(name)
-    setup = SETUP[name]
-    mk, nom0, groups, tr = _exact(scene, setup)
+    mk, nom0, groups, tr = _exact(scene)
     n = scene.n
-    exact_well = len(scene.sensors) >= n
     lam_t = tr.eigenvalues
     rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
-    hits: dict[str, list[bool]] = {k: [] for k in ("freq", "zeta", "mpc", "xi_cbsi", "phi_cbsi",
-                                                   "xi_corrected")}
-    width: dict[str, list[float]] = {k: [] for k in hits}
-    missing = 0
-    fails = 0
+    per: dict[str, list[tuple[int, int]]] = {k: [] for k in KEYS}
+    lost = unresolved = fails = corr_failed = 0
     t0 = time.perf_counter()
     for t in range(trials):
         rng = np.random.default_rng(seed0 + t)
         noisy = mk + noise * rms * rng.standard_normal(mk.shape)
         noisy[0] = mk[0]
         try:
+            r = idn.era(noisy, dt=scene.dt, order=2 * n)
             nom = nominal_identification(noisy, scene.dt, 2 * n, scene.collocated,
-                                         rows=setup["rows"], cols=setup["cols"], groups=groups)
+                                         groups=groups, realization=r)
             if nom.cbsi.n_modes != n:
-                fails += 1
-                continue
-            iv = modal_intervals(noisy, scene.dt, 2 * n, scene.collocated, rows=setup["rows"],
-                                 cols=setup["cols"], groups=groups, n_boot=boot,
-                                 seed=10_000 + t)
+                groups_t = None  # a lost mode: the group's indices no longer apply
+                nom = nominal_identification(noisy, scene.dt, 2 * n, scene.collocated,
+                                             realization=r)
+            else:
+                groups_t = groups
+            iv = modal_intervals(noisy, scene.dt, 2 * n, scene.collocated, groups=groups_t,
+                                 n_boot=boot, seed=10_000 + t, realization=r)
         except idn.IdentificationError:
             fails += 1
             continue
-        # nominal modes -> exact modes (nearest eigenvalue)
-        k = np.argmin(np.abs(nom.modes.lam[:, None] - lam_t[None, :]), axis=1)
-        lam = lam_t[k]
+        k = _pair(nom.modes.lam, lam_t)
+        have = k >= 0
+        lost += n - int(np.sum(have))
+        res = have & np.isfinite(iv.freq_hz_lo)
+        unresolved += int(np.sum(have & ~res))
+        kk = k[res]
+        lam = lam_t[kk]
         for key, lo, hi, x in (
-            ("freq", iv.freq_hz_lo, iv.freq_hz_hi, np.abs(lam) / 2 / np.pi),
-            ("zeta", iv.zeta_lo, iv.zeta_hi, -lam.real / np.abs(lam)),
-            ("mpc", iv.mpc_lo, iv.mpc_hi, tr.mpc[k]),
-            ("xi_cbsi", iv.xi_cbsi_lo, iv.xi_cbsi_hi, -2 * lam.real),
-            ("phi_cbsi", iv.phi_y_lo, iv.phi_y_hi, nom0.cbsi.phi_y[:, k]),
+            ("freq", iv.freq_hz_lo[res], iv.freq_hz_hi[res], np.abs(lam) / 2 / np.pi),
+            ("zeta", iv.zeta_lo[res], iv.zeta_hi[res], -lam.real / np.abs(lam)),
+            ("mpc", iv.mpc_lo[res], iv.mpc_hi[res], tr.mpc[kk]),
+            ("xi_cbsi", iv.xi_cbsi_lo[res], iv.xi_cbsi_hi[res], -2 * lam.real),
+            ("phi_cbsi", iv.phi_y_lo[:, res], iv.phi_y_hi[:, res], nom0.cbsi.phi_y[:, kk]),
         ):
-            c, miss = _covered(lo, hi, x)
-            hits[key] += c
-            missing += miss
-            width[key].append(float(np.nanmedian((hi - lo) / np.maximum(np.abs(x), 1e-300))))
-        if nom.corrected is not None and nom0.corrected is not None:
-            if exact_well:
-                phi_s = tr.phi[list(scene.sensors)]
-                # corrected modes are in increasing omega2, like the truth's
-                s = np.sign(np.sum(phi_s * nom.corrected.phi_y, axis=0))
-                x = tr.Xi * np.outer(s, s)
-            else:
-                x = nom0.corrected.Xi
-            sub = np.ix_(nom.corrected.modes, nom.corrected.modes) if not exact_well else ...
-            c, miss = _covered(iv.xi_lo[sub], iv.xi_hi[sub], x[sub])
-            hits["xi_corrected"] += c
-            missing += miss
-            width["xi_corrected"].append(float(np.nanmedian(iv.xi_hi[sub] - iv.xi_lo[sub])))
-    return dict(scene=name, noise=noise, trials=trials, boot=boot, failed=fails,
-                missing=missing, seconds=time.perf_counter() - t0,
-                coverage={k: (float(np.mean(v)) if v else float("nan"), len(v))
-                          for k, v in hits.items()},
-                width={k: float(np.median(v)) if v else float("nan") for k, v in width.items()})
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            per[key].append((int(np.sum((lo <= x) & (x <= hi) & ok)), int(np.sum(ok))))
+        if groups_t and nom0.corrected is not None:
+            if nom.corrected is None:
+                corr_failed += 1
+                continue
+            # corrected modes in increasing omega2 like the estimand's; signs by shape
+            s = np.sign(np.sum(nom0.corrected.phi_y * nom.corrected.phi_y, axis=0))
+            x = nom0.corrected.Xi * np.outer(s, s)
+            sub = np.ix_(nom.corrected.modes, nom.corrected.modes)
+            lo, hi, x = iv.xi_lo[sub], iv.xi_hi[sub], x[sub]
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            if not np.any(ok):
+                corr_failed += 1
+            per["xi_corrected"].append((int(np.sum((lo <= x) & (x <= hi) & ok)),
+                                        int(np.sum(ok))))
+    return dict(scene=name, noise=noise, trials=trials, boot=boot, failed=fails, lost=lost,
+                unresolved=unresolved, corr_failed=corr_failed,
+                seconds=time.perf_counter() - t0,
+                coverage={k: _clustered(v) for k, v in per.items()})
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=40)
-    ap.add_argument("--boot", type=int, default=50)
-    ap.add_argument("--scenes", nargs="*", default=list(SETUP))
+    ap.add_argument("--boot", type=int, default=40)
+    ap.add_argument("--scenes", nargs="*", default=["spring_mass_3dof", "chain",
+                                                    "planar_truss_36dof"])
     ap.add_argument("--noise", nargs="*", type=float, default=[0.01, 0.05])
+    ap.add_argument("--bias", action="store_true", help="print the estimand's bias only")
     a = ap.parse_args()
     warnings.simplefilter("ignore", RuntimeWarning)  # nan-medians of modes without bounds
-    keys = ("freq", "zeta", "mpc", "xi_cbsi", "phi_cbsi", "xi_corrected")
-    print("| scene | noise | trials | " + " | ".join(keys) + " | failed | no interval | s |")
-    print("|---" * (len(keys) + 6) + "|")
     with threadpool_limits(limits=1, user_api="blas"):
+        if a.bias:
+            for name in a.scenes:
+                print(name, estimand_bias(name))
+            return
+        print("| scene | noise | trials | " + " | ".join(KEYS)
+              + " | modes lost / unresolved | correction without bounds | s |")
+        print("|---" * (len(KEYS) + 6) + "|")
         for name in a.scenes:
             for noise in a.noise:
                 r = run(name, noise, a.trials, a.boot)
-                cov = " | ".join(f"{r['coverage'][k][0]:.3f} ({r['coverage'][k][1]})"
-                                 for k in keys)
-                print(f"| {name} | {noise:g} | {a.trials} | {cov} | {r['failed']} | "
-                      f"{r['missing']} | {r['seconds']:.0f} |", flush=True)
+                cov = " | ".join(
+                    f"{c:.2f} ±{e:.2f} ({m})" if m else "n/a"
+                    for c, e, m in (r["coverage"][k] for k in KEYS))
+                print(f"| {name} | {noise:g} | {a.trials - r['failed']} | {cov} | "
+                      f"{r['lost']} / {r['unresolved']} | {r['corr_failed']} | "
+                      f"{r['seconds']:.0f} |", flush=True)
 
 
 if __name__ == "__main__":

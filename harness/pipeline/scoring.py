@@ -37,6 +37,7 @@ class ExactModes:
     Xi: np.ndarray  # (n, n)
     zeta_complex: np.ndarray  # (n,) damping ratio of the complex mode of each normal mode
     mpc: np.ndarray  # (n,) MPC of that complex mode at the sensors
+    pole_hz: np.ndarray | None = None  # (n,) |lambda| / 2 pi of that complex mode, Hz
 
 
 def exact_modes(truth: TruthRecord) -> ExactModes:
@@ -49,7 +50,8 @@ def exact_modes(truth: TruthRecord) -> ExactModes:
     cols, rows = linear_sum_assignment(-m.T)
     owner = np.empty(t.phi.shape[1], dtype=int)
     owner[rows] = cols
-    return ExactModes(t.omega2, phi_s, t.Xi, t.damping_ratios[owner], t.mpc[owner])
+    return ExactModes(t.omega2, phi_s, t.Xi, t.damping_ratios[owner], t.mpc[owner],
+                      t.frequencies_hz[owner])
 
 
 def pair_modes(shapes: np.ndarray, freqs: np.ndarray, exact: ExactModes) -> dict[int, int]:
@@ -131,6 +133,11 @@ class ModeScore:
     zeta_ci90: tuple[float, float] | None = None
     method: str | None = None
     mac_reported: float | None = None
+    #: |lambda| / 2 pi of the exact complex mode, Hz, and which frequency ``freq_ci90``
+    #: bounds: "normal_mode" (a corrected mode's sqrt(Om2), like ``freq_exact_hz``) or
+    #: "pole" (a CBSI or standard mode's |lambda|, like ``freq_exact_pole_hz``)
+    freq_exact_pole_hz: float | None = None
+    freq_ci90_of: str | None = None
 
     def mac(self, method: str) -> float | None:
         """The MAC of ``method`` ("standard", "cbsi" or "corrected")."""
@@ -148,7 +155,8 @@ class ModeScore:
     def to_dict(self) -> dict:
         d = {"exact": self.exact,
              "freq_hz": {"exact": self.freq_exact_hz, "identified": self.freq_identified_hz,
-                         "cbsi": self.freq_cbsi_hz, "ci90": _pair(self.freq_ci90)},
+                         "cbsi": self.freq_cbsi_hz, "ci90": _pair(self.freq_ci90),
+                         "exact_pole": self.freq_exact_pole_hz, "ci90_of": self.freq_ci90_of},
              "zeta": {"exact": self.zeta_exact, "identified": self.zeta_identified,
                       "ci90": _pair(self.zeta_ci90)},
              "mpc": self.mpc}
@@ -165,7 +173,7 @@ class ModeScore:
         return cls(int(d["exact"]), f["exact"], f["identified"], f["cbsi"], z["exact"],
                    z["identified"], d["mpc"], d.get("mpc_exact"), m["standard"], m["cbsi"],
                    m.get("corrected"), _tuple(f.get("ci90")), _tuple(z.get("ci90")),
-                   d.get("method"), m.get("reported"))
+                   d.get("method"), m.get("reported"), f.get("exact_pole"), f.get("ci90_of"))
 
 
 @dataclass(frozen=True)
@@ -355,6 +363,8 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
             f_ci = ((iv.freq_c_hz_lo[c], iv.freq_c_hz_hi[c]) if use_c and
                     iv.freq_c_hz_lo is not None else (iv.freq_hz_lo[k], iv.freq_hz_hi[k]))
             z_ci = (iv.zeta_lo[k], iv.zeta_hi[k])
+        ci_of = None if iv is None else (
+            "normal_mode" if use_c and iv.freq_c_hz_lo is not None else "pole")
         modes.append(ModeScore(
             exact=e, freq_exact_hz=math.sqrt(ex.omega2[e]) / (2 * math.pi),
             freq_identified_hz=f_id / (2 * math.pi), freq_cbsi_hz=f_cb[k] / (2 * math.pi),
@@ -364,7 +374,9 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
             mac_standard=float(mac_std[e, k]), mac_cbsi=float(mac_cb[e, k]),
             mac_corrected=_clean(float(mac_cm[e, c])) if c is not None else None,
             freq_ci90=f_ci, zeta_ci90=z_ci, method=method,
-            mac_reported=None if mac_rep is None else float(mac_rep[e, k])))
+            mac_reported=None if mac_rep is None else float(mac_rep[e, k]),
+            freq_exact_pole_hz=None if ex.pole_hz is None else float(ex.pole_hz[e]),
+            freq_ci90_of=ci_of))
     both = [e for e in sorted(pairs_cb) if e in pairs_cm]
     xi_ref = ex.Xi[np.ix_(both, both)]
     xi_cb = np.diag(cb.xi[[pairs_cb[e] for e in both]])
