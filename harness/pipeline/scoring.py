@@ -350,6 +350,7 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
     if trust is not None:
         mac_rep = idn.mac(ex.phi_s, trust.reported_shapes(ident.standard, cb, cm))
     modes = []
+    coupled = {int(i) for i in ident.subset}
     for e in sorted(pairs_cb):
         k = pairs_cb[e]
         c = pairs_cm.get(e)
@@ -358,13 +359,15 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
         # its gates (its uncoupled modes keep their CBSI values); else CBSI's |lambda|
         use_c = c is not None and (trust is None or trust.gate.accepted)
         f_id = math.sqrt(cm.omega2[c]) if use_c else f_cb[k]
-        f_ci = z_ci = None
+        f_ci = z_ci = ci_of = None
         if iv is not None:
-            f_ci = ((iv.freq_c_hz_lo[c], iv.freq_c_hz_hi[c]) if use_c and
-                    iv.freq_c_hz_lo is not None else (iv.freq_hz_lo[k], iv.freq_hz_hi[k]))
+            # an uncoupled mode's corrected frequency is its CBSI |lambda|: the pole interval
+            # (over every replicate, not only those whose correction succeeded)
+            normal = use_c and k in coupled and iv.freq_c_hz_lo is not None
+            f_ci = ((iv.freq_c_hz_lo[c], iv.freq_c_hz_hi[c]) if normal
+                    else (iv.freq_hz_lo[k], iv.freq_hz_hi[k]))
             z_ci = (iv.zeta_lo[k], iv.zeta_hi[k])
-        ci_of = None if iv is None else (
-            "normal_mode" if use_c and iv.freq_c_hz_lo is not None else "pole")
+            ci_of = "normal_mode" if normal else "pole"
         modes.append(ModeScore(
             exact=e, freq_exact_hz=math.sqrt(ex.omega2[e]) / (2 * math.pi),
             freq_identified_hz=f_id / (2 * math.pi), freq_cbsi_hz=f_cb[k] / (2 * math.pi),
