@@ -91,7 +91,11 @@ def _clustered(per_trial: list[tuple[int, int]]) -> tuple[float, float, int]:
     return float(p), float(1.96 * se), int(m.sum())
 
 
-def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0) -> dict:
+def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
+        margin: int = 0) -> dict:
+    """One cell; ``margin`` extra states in the nominal ERA and the replicates (the
+    reported modes are then the n nominal modes nearest the exact poles, as the harness
+    keeps its physical modes out of a stabilized order above 2n)."""
     scene = scenes.load(name)
     mk, nom0, groups, tr = _exact(scene)
     n = scene.n
@@ -105,17 +109,23 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0) -> dict
         noisy = mk + noise * rms * rng.standard_normal(mk.shape)
         noisy[0] = mk[0]
         try:
-            r = idn.era(noisy, dt=scene.dt, order=2 * n)
-            nom = nominal_identification(noisy, scene.dt, 2 * n, scene.collocated,
-                                         groups=groups, realization=r)
+            order = 2 * n + margin
+            r = idn.era(noisy, dt=scene.dt, order=order)
+            keep = None
+            if margin:
+                cm = idn.complex_modes_discrete(r)
+                hit = _pair(cm.lam, lam_t)
+                keep = np.flatnonzero(hit >= 0)
+            nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
+                                         groups=groups, realization=r, modes=keep)
             if nom.cbsi.n_modes != n:
                 groups_t = None  # a lost mode: the group's indices no longer apply
-                nom = nominal_identification(noisy, scene.dt, 2 * n, scene.collocated,
-                                             realization=r)
+                nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
+                                             realization=r, modes=keep)
             else:
                 groups_t = groups
-            iv = modal_intervals(noisy, scene.dt, 2 * n, scene.collocated, groups=groups_t,
-                                 n_boot=boot, seed=10_000 + t, realization=r)
+            iv = modal_intervals(noisy, scene.dt, order, scene.collocated, groups=groups_t,
+                                 n_boot=boot, seed=10_000 + t, realization=r, modes=keep)
         except idn.IdentificationError:
             fails += 1
             continue
@@ -162,6 +172,7 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="*", default=["spring_mass_3dof", "chain",
                                                     "planar_truss_36dof"])
     ap.add_argument("--noise", nargs="*", type=float, default=[0.01, 0.05])
+    ap.add_argument("--margin", type=int, default=0, help="extra ERA states (even)")
     ap.add_argument("--bias", action="store_true", help="print the estimand's bias only")
     a = ap.parse_args()
     warnings.simplefilter("ignore", RuntimeWarning)  # nan-medians of modes without bounds
@@ -175,7 +186,7 @@ def main() -> None:
         print("|---" * (len(KEYS) + 6) + "|")
         for name in a.scenes:
             for noise in a.noise:
-                r = run(name, noise, a.trials, a.boot)
+                r = run(name, noise, a.trials, a.boot, margin=a.margin)
                 cov = " | ".join(
                     f"{c:.2f} ±{e:.2f} ({m})" if m else "n/a"
                     for c, e, m in (r["coverage"][k] for k in KEYS))
