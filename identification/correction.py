@@ -23,14 +23,27 @@ other modes come out exactly as CBSI gives them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg as sla
 
 from ._validate import index_list, symmetrize
 from .cbsi import CbsiModel
+from .correction_weights import (  # noqa: F401 - re-exported: identification.correction.*
+    CorrectionWeights,
+    first_order_weights,
+    shrink_vd,
+    weighted_vd,
+)
 from .errors import IdentificationError
+
+#: Default of ``correct(..., mass="shrink", mass_margin=...)``: the shrunk Vd sits at this
+#: fraction of the largest admissible scale. Measured on the truss at 5 % noise, the 11
+#: rescued trials (docs/uncertainty.md): coupled shapes beat CBSI in 11 of 11 for 0.5, 0.75,
+#: 0.9 and 0.999; the median Xi error of those trials was 0.19 / 0.12 / 0.068 / 0.55 (at the
+#: bound Mh is singular and Xi unbounded, halfway back to CBSI Xi is CBSI's half).
+MASS_MARGIN = 0.9
 
 
 @dataclass(frozen=True)
@@ -55,70 +68,38 @@ class Definiteness:
     d_positive_semidefinite: bool
 
 
-@dataclass(frozen=True)
-class CorrectionWeights:
-    """Confidence in the CBSI components the over-determined solve of Eq. 22 reads.
-
-    Attributes
-    ----------
-    h2_var : (p, n) variance of each CBSI ``H2`` entry (output units x s)^2, e.g. the
-        bootstrap's :attr:`identification.uncertainty.ModalIntervals.h2_var`.
-    phi_y_var : (p, n) variance of each CBSI ``phi_y`` entry, or None (treated as exact).
-    vd_var : (n, n) variance of each Vd entry (the bootstrap's ``ModalIntervals.vd_var``),
-        or None; given, every solved Vd entry is shrunk by :func:`shrink_vd`.
-
-    Equation ``phi_y[s] Vd[:, j] = H2[s, j]`` of Eq. 22 gets the weight
-    ``1 / (h2_var[s, j] + sum_k Vd[k, j]^2 phi_y_var[s, k])``: the variance of its residual
-    to first order (errors in both sides, Vd from the unweighted solve). Equal variances
-    give the unweighted solution.
-    """
-
-    h2_var: np.ndarray
-    phi_y_var: np.ndarray | None = None
-    vd_var: np.ndarray | None = None
-
-
-def shrink_vd(vd: np.ndarray, vd_var: np.ndarray) -> np.ndarray:
-    """Each Vd entry scaled by its confidence ``vd^2 / (vd^2 + var)`` (the Wiener / James-Stein
-    factor: the mean-square-optimal scaling of an estimate with that variance); an entry
-    the noise cannot tell from zero goes to zero, a confident one is kept. Entries with a
-    NaN variance are kept as they are."""
-    v = np.where(np.isfinite(vd_var), np.maximum(vd_var, 0.0), 0.0)
-    den = vd**2 + v
-    return np.where(den > 0, vd * vd**2 / np.where(den > 0, den, 1.0), vd)
-
-
-def weighted_vd(phi_y: np.ndarray, h2: np.ndarray, h2_var: np.ndarray,
-                phi_y_var: np.ndarray | None = None) -> np.ndarray:
-    """``Vd`` (n, n) of ``phi_y Vd = H2`` (l >= n) by inverse-variance weighted least squares.
+def mass_bound(omega2: np.ndarray, xi: np.ndarray, Vd: np.ndarray, tol: float = 1e-6) -> float:
+    """The largest ``a`` in [0, 1] for which ``a Vd`` has a positive definite generalized mass.
 
     Parameters
     ----------
-    phi_y, h2 : (l, n) CBSI shapes at the sensors and modes used.
-    h2_var, phi_y_var : (l, n) their variances (see :class:`CorrectionWeights`).
+    omega2, xi : (k,) CBSI squared frequencies (rad/s)^2 and damping rates (rad/s) of the
+        modes of ``Vd``; Vd : (k, k), s.
+    tol : bisection tolerance on ``a``.
 
-    Each column of ``Vd`` is its own least-squares problem (column j reads only H2[:, j]),
-    so each gets its own weights. The variances are floored at 1e-12 of their largest value
-    so an entry estimated as exact cannot take all the weight.
+    ``Mh^-1(a) = I - a (Xi Vd^T + Vd Xi) + a^2 Vd (Xi^2 - Om2) Vd^T`` (Eq. 28) is I at
+    ``a = 0`` (CBSI) and continuous in ``a``; returns 1 when ``Vd`` itself is admissible,
+    else the first boundary crossing from 0, by bisection.
     """
-    vd0 = np.linalg.lstsq(phi_y, h2, rcond=None)[0]
-    var = np.array(h2_var, dtype=float, copy=True)
-    if phi_y_var is not None:
-        var = var + np.asarray(phi_y_var, dtype=float) @ (vd0**2)
-    if not np.all(np.isfinite(var)):
-        raise IdentificationError(
-            "the correction weights have non-finite variances: re-estimate them (e.g. more "
-            "bootstrap replicates) or correct without weights"
-        )
-    top = float(np.max(var)) if var.size else 0.0
-    if top <= 0.0:
-        return vd0
-    var = np.maximum(var, 1e-12 * top)
-    out = np.empty_like(vd0)
-    for j in range(h2.shape[1]):
-        w = 1.0 / np.sqrt(var[:, j])
-        out[:, j] = np.linalg.lstsq(phi_y * w[:, None], h2[:, j] * w, rcond=None)[0]
-    return out
+    X = np.diag(np.asarray(xi, dtype=float))
+    lin = X @ Vd.T + Vd @ X
+    quad = Vd @ (X @ X - np.diag(np.asarray(omega2, dtype=float))) @ Vd.T
+    eye = np.eye(Vd.shape[0])
+
+    def pd(a: float) -> bool:
+        return bool(np.linalg.eigvalsh(eye - a * lin + a * a * quad)[0] > 0)
+
+    if pd(1.0):
+        return 1.0
+    # the smallest eigenvalue is continuous in a; the first crossing lies where a grid of
+    # 64 points first fails, then bisection inside that cell
+    grid = np.linspace(0.0, 1.0, 65)
+    first = next(k for k in range(1, grid.size) if not pd(float(grid[k])))
+    lo, hi = float(grid[first - 1]), float(grid[first])
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if pd(mid) else (lo, mid)
+    return lo
 
 
 @dataclass(frozen=True)
@@ -143,6 +124,9 @@ class CorrectedModel:
     sqp : the SQP report for the under-determined case, else None.
     residual_xi_symmetry : ||Xi - Xi^T|| / ||Xi|| before symmetrizing (form "state"): how
         far the transformed model is from a symmetric second-order one.
+    vd_scale : per mode group, the factor its least-squares Vd was scaled by to keep the
+        generalized mass positive definite (``correct(..., mass="shrink")``); 1.0 where it
+        was not scaled, empty for a model made with ``mass="raise"``.
     """
 
     omega2: np.ndarray
@@ -163,6 +147,7 @@ class CorrectedModel:
     definiteness: Definiteness
     sqp: SqpReport | None = None
     residual_xi_symmetry: float = 0.0
+    vd_scale: tuple[float, ...] = ()
 
     @property
     def n_modes(self) -> int:
@@ -363,6 +348,8 @@ def correct(
     tol: float = 1e-12,
     form: str = "state",
     weights: CorrectionWeights | None = None,
+    mass: str = "raise",
+    mass_margin: float = MASS_MARGIN,
 ) -> CorrectedModel:
     """Correct the CBSI pseudo-normal modes for non-proportional damping.
 
@@ -383,6 +370,15 @@ def correct(
     weights : variances of the CBSI components (:class:`CorrectionWeights`, all outputs and
         CBSI modes); the well- and over-determined solves of Eq. 22 are then weighted by
         their inverse (:func:`weighted_vd`). None: unweighted, as in the paper.
+    mass : "raise" (default, the paper): a generalized mass that is not positive definite
+        is an error. "shrink": a group whose Vd makes it indefinite has its Vd scaled by
+        ``mass_margin`` times :func:`mass_bound` (the largest factor along the segment from
+        CBSI, Vd = 0, to the least-squares Vd with a positive definite mass): the solution
+        of Eq. 22 constrained to a physical mass along that segment. The factors are in
+        ``CorrectedModel.vd_scale``. Measured on the truss at 5 % noise (docs/uncertainty.md):
+        11 of 49 corrections raise; shrunk, all 11 give better coupled shapes than CBSI.
+    mass_margin : in (0, 1]: how far inside the bound (at the bound itself Mh is singular
+        and Xi unbounded).
 
     Returns
     -------
@@ -398,6 +394,10 @@ def correct(
         raise IdentificationError(f"correct needs a CbsiModel (from cbsi), got {type(cb).__name__}")
     if form not in ("state", "eq28"):
         raise IdentificationError(f"form must be 'state' or 'eq28', got {form!r}")
+    if mass not in ("raise", "shrink"):
+        raise IdentificationError(f"mass must be 'raise' or 'shrink', got {mass!r}")
+    if not 0.0 < float(mass_margin) <= 1.0:
+        raise IdentificationError(f"mass_margin must be in (0, 1], got {mass_margin!r}")
     if cb.gauge != "symmetric":
         # Eqs. 26-29 rest on a realization that is symmetric at the collocated pair; in the
         # input-phase gauge the exact Vd violates Eq. 29 and Mh is indefinite (measured on
@@ -420,7 +420,7 @@ def correct(
                 )
     sub = np.sort(np.concatenate(groups))
     Vd = np.zeros((n, n))
-    cases, reports = [], []
+    cases, reports, scales = [], [], []
     for g in groups:
         py_g = cb.phi_y[np.ix_(sens, g)]
         h2_g = cb.h2[np.ix_(sens, g)]
@@ -437,6 +437,12 @@ def correct(
             cases.append("under-determined")
         if weights is not None and weights.vd_var is not None:
             Vd[np.ix_(g, g)] = shrink_vd(Vd[np.ix_(g, g)], np.asarray(weights.vd_var)[np.ix_(g, g)])
+        if mass == "shrink":
+            # Vd is block diagonal, so Mh^-1 is too: each group's mass is its own
+            a = mass_bound(cb.omega2[g], cb.xi[g], Vd[np.ix_(g, g)])
+            a = 1.0 if a >= 1.0 else float(mass_margin) * a
+            Vd[np.ix_(g, g)] *= a
+            scales.append(a)
     case = "under-determined" if "under-determined" in cases else (
         "over-determined" if "over-determined" in cases else "well-determined")
     sqp = None
@@ -445,6 +451,21 @@ def correct(
                         sum(r.inner_iterations for r in reports),
                         max(r.residual_r for r in reports),
                         sum(r.null_space_dim for r in reports))
+    model = corrected_model(cb, Vd, sens, sub, case=case, sqp=sqp, form=form)
+    return replace(model, vd_scale=tuple(scales)) if scales else model
+
+
+def corrected_model(cb: CbsiModel, Vd: np.ndarray, sensors: np.ndarray, modes: np.ndarray,
+                    *, case: str, sqp: SqpReport | None = None,
+                    form: str = "state") -> CorrectedModel:
+    """The corrected model of a given ``Vd`` (n, n), seconds: Eqs. 21-25 and 28.
+
+    ``sensors`` and ``modes`` (sorted) are the outputs and CBSI modes the residuals of
+    Eq. 22 are taken over. Raises IdentificationError when the generalized mass is not
+    positive definite.
+    """
+    n = cb.n_modes
+    sens, sub = np.asarray(sensors, dtype=int), np.asarray(modes, dtype=int)
     py = cb.phi_y[np.ix_(sens, sub)]
     h2 = cb.h2[np.ix_(sens, sub)]
     vd_s = Vd[np.ix_(sub, sub)]

@@ -92,6 +92,7 @@ def auto_subset(
     real_mpc: float = REAL_MPC,
     emac_min: float = EMAC_MIN,
     gap: float = CLUSTER_GAP,
+    join_close: bool = False,
 ) -> list[list[int]]:
     """The mode groups the correction couples (indices into the CBSI modes).
 
@@ -102,6 +103,8 @@ def auto_subset(
     n_sensors : sensors the correction reads.
     mpc_hi : (n,) MPC upper bounds (e.g. ``ModalIntervals.mpc_hi``), or None.
     mpc_complex, real_mpc, emac_min, gap : thresholds (module constants by default).
+    join_close : also couple, into a group, the complex modes of its frequency cluster whose
+        EMAC is below ``emac_min`` (:func:`_join_close_modes`: one of two close modes).
 
     Returns
     -------
@@ -133,7 +136,42 @@ def auto_subset(
     cap = max(2, (2 * n_sensors) // 3)
     if cand.size > cap:
         cand = np.sort(cand[np.argsort(m[cand], kind="stable")[:cap]])
-    return [g for g in frequency_groups(w, z, cand, gap) if len(g) >= 2]
+    groups = [g for g in frequency_groups(w, z, cand, gap) if len(g) >= 2]
+    if join_close:
+        groups = _join_close_modes(groups, m, w, z, ~real & (m < mpc_complex), cap, gap)
+    return groups
+
+
+def _join_close_modes(groups: list[list[int]], mpc: np.ndarray, omega: np.ndarray,
+                      zeta: np.ndarray, complex_: np.ndarray, cap: int,
+                      gap: float) -> list[list[int]]:
+    """Each group plus the complex modes (whatever their EMAC) that fall inside its
+    frequency cluster, most complex first, up to ``cap`` modes in all.
+
+    The EMAC of one of two close modes is low even when the mode is well identified (the
+    pair beats: truss at 5 % noise, the 24.26 Hz mode of the 24.26 / 24.39 Hz pair has EMAC
+    0.09-0.75, median 0.3, while its frequency and damping are within 0.2 % and 2 %), and
+    leaving it out leaves its phase in its partner's H2, which the group's Vd cannot
+    explain. A noise pole has an EMAC of 0-0.1 too but does not sit inside a cluster of
+    trusted complex modes (there it would not have survived the stabilization diagram
+    next to them); one that does can only make the correction fail its gates.
+    """
+    used = {i for g in groups for i in g}
+    total = len(used)
+    out = []
+    for g in groups:
+        grown = list(g)
+        extra = [int(k) for k in np.flatnonzero(complex_) if k not in used and
+                 frequency_groups(omega, zeta, np.array(sorted(g + [int(k)])), gap) ==
+                 [sorted(g + [int(k)])]]
+        for k in sorted(extra, key=lambda k: mpc[k]):
+            if total >= cap:
+                break
+            grown.append(k)
+            used.add(k)
+            total += 1
+        out.append(sorted(grown))
+    return out
 
 
 def mode_methods(

@@ -55,7 +55,8 @@ def test_local_cluster_default_writes_every_output(tmp_path):
     for name in ("sweep.csv", "sweep.json", "sweep.png", "sweep.md", "trials.csv"):
         assert (tmp_path / name).stat().st_size > 0
     rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
-    assert {r["metric"] for r in rows} == set(sw.METRICS)
+    # every metric, then the side-by-side columns of the weighted / constrained corrections
+    assert {r["metric"] for r in rows} == set(sw.METRICS) | set(sw.ALT_METRICS)
     assert {float(r["noise"]) for r in rows} == {0.0, 0.01}
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert [lv["noise"] for lv in doc["summary"]] == [0.0, 0.01]
@@ -154,7 +155,8 @@ def test_one_failing_trial_among_good_ones():
                for e, s in zip(exps, [0, 1], strict=True))
     assert not ok.failed and ok.metrics["n_paired"] == 3
     assert bad.failed and bad.error == "ZeroDivisionError: boom"
-    assert set(bad.metrics) == set(sw.METRICS) and all(v is None for v in bad.metrics.values())
+    assert set(bad.metrics) == set(sw.METRICS) | set(sw.ALT_METRICS)
+    assert all(v is None for v in bad.metrics.values())
     summary = sw.summarize([ok, bad], [0.0], 2)
     assert summary[0].failed == 1 and summary[0].stats["mac_all_cbsi"].n == 1
     assert set(summary[0].wins) == {"mac_low", "xi_error_subset"}

@@ -40,7 +40,9 @@ import scenes
 from harness import runner
 from harness.config.studies import STUDIES
 from harness.runner import Progress, RecordStore
+from harness.studies.sweep_alternatives import alternative_metrics
 from harness.studies.sweep_results import (
+    ALT_METRICS,
     METHODS,
     METRICS,
     VERDICT_METRICS,
@@ -91,6 +93,16 @@ def _median(values: Sequence[float | None]) -> float | None:
 
 
 def trial_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[int, ...]]:
+    """:func:`_base_metrics` plus :func:`alternative_metrics` (the side-by-side columns)."""
+    from harness.pipeline.scoring import Scores
+
+    sc = scores if isinstance(scores, Scores) else Scores.from_dict(scores)
+    m, coupled = _base_metrics(ident, exp, sc)
+    m.update(alternative_metrics(ident, exp, sc, _base_metrics))
+    return m, coupled
+
+
+def _base_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[int, ...]]:
     """The :data:`METRICS` of one scored identification, and the coupled exact modes.
 
     ``scores`` is a :class:`harness.pipeline.scoring.Scores` or its ``scores.json`` dict.
@@ -137,7 +149,7 @@ def trial_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[in
 
 
 def _empty_metrics() -> dict[str, float | None]:
-    return dict.fromkeys(METRICS)
+    return dict.fromkeys(METRICS + ALT_METRICS)
 
 
 def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
@@ -242,7 +254,8 @@ _CODE_PACKAGES = ("identification", "scenes", "harness.effects")  # effects: one
 _CODE_MODULES = ("harness.pipeline.identify", "harness.pipeline.scoring",
                  "harness.simulation.mujoco_tests", "harness.simulation.effect_injection",
                  "harness.pipeline.markov", "harness.data.experiment", "harness.studies.sweep",
-                 "harness.studies.trials", "harness.studies.sweep_results")
+                 "harness.studies.trials", "harness.studies.sweep_results",
+                 "harness.studies.sweep_alternatives")
 
 
 @functools.lru_cache(maxsize=1)
@@ -520,7 +533,7 @@ def _execute(r: runner.Runner, sc: Scene, chunks: Sequence[Chunk], identify_kw: 
     r.map(_chunk_task, chunks, on_result, shared=shared, on_error=on_error)
 
 
-__all__ = ["Chunk", "LevelSummary", "METRICS", "Stat", "SweepResult", "TrialResult",
+__all__ = ["ALT_METRICS", "Chunk", "LevelSummary", "METRICS", "Stat", "SweepResult", "TrialResult",
            "Verdict", "code_fingerprint", "folder_lock", "load_finished", "task_size",
            "parse_noise_levels", "plan_chunks", "run_chunk", "run_sweep", "run_trial",
            "summarize", "summary_table", "trial_metrics", "validate_noise_levels",

@@ -40,6 +40,18 @@ METRICS: tuple[str, ...] = (
     "era_order", "correction_failed",
 )
 
+#: The corrections the report puts next to the sweep's own ("corrected", unweighted):
+#: :func:`harness.studies.sweep_alternatives.alternative_corrections`.
+ALTERNATIVES = ("weighted", "constrained")
+
+#: Per-trial metrics of each alternative correction, after :data:`METRICS` in
+#: ``trials.csv``: the same quantities with the alternative's suffix; ``*_cbsi_<name>``
+#: is CBSI on the alternative's coupled modes (the constrained one may couple more).
+ALT_METRICS: tuple[str, ...] = tuple(
+    f"{k}_{name}" for name in ALTERNATIVES
+    for k in ("mac_low", "mac_all", "xi_error", "xi_error_subset", "mac_low_cbsi",
+              "xi_error_subset_cbsi", "correction_failed"))
+
 #: (metric, higher is better) pairs the report uses to decide whether the correction
 #: beats CBSI at a noise level.
 VERDICT_METRICS: tuple[tuple[str, str, bool], ...] = (
@@ -104,6 +116,11 @@ class LevelSummary:
     #: per verdict metric: trials (not failed) where the corrected value is strictly better
     #: than CBSI's; a failed correction counts as not better (the medians skip it instead)
     wins: Mapping[str, int] = field(default_factory=dict)
+    #: per alternative correction (:data:`ALTERNATIVES`): trials where it raised
+    alt_failed: Mapping[str, int] = field(default_factory=dict)
+    #: per verdict metric and alternative, key "<metric>_<alternative>": trials where the
+    #: alternative is strictly better than CBSI on its coupled modes
+    alt_wins: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -163,13 +180,20 @@ def summarize(trials: Sequence[TrialResult], noise_levels: Sequence[float],
     for nz in noise_levels:
         ts = [t for t in trials if t.noise == nz]
         ok = [t for t in ts if not t.failed]
-        stats = {k: _stat([t.metrics.get(k) for t in ok]) for k in METRICS}
+        stats = {k: _stat([t.metrics.get(k) for t in ok]) for k in METRICS + ALT_METRICS}
         wins = {key: sum(_better(t.metrics.get(f"{key}_corrected"),
                                  t.metrics.get(f"{key}_cbsi"), higher) for t in ok)
                 for key, _, higher in VERDICT_METRICS}
+        # the alternatives against CBSI on their own coupled modes, keys "<metric>_<name>"
+        alt_wins = ({f"{key}_{name}": sum(_better(t.metrics.get(f"{key}_{name}"),
+                                                  t.metrics.get(f"{key}_cbsi_{name}"), higher)
+                                          for t in ok)
+                     for name in ALTERNATIVES for key, _, higher in VERDICT_METRICS})
+        alt_failed = {a: sum(1 for t in ok if t.metrics.get(f"correction_failed_{a}"))
+                      for a in ALTERNATIVES}
         out.append(LevelSummary(nz, n_trials, sum(t.failed for t in ts),
                                 sum(1 for t in ok if t.metrics.get("correction_failed")),
-                                stats, wins))
+                                stats, wins, alt_failed, alt_wins))
     return tuple(out)
 
 
@@ -256,7 +280,7 @@ def summary_csv(summary: Sequence[LevelSummary]) -> str:
     w.writerow(["noise", "metric", "median", "p10", "p90", "n", "trials", "failed",
                 "correction_failed"])
     for lv in summary:
-        for k in METRICS:
+        for k in METRICS + ALT_METRICS:
             st = lv.stats[k]
             w.writerow([lv.noise, k, *("" if v is None else v for v in (st.median, st.p10,
                                                                          st.p90)),
@@ -268,10 +292,11 @@ def trials_csv(trials: Sequence[TrialResult]) -> str:
     """One row per trial: noise, seed, every metric, error."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["noise", "seed", *METRICS, "seconds", "error"])
+    cols = METRICS + ALT_METRICS
+    w.writerow(["noise", "seed", *cols, "seconds", "error"])
     for t in trials:
         w.writerow([t.noise, t.seed, *("" if t.metrics.get(k) is None else t.metrics[k]
-                                       for k in METRICS), f"{t.seconds:.3f}", t.error or ""])
+                                       for k in cols), f"{t.seconds:.3f}", t.error or ""])
     return buf.getvalue()
 
 
@@ -300,6 +325,37 @@ def _plot(summary: Sequence[LevelSummary], scene: str, n_trials: int, path: Path
                           logy="no successful trial" not in series)
 
 
+def alternatives_table(summary: Sequence[LevelSummary]) -> list[str]:
+    """Markdown lines: the unweighted correction, the weighted and the constrained one side
+    by side (medians; wins = trials better than CBSI on the same coupled modes)."""
+    lines = ["## Unweighted, weighted and constrained corrections", "",
+             "Same identification per trial, three ways to solve Eq. 22: *unweighted* (the "
+             "paper, the sweep's own correction), *weighted* (first-order inverse-variance "
+             "weights from the noise level), *constrained* (close low-EMAC modes joined to "
+             "their cluster, generalized mass kept positive definite). Xi blk: median "
+             "coupled-block Xi error (CBSI on the same block in brackets); wins: trials whose "
+             "coupled shapes (mean MAC) beat CBSI's; failed: corrections that raised.", "",
+             "| noise | Xi blk unweighted | Xi blk weighted | Xi blk constrained | "
+             "wins unweighted / weighted / constrained | failed unweighted / weighted / "
+             "constrained |", "|---|---|---|---|---|---|"]
+    for lv in summary:
+        s, n = lv.stats, lv.trials - lv.failed
+
+        def blk(name: str, cb: str, s: Mapping[str, Stat] = s) -> str:
+            none = Stat(None, None, None, 0)
+            return f"{_g(s.get(name, none).median)} ({_g(s.get(cb, none).median)})"
+
+        counts = [lv.correction_failed] + [lv.alt_failed.get(a, 0) for a in ALTERNATIVES]
+        lines.append(
+            f"| {lv.noise:g} | {blk('xi_error_subset_corrected', 'xi_error_subset_cbsi')} | "
+            f"{blk('xi_error_subset_weighted', 'xi_error_subset_cbsi_weighted')} | "
+            f"{blk('xi_error_subset_constrained', 'xi_error_subset_cbsi_constrained')} | "
+            f"{lv.wins.get('mac_low', 0)} / {lv.alt_wins.get('mac_low_weighted', 0)} / "
+            f"{lv.alt_wins.get('mac_low_constrained', 0)} of {n} | "
+            + " / ".join(str(c) for c in counts) + " |")
+    return lines + [""]
+
+
 def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | None) -> str:
     lines = [f"# Noise-robustness sweep: {res.scene}", ""]
     if command:
@@ -319,6 +375,7 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
     ]
     lines += [f"* {v.text}" for v in res.verdicts]
     lines += ["", "## Summary", "", "```", summary_table(res.summary, spread=True), "```", ""]
+    lines += alternatives_table(res.summary)
     if "sweep.png" in res.files:
         lines += ["![error vs noise](sweep.png)", ""]
     lines += ["## Other metrics (medians)", "", "| noise | mac_all std / CBSI / corr | "
@@ -376,7 +433,11 @@ def write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
         "seeds": [res.seeds[0], res.seeds[-1]], "trials_per_level": len(res.seeds),
         "summary": [{"noise": lv.noise, "trials": lv.trials, "failed": lv.failed,
                      "correction_failed": lv.correction_failed,
-                     "metrics": {k: asdict(st) for k, st in lv.stats.items()}}
+                     "metrics": {k: asdict(st) for k, st in lv.stats.items()},
+                     # trials better than CBSI per verdict metric, the sweep's correction
+                     # and ("<metric>_<alternative>") the weighted / constrained ones
+                     "wins": dict(lv.wins), "wins_alternatives": dict(lv.alt_wins),
+                     "correction_failed_alternatives": dict(lv.alt_failed)}
                     for lv in res.summary],
         "verdicts": [asdict(v) for v in res.verdicts],
         "failures": [{"noise": t.noise, "seed": t.seed, "error": t.error}
@@ -398,6 +459,7 @@ def write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
     return files
 
 
-__all__ = ["LevelSummary", "METHODS", "METRICS", "Stat", "SweepResult", "TrialResult",
+__all__ = ["ALTERNATIVES", "ALT_METRICS", "LevelSummary", "METHODS", "METRICS", "Stat",
+           "SweepResult", "TrialResult",
            "VERDICT_METRICS", "Verdict", "summarize", "summary_csv", "summary_table",
-           "trials_csv", "verdicts", "write_outputs"]
+           "trials_csv", "verdicts", "write_outputs", "alternatives_table"]

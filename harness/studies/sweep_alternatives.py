@@ -1,0 +1,100 @@
+"""The side-by-side columns of a sweep: each trial's correction made two other ways.
+
+A sweep scores the identification's own correction (the paper's unweighted least squares
+of Eq. 22, on the auto subset). For the same identification this module also makes
+
+* ``weighted``: Eq. 22 weighted by the first-order inverse variance of each CBSI entry;
+* ``constrained``: close low-EMAC modes joined to their cluster and the generalized mass
+  kept positive definite,
+
+and scores them with the sweep's own metrics, so the report shows them next to each other
+(docs/uncertainty.md section 3 says why these two and what they measured). Milliseconds
+per trial: the identification is not repeated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from harness.studies.sweep_results import ALT_METRICS
+
+
+def correction_groups(ident) -> list[list[int]]:
+    """The mode groups the identification's correction coupled (CBSI indices): the auto
+    rule's groups when they give ``ident.subset``, else the subset as one group."""
+    from identification.mode_selection import auto_subset
+
+    cb = ident.cbsi
+    w = np.sqrt(cb.omega2)
+    keep = np.asarray(ident.physical)
+    groups = auto_subset(ident.mpc[keep], ident.emac[keep], w, cb.xi / (2 * w),
+                         len(ident.sensors))
+    if tuple(sorted(i for g in groups for i in g)) == tuple(ident.subset):
+        return groups
+    return [list(ident.subset)] if ident.subset else []
+
+
+def alternative_corrections(ident) -> dict[str, tuple]:
+    """The correction of the same identification two other ways, for the side-by-side
+    columns (docs/uncertainty.md section 3): {name: (model or None, CBSI subset)}.
+
+    * ``weighted``: the same groups, Eq. 22 weighted by the first-order inverse variance
+      of each H2 / phi_y entry (:func:`identification.correction.first_order_weights`
+      from the noise the ERA residual shows);
+    * ``constrained``: the auto groups with close low-EMAC modes joined
+      (``auto_subset(..., join_close=True)``) and the generalized mass kept positive
+      definite (``correct(..., mass="shrink")``).
+    """
+    import identification as idn
+    from identification.correction import first_order_weights
+    from identification.mode_selection import auto_subset
+    from identification.uncertainty import noise_level
+
+    cb = ident.cbsi
+    out: dict[str, tuple] = {}
+    groups = correction_groups(ident)
+    sens = list(ident.sensors)
+    try:
+        w = first_order_weights(cb, noise_level(ident.markov, ident.era), ident.era.dt)
+        model = idn.correct(cb, sensors=sens, modes=groups, weights=w) if groups else None
+    except idn.IdentificationError:
+        model = None
+    out["weighted"] = (model, tuple(ident.subset))
+    om = np.sqrt(cb.omega2)
+    keep = np.asarray(ident.physical)
+    joined = auto_subset(ident.mpc[keep], ident.emac[keep], om, cb.xi / (2 * om), len(sens),
+                         join_close=True)
+    try:
+        model = idn.correct(cb, sensors=sens, modes=joined, mass="shrink") if joined else None
+    except idn.IdentificationError:
+        model = None
+    out["constrained"] = (model, tuple(sorted(i for g in joined for i in g)))
+    return out
+
+
+def alternative_metrics(ident, exp, scores, base_metrics: Callable) -> dict[str, float | None]:
+    """:data:`ALT_METRICS` of one trial: the metrics of :func:`alternative_corrections`,
+    scored like the correction itself (``base_metrics(ident, exp, scores)`` is the sweep's
+    metric function, :func:`harness.studies.sweep._base_metrics`)."""
+    from harness.pipeline.scoring import score_typed
+
+    m: dict[str, float | None] = dict.fromkeys(ALT_METRICS)
+    try:
+        alts = alternative_corrections(ident)
+    except Exception:  # noqa: BLE001 - a side column must not fail the trial
+        return m
+    for name, (model, subset) in alts.items():
+        m[f"correction_failed_{name}"] = int(model is None)
+        if model is None:
+            continue
+        alt = replace(ident, corrected=model, subset=subset, correction_error=None, trust=None)
+        sc = score_typed(alt, exp.truth, scores.scene, scores.noise)
+        base, _ = base_metrics(alt, exp, sc)
+        for k in ("mac_low", "mac_all", "xi_error", "xi_error_subset"):
+            m[f"{k}_{name}"] = base[f"{k}_corrected"]
+        m[f"mac_low_cbsi_{name}"] = base["mac_low_cbsi"]
+        m[f"xi_error_subset_cbsi_{name}"] = base["xi_error_subset_cbsi"]
+    return m
