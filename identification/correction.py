@@ -39,10 +39,11 @@ from .correction_weights import (  # noqa: F401 - re-exported: identification.co
 from .errors import IdentificationError
 
 #: Default of ``correct(..., mass="shrink", mass_margin=...)``: the shrunk Vd sits at this
-#: fraction of the largest admissible scale. Measured on the truss at 5 % noise, the 11
-#: rescued trials (docs/uncertainty.md): coupled shapes beat CBSI in 11 of 11 for 0.5, 0.75,
-#: 0.9 and 0.999; the median Xi error of those trials was 0.19 / 0.12 / 0.068 / 0.55 (at the
-#: bound Mh is singular and Xi unbounded, halfway back to CBSI Xi is CBSI's half).
+#: fraction of the largest admissible scale (at the bound itself Mh is singular and Xi
+#: unbounded). Measured on the truss at 5 % noise, the 11 of 50 trials whose correction
+#: raised (docs/uncertainty.md section 3): their coupled shapes beat CBSI in 11 of 11 for
+#: 0.5, 0.75, 0.9 and 0.999 alike; their median coupled-block Xi error was 0.188, 0.116,
+#: 0.068 and 0.553 (CBSI 0.34). Not tuned further: a constant of the method.
 MASS_MARGIN = 0.9
 
 
