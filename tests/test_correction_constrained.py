@@ -1,6 +1,6 @@
 """The constrained correction (``correct(..., mass="shrink")``, ``mass_bound``), the
-first-order correction weights, the close-mode join of the auto subset, and the sweep's
-side-by-side columns."""
+first-order correction weights, the close-mode join of the auto subset (its properties:
+tests/test_gates.py), and the sweep's side-by-side columns."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from harness.studies.sweep_results import (
     summarize,
 )
 from identification.correction import first_order_weights, generalized_matrices, mass_bound
-from identification.mode_selection import auto_subset, is_real
+from identification.mode_selection import auto_subset
 
 
 @pytest.fixture(scope="module")
@@ -140,28 +140,6 @@ def test_join_close_adds_the_low_emac_partner_of_a_close_pair_only():
     w, z = 2 * np.pi * f, np.full(f.size, 0.008)  # 21 modes, 18 sensors: the truss
     assert auto_subset(mpc, emac, w, z, 18) == [[2, 3]]
     assert auto_subset(mpc, emac, w, z, 18, join_close=True) == [[1, 2, 3]]
-
-
-@settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 10_000), n=st.integers(1, 30), sensors=st.integers(1, 20))
-def test_join_close_keeps_the_subset_properties(seed, n, sensors):
-    rng = np.random.default_rng(seed)
-    mpc = np.where(rng.random(n) < 0.5, 1.0, rng.uniform(0.2, 1.0, n))
-    mpc_hi = np.minimum(mpc + rng.uniform(0, 0.1, n), 1.0)
-    emac = rng.uniform(0, 1, n)
-    w = np.sort(rng.uniform(1, 100, n))
-    z = rng.uniform(0.001, 0.05, n)
-    base = auto_subset(mpc, emac, w, z, sensors, mpc_hi=mpc_hi)
-    groups = auto_subset(mpc, emac, w, z, sensors, mpc_hi=mpc_hi, join_close=True)
-    assert len(groups) == len(base) and all(set(b) <= set(g) for b, g in zip(base, groups,
-                                                                             strict=True))
-    flat = [i for g in groups for i in g]
-    assert len(flat) == len(set(flat))
-    real = is_real(mpc, mpc_hi)
-    for g in groups:
-        assert len(g) >= 2 and not np.all(real[g])
-    if n > sensors:
-        assert len(flat) <= max(2, (2 * sensors) // 3)
 
 
 # ------------------------------------------------------------------ sweep side by side

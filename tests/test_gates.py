@@ -102,14 +102,20 @@ def test_a_lone_real_mode_is_never_coupled():
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 10_000), n=st.integers(1, 30), sensors=st.integers(1, 20))
-def test_auto_subset_properties(seed, n, sensors):
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 30), sensors=st.integers(1, 20),
+       join=st.booleans())
+def test_auto_subset_properties(seed, n, sensors, join):
     rng = np.random.default_rng(seed)
     mpc = np.where(rng.random(n) < 0.5, 1.0, rng.uniform(0.2, 1.0, n))
     mpc_hi = np.minimum(mpc + rng.uniform(0, 0.1, n), 1.0)
     emac = rng.uniform(0, 1, n)
     w = np.sort(rng.uniform(1, 100, n))
-    groups = auto_subset(mpc, emac, w, rng.uniform(0.001, 0.05, n), sensors, mpc_hi=mpc_hi)
+    z = rng.uniform(0.001, 0.05, n)
+    groups = auto_subset(mpc, emac, w, z, sensors, mpc_hi=mpc_hi, join_close=join)
+    if join:  # joining only grows the groups of the default rule
+        base = auto_subset(mpc, emac, w, z, sensors, mpc_hi=mpc_hi)
+        assert len(groups) == len(base)
+        assert all(set(b) <= set(g) for b, g in zip(base, groups, strict=True))
     flat = [i for g in groups for i in g]
     assert len(flat) == len(set(flat))  # disjoint
     real = is_real(mpc, mpc_hi)
