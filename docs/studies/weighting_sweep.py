@@ -1,125 +1,160 @@
-"""Weighted vs unweighted damping correction on the truss (identification.CorrectionWeights).
+"""What limits the corrected Xi on the truss, and what weighting / constraints change.
 
-Per trial: the truss's exact Markov parameters plus white noise of a fraction of each
-channel's RMS, ERA at the true order (72), CBSI, the auto subset of
-identification.mode_selection (from the noise-free identification, fixed over trials), and
-the correction twice: unweighted (the paper) and weighted by the inverse bootstrap variance
-of each CBSI H2 / phi_y entry (identification.uncertainty.modal_intervals, ``n_boot``
-replicates). Scored against the scene's truth:
+Per trial (the sweep's own trials: ``harness.studies.trials.clean_run`` + ``with_noise``,
+seeds 0..N-1, then ``harness.pipeline.identify.identify(n_boot=0)``), the coupled block is
+corrected several ways from the same identification and scored with the sweep's metrics
+(``harness.studies.sweep._base_metrics``: coupled-block Xi error, mean MAC of the coupled
+shapes; "wins" = trials whose coupled shapes beat CBSI's on the same modes):
 
-* coupled-block Xi error: relative Frobenius error of the corrected Xi on the coupled modes
-  (CBSI: its diagonal Xi on the same block);
-* coupled shapes: mean MAC of the coupled modes against the exact normal modes, corrected
-  vs CBSI; "wins" counts trials where the corrected mean MAC exceeds CBSI's.
+* ``unweighted``: the paper's least squares of Eq. 22 on the auto subset (the pipeline);
+* ``weighted``: Eq. 22 weighted by the first-order inverse variances
+  (``identification.correction.first_order_weights``);
+* ``shrink``: ``correct(..., mass="shrink")`` on the auto subset;
+* ``joined``, ``joined+shrink``, ``joined+weighted+shrink``: the auto subset with close
+  low-EMAC modes joined (``auto_subset(..., join_close=True)``);
+* oracles on the joined subset, to split the error by its source: the coupled modes'
+  CBSI shapes (H2, phi_y) exact with the identified eigenvalues (``oracle_shapes``), the
+  eigenvalues exact with the identified shapes (``oracle_eigs``), both exact
+  (``oracle_all``: what is left is the truncation to the subset). Exact CBSI = CBSI of the
+  scene's exact state space.
 
-    PYTHONPATH=. python docs/studies/weighting_sweep.py --trials 20 --boot 30
+    PYTHONPATH=. python docs/studies/weighting_sweep.py --noise 0.05 --trials 50
+
+About 5-25 s per trial on the truss (the identification; the corrections take ms).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import types
 import warnings
+from dataclasses import replace
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from threadpoolctl import threadpool_limits
 
 import identification as idn
 import scenes
-from identification.gates import gate_correction
+from harness.pipeline.identify import identify
+from harness.pipeline.scoring import score_typed
+from harness.studies.sweep import _base_metrics
+from harness.studies.sweep_alternatives import correction_groups
+from harness.studies.trials import clean_run, with_noise
+from identification.correction import first_order_weights
 from identification.mode_selection import auto_subset
-from identification.uncertainty import modal_intervals, nominal_identification
+from identification.uncertainty import noise_level
+from scenes.truth import state_space
 
 SCENE = "planar_truss_36dof"
-SETUP = dict(rows=40, cols=400, n_markov=1000)
 
 
-def _pair(shapes: np.ndarray, phi_s: np.ndarray) -> np.ndarray:
-    """Exact mode index for each identified shape (Hungarian on 1 - MAC)."""
-    m = idn.mac(phi_s, shapes)
-    rows, cols = linear_sum_assignment(1.0 - m)
-    out = np.empty(shapes.shape[1], dtype=int)
-    out[cols] = rows
-    return out
+def _exact_cbsi(scene) -> idn.CbsiModel:
+    ss = state_space(scene)
+    return idn.cbsi(idn.ContinuousRealization(A=ss.Ac, B=ss.Bc, C=ss.C, D=ss.Dc),
+                    scene.collocated)
 
 
-def _block_scores(shapes, xi, modes, phi_s, xi_true):
-    """(Xi block error, mean MAC) of the identified modes ``modes`` against the truth."""
-    e = _pair(shapes, phi_s)
-    sel = np.asarray(modes)
-    ex = e[sel]
-    s = np.sign(np.sum(shapes[:, sel] * phi_s[:, ex], axis=0))
-    s = np.where(s == 0, 1.0, s)
-    blk = xi[np.ix_(sel, sel)] * np.outer(s, s)
-    ref = xi_true[np.ix_(ex, ex)]
-    err = float(np.linalg.norm(blk - ref) / np.linalg.norm(ref))
-    macs = np.diag(idn.mac(shapes[:, sel], phi_s[:, ex]))
-    return err, float(np.mean(macs))
+def _with_exact(cb, exact, modes, fields):
+    """``cb`` with the given fields of ``modes`` taken from the exact CBSI model (paired by
+    nearest eigenvalue, shapes sign-aligned)."""
+    ks = list(modes)
+    es = [int(np.argmin(np.abs(exact.lam - cb.lam[k]))) for k in ks]
+    sg = np.sign(np.sum(cb.phi_y[:, ks] * exact.phi_y[:, es], axis=0))
+    kw = {}
+    for f in fields:
+        a = np.array(getattr(cb, f), dtype=float, copy=True)
+        e = getattr(exact, f)
+        if a.ndim == 1:
+            a[ks] = e[es]
+        else:
+            a[:, ks] = e[:, es] * sg
+        kw[f] = a
+    return replace(cb, **kw)
 
 
-def trial(scene, mk, rms, groups, noise, seed, boot, phi_s, tr):
-    rng = np.random.default_rng(seed)
-    noisy = mk + noise * rms * rng.standard_normal(mk.shape)
-    noisy[0] = mk[0]
-    n = scene.n
-    kw = dict(rows=SETUP["rows"], cols=SETUP["cols"])
-    nom = nominal_identification(noisy, scene.dt, 2 * n, scene.collocated, groups=groups, **kw)
-    cb = nom.cbsi
-    coupled = sorted(i for g in groups for i in g)
+def _score(ident, exp, noise, model, groups):
+    """(coupled-block Xi error, coupled mean MAC, CBSI's mean MAC on the same modes)."""
+    if model is None:
+        return None
+    sub = tuple(sorted(i for g in groups for i in g))
+    alt = replace(ident, corrected=model, subset=sub, correction_error=None, trust=None)
+    m, _ = _base_metrics(alt, exp, score_typed(alt, exp.truth, exp.scene, noise))
+    return m["xi_error_subset_corrected"], m["mac_low_corrected"], m["mac_low_cbsi"]
+
+
+def _correct(cb, sens, groups, **kw):
+    if not groups:
+        return None
+    try:
+        return idn.correct(cb, sensors=sens, modes=groups, **kw)
+    except idn.IdentificationError:
+        return None
+
+
+def trial(clean, exact, noise: float, seed: int) -> dict:
+    exp = with_noise(clean, noise, seed)
+    exp = types.SimpleNamespace(truth=exp.truth, scene=SCENE, exp=exp)
+    ident = identify(exp.exp, n_boot=0)
+    cb, sens = ident.cbsi, list(ident.sensors)
+    auto = correction_groups(ident)
+    om = np.sqrt(cb.omega2)
+    keep = np.asarray(ident.physical)
+    joined = auto_subset(ident.mpc[keep], ident.emac[keep], om, cb.xi / (2 * om), len(sens),
+                         join_close=True)
+    w = first_order_weights(cb, noise_level(ident.markov, ident.era), ident.era.dt)
+    coupled = [i for g in joined for i in g]
+    shapes = _with_exact(cb, exact, coupled, ("h2", "phi_y"))
+    eigs = _with_exact(cb, exact, coupled, ("xi", "omega2"))
+    every = _with_exact(cb, exact, coupled, ("h2", "phi_y", "xi", "omega2", "b1", "phi_u"))
+    runs = {
+        "unweighted": (cb, auto, {}),
+        "weighted": (cb, auto, {"weights": w}),
+        "shrink": (cb, auto, {"mass": "shrink"}),
+        "joined": (cb, joined, {}),
+        "joined+shrink": (cb, joined, {"mass": "shrink"}),
+        "joined+weighted+shrink": (cb, joined, {"weights": w, "mass": "shrink"}),
+        "oracle_shapes": (shapes, joined, {"mass": "shrink"}),
+        "oracle_eigs": (eigs, joined, {"mass": "shrink"}),
+        "oracle_all": (every, joined, {"mass": "shrink"}),
+    }
     out = {}
-    out["cbsi"] = _block_scores(cb.phi_y, np.diag(cb.xi), coupled, phi_s, tr.Xi)
-    iv = modal_intervals(noisy, scene.dt, 2 * n, scene.collocated, n_boot=boot, seed=seed + 7,
-                         **kw)
-    for name, w in (("unweighted", None), ("weighted", iv.weights())):
-        try:
-            co = idn.correct(cb, modes=groups, weights=w)
-        except idn.IdentificationError:
-            out[name] = (np.nan, np.nan, "error")
-            continue
-        owner = np.argmax(np.abs(co.T), axis=0)
-        cmodes = [k for k in range(co.n_modes) if owner[k] in coupled]
-        err, mac_ = _block_scores(co.phi_y, co.Xi, cmodes, phi_s, tr.Xi)
-        out[name] = (err, mac_, gate_correction(co).status)
+    for name, (model_cb, groups, kw) in runs.items():
+        out[name] = _score(ident, exp, noise, _correct(model_cb, sens, groups, **kw), groups)
+    # CBSI's own block error on the joined subset (the scorer needs a corrected model)
+    zero = _correct(cb, sens, joined, mass="shrink")
+    if zero is not None:
+        zero = idn.correction.corrected_model(cb, np.zeros_like(zero.Vd), np.asarray(sens),
+                                              np.asarray(coupled), case="none")
+    s = _score(ident, exp, noise, zero, joined)
+    out["cbsi"] = None if s is None else (s[0], s[2], s[2])
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=20)
-    ap.add_argument("--boot", type=int, default=30)
-    ap.add_argument("--noise", nargs="*", type=float, default=[0.005, 0.01, 0.02, 0.05])
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--noise", nargs="*", type=float, default=[0.05])
     a = ap.parse_args()
     warnings.simplefilter("ignore", RuntimeWarning)
     scene = scenes.load(SCENE)
-    mk = scenes.markov_parameters(scene, n=SETUP["n_markov"])
-    rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
-    tr = scene.truth()
-    phi_s = tr.phi[list(scene.sensors)]
-    n = scene.n
-    nom0 = nominal_identification(mk, scene.dt, 2 * n, scene.collocated, rows=SETUP["rows"],
-                                  cols=SETUP["cols"])
-    w = np.sqrt(nom0.cbsi.omega2)
-    groups = auto_subset(idn.mpc(nom0.modes.c), np.ones(n), w, nom0.cbsi.xi / (2 * w),
-                         len(scene.sensors))
-    print(f"groups {groups}; {a.trials} trials per level, {a.boot} bootstrap replicates")
-    print("| noise | CBSI Xi err | unweighted Xi err | weighted Xi err | unweighted wins "
-          "| weighted wins | weighted accepted | s |")
-    print("|---|---|---|---|---|---|---|---|")
     with threadpool_limits(limits=1, user_api="blas"):
+        clean = clean_run(scene, {})
+        exact = _exact_cbsi(scene)
+        print("| noise | correction | median Xi blk | scored | wins (coupled shapes) | s |")
+        print("|---|---|---|---|---|---|")
         for noise in a.noise:
             t0 = time.perf_counter()
-            rs = [trial(scene, mk, rms, groups, noise, s, a.boot, phi_s, tr)
-                  for s in range(a.trials)]
-            med = {k: float(np.nanmedian([r[k][0] for r in rs]))
-                   for k in ("cbsi", "unweighted", "weighted")}
-            wins = {k: sum(1 for r in rs if r[k][1] > r["cbsi"][1])
-                    for k in ("unweighted", "weighted")}
-            acc = sum(1 for r in rs if r["weighted"][2] == "accepted")
-            print(f"| {noise:g} | {med['cbsi']:.4f} | {med['unweighted']:.4f} | "
-                  f"{med['weighted']:.4f} | {wins['unweighted']}/{a.trials} | "
-                  f"{wins['weighted']}/{a.trials} | {acc}/{a.trials} | "
-                  f"{time.perf_counter() - t0:.0f} |", flush=True)
+            rs = [trial(clean, exact, noise, s) for s in range(a.trials)]
+            dt = time.perf_counter() - t0
+            for name in rs[0]:
+                vals = [r[name] for r in rs if r[name] is not None]
+                xs = [v[0] for v in vals if v[0] is not None]
+                wins = sum(1 for v in vals if v[1] is not None and v[2] is not None
+                           and v[1] > v[2])
+                med = f"{np.median(xs):.4f}" if xs else "n/a"
+                print(f"| {noise:g} | {name} | {med} | {len(xs)}/{a.trials} | "
+                      f"{wins}/{a.trials} | {dt:.0f} |", flush=True)
 
 
 if __name__ == "__main__":
