@@ -19,6 +19,11 @@ and Eq. 25: ``Om2``, the full ``Xi = T^T Dh T``, ``phi_y = phi_y~ T``,
 
 A modal subset couples only the chosen modes: ``Vd`` is zero outside their block, so the
 other modes come out exactly as CBSI gives them.
+
+``correct(..., mass="shrink")`` keeps the generalized mass positive definite by scaling a
+group's least-squares Vd toward CBSI (:func:`mass_bound`); the confidence weights of the
+Eq. 22 solve are in :mod:`identification.correction_weights`. (Just over 500 lines: the
+Appendix's SQP and the two normal-mode forms belong with the solve they serve.)
 """
 
 from __future__ import annotations
