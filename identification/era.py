@@ -6,11 +6,12 @@ Conventions: ``markov`` has shape (N, p, m); ``markov[0]`` is the direct term D 
 columns, ``H(k)[i, j] = markov[1 + k + i + j]``, so ERA needs ``N >= rows + cols + 1``.
 
 Only the leading ``order`` singular triplets of H(0) are used, so only those are computed:
-a LAPACK thin SVD when the smaller side of H(0) is short, a randomized range finder with
-power iterations (Halko, Martinsson & Tropp 2011) when it is long, its early iterations in
-float32 and its last one in float64. On exact data of rank ``order`` both are exact to
-round-off; on noisy data the power iterations make the leading subspace converge at the
-rate (s_{k+l}/s_k)^(2q+1).
+a LAPACK thin SVD when the smaller side of H(0) is short, a randomized block Krylov range
+finder (Musco & Musco 2015; Halko, Martinsson & Tropp 2011 for the randomized frame) when
+it is long, its Krylov blocks in float32 and its last step in float64. On exact data of
+rank ``order`` both are exact to round-off; on noisy data (a flat noise floor, no gap)
+the Krylov space resolves the leading subspace to an exact SVD's accuracy where power
+iterations converge slowly.
 
 This module is over 500 lines: the SVD, the Hankel sizing, the factorization and ERA share
 private helpers and constants that tests patch (``_THIN_SVD_MAX_SIDE``, ``leading_svd``);
@@ -33,16 +34,23 @@ from .realization import DiscreteRealization
 _OVERSAMPLE = 16
 #: Oversampling as a fraction of the states asked for.
 _OVERSAMPLE_FRAC = 0.25
-#: Power iterations of the randomized range finder: at least ``_POWER_ITERATIONS``, then more
-#: until the ``k`` leading singular-value estimates change by less than
-#: ``_POWER_TOL`` (relative) from one iteration to the next, at most
-#: ``_POWER_ITERATIONS_MAX``. All but the last run in float32 (see :func:`_range_basis`);
-#: the last one and the projection run in float64. On exact data 3 suffice; on a noisy
-#: wide Hankel (2700 x 1800, 2 % noise, order 72) 3 left the tail singular values 4.6 %
-#: off the exact SVD's, which the adaptive count brings to < 1 % (benchmarks/bench_era.py).
-_POWER_ITERATIONS = 3
-_POWER_ITERATIONS_MAX = 24
-_POWER_TOL = 1e-3
+#: Block Krylov range finder (see :func:`_range_basis`): blocks of ``ell / 4`` columns (at
+#: least ``_KRYLOV_BLOCK_MIN``), at most ``_KRYLOV_DEPTH`` blocks; from ``_KRYLOV_FIRST_CHECK``
+#: blocks on, every ``_KRYLOV_CHECK_EVERY`` blocks, the Ritz values are compared with the
+#: previous check and the iteration stops when the wanted ones moved by less than
+#: ``_KRYLOV_TOL`` (relative). Measured on the truss's noisy 2826 x 2816 Hankel (1 % noise,
+#: against an exact SVD): the leading 136 singular values within 1e-5, where the former 13
+#: power iterations left 3e-5, at about half their time; on the 2700 x 1800 benchmark Hankel
+#: at 2 % noise the 72nd within 1e-7 (power iterations: 1e-3).
+_KRYLOV_BLOCK_MIN = 16
+_KRYLOV_BLOCK_FRAC = 0.25
+_KRYLOV_DEPTH = 16
+_KRYLOV_FIRST_CHECK = 8
+_KRYLOV_CHECK_EVERY = 2
+_KRYLOV_TOL = 1e-3
+#: The Krylov space is complete (exact data of low rank) when a new block's image is below
+#: this fraction of the largest singular value: float32 round-off, nothing more to find.
+_KRYLOV_EXHAUSTED = 1e-6
 #: Below this many columns (of the smaller side) a thin LAPACK SVD is cheaper than the
 #: (2q + 2) passes over the matrix that the randomized finder makes. (At 2700 x 300 the thin
 #: SVD takes 55 ms on one thread, the float32 finder 30 ms, but the thin SVD also returns
@@ -66,61 +74,97 @@ def _orth(x: np.ndarray) -> np.ndarray:
     return sla.qr(x, mode="economic", overwrite_a=True, check_finite=False)[0]
 
 
+def _r_factor(x: np.ndarray) -> np.ndarray:
+    """The (n, n) triangular factor of the economic QR of ``x`` (m, n), m >= n, without
+    forming Q (``scipy.linalg.qr(mode="r")`` returns it padded to (m, n))."""
+    return sla.qr(x, mode="r", check_finite=False)[0][: x.shape[1]]
+
+
 def _range_basis(
-    a: np.ndarray, ell: int, rng: np.random.Generator, k: int | None = None
+    a: np.ndarray, ell: int, rng: np.random.Generator, k: int | None = None,
+    focus: bool = False,
 ) -> tuple[np.ndarray, int]:
-    """Orthonormal (M, ell) basis Q of the leading range of ``a`` (M, N), M >= N, by the
-    randomized range finder with power iterations (Halko, Martinsson & Tropp 2011, Alg. 4.4),
-    and the number of power iterations made.
+    """Orthonormal (M, ell) basis Q of the leading range of ``a`` (M, N), M >= N, by a
+    randomized block Krylov method, and the number of Krylov blocks used.
 
-    The iterations stop when the ``k`` (default ``ell``) leading singular values of
-    ``a^T Q`` (estimates of those of ``a``, from the triangular factor of its QR, almost
-    free) change by less than ``_POWER_TOL`` between iterations: on noisy data the tail
-    of the wanted values converges at the rate (s_{ell+1}/s_k)^2 per iteration, slowly
-    when the noise floor is flat, so a fixed count leaves them off.
+    The Krylov space ``[a W, (a a^T) a W, ..., (a a^T)^(d-1) a W]`` of a Gaussian start W
+    of b columns (Musco & Musco 2015, "randomized block Krylov"; a block Lanczos with full
+    reorthogonalization) resolves the leading singular subspace far faster per product
+    than subspace (power) iteration when the spectrum has no gap, as a noise floor has
+    none: power iteration converges at (s_{ell+1}/s_k)^2 per step (13 steps on the noisy
+    truss and still 3e-5 off), the Krylov space at the rate of a Chebyshev polynomial of
+    the same degree. The depth grows until the ``k`` (default ``ell``) leading Ritz values
+    change by less than ``_KRYLOV_TOL`` between checks; with ``focus`` only the leading
+    ``suggest_order(values) + _STATES_MARGIN`` of them are judged (the rest of the ``k``
+    only sizes the Hankel and need not be as accurate).
 
-    The Gaussian start and all but the last power iteration run in float32: they only have
-    to steer Q towards the dominant subspace, and float32 halves the cost of the products
-    that dominate the run time. The last step ``Q = orth(a z)`` is a float64 product with
-    the float64 matrix, so range(Q) lies in range(a) to float64 round-off: on exact data of
-    rank <= ell the triplets are exact to float64 round-off (the float32 part only picks
-    which vectors of range(a) are used). On noisy data the float32 rounding (~1e-7 of s_1)
-    is damped by that last float64 iteration like any other start error, by
-    (s_{ell+1}/s_k)^2; it is far below the noise.
+    A Rayleigh-Ritz step on the Krylov space picks the ``ell`` leading right Ritz vectors
+    Z, and the last step ``Q = orth(a Z)`` is a float64 product with the float64 matrix, so
+    range(Q) lies in range(a) to float64 round-off: on exact data of rank <= ell the
+    triplets are exact to float64 round-off, whatever the float32 part did. The Krylov
+    blocks, their reorthogonalization and the Rayleigh-Ritz step run in float32 (they only
+    choose which directions of range(a) are kept; float32 halves the cost of the products
+    that dominate the run time). On exact data of low rank the space is complete after a
+    few blocks (a new block's image is float32 round-off) and the iteration stops there.
     """
+    M, N = a.shape
     k = ell if k is None else min(k, ell)
     # float32 overflows above 3e38 and goes subnormal below 1e-38: scale to a unit maximum
     # when the data are anywhere near either (scaling costs an extra pass, the plain cast
     # does not).
     amax = max(float(a.max()), -float(a.min()))
     if amax == 0.0:
-        return _orth(np.eye(a.shape[0], ell)), 0
+        return _orth(np.eye(M, ell)), 0
     if 1e-30 < amax < 1e30:
         a32 = a.astype(np.float32)
     else:
         a32 = (a * (1.0 / amax)).astype(np.float32)
-    omega = rng.standard_normal((a.shape[1], ell), dtype=np.float32)
-    q = _orth(a32 @ omega)
-    prev = None
-    it = 0
-    while True:
-        it += 1
-        z, rz = sla.qr(a32.T @ q, mode="economic", overwrite_a=True, check_finite=False)
-        if it >= _POWER_ITERATIONS_MAX:
-            break
-        if it >= _POWER_ITERATIONS - 1:
-            sv = sla.svd(rz, compute_uv=False, check_finite=False)[:k].astype(np.float64)
-            if it >= _POWER_ITERATIONS and (
-                sv[-1] <= 1e-6 * sv[0]  # numerically low rank within float32
-                or np.max(np.abs(sv - prev) / np.maximum(sv, 1e-300)) < _POWER_TOL
-            ):
+    b = min(ell, max(_KRYLOV_BLOCK_MIN, int(np.ceil(_KRYLOV_BLOCK_FRAC * ell))))
+    depth = max(1, min(_KRYLOV_DEPTH, N // b))
+    omega = rng.standard_normal((N, b), dtype=np.float32)
+    basis = np.empty((M, depth * b), dtype=np.float32)
+    images = np.empty((N, depth * b), dtype=np.float32)  # a^T basis, for Rayleigh-Ritz
+    basis[:, :b] = _orth(a32 @ omega)
+    images[:, :b] = a32.T @ basis[:, :b]
+    top = float(np.max(np.linalg.norm(images[:, :b], axis=0)))  # ~ the largest singular value
+    used, prev, r_at = 1, None, None
+    while used < depth:
+        y = a32 @ images[:, (used - 1) * b : used * b]
+        done = basis[:, : used * b]
+        for _ in range(2):  # classical block Gram-Schmidt twice: orthogonal to float32 eps
+            y -= done @ (done.T @ y)
+        new = _orth(y)
+        w = a32.T @ new
+        if used * b >= ell and float(np.max(np.linalg.norm(w, axis=0))) <= (
+                _KRYLOV_EXHAUSTED * top):
+            break  # the new directions are outside range(a): the space is complete
+        basis[:, used * b : (used + 1) * b] = new
+        images[:, used * b : (used + 1) * b] = w
+        used += 1
+        if used >= _KRYLOV_FIRST_CHECK and used * b >= ell and (
+                (used - _KRYLOV_FIRST_CHECK) % _KRYLOV_CHECK_EVERY == 0):
+            # Ritz values: the singular values of a^T basis (those of its R factor)
+            r_at = _r_factor(images[:, : used * b])
+            sv = sla.svd(r_at, compute_uv=False, check_finite=False).astype(np.float64)
+            kk = k
+            if focus:
+                kk = min(k, suggest_order(sv[:k]) + _STATES_MARGIN)
+            if prev is not None and np.max(
+                    np.abs(sv[:kk] - prev[:kk]) / np.maximum(sv[:kk], 1e-300)) < _KRYLOV_TOL:
                 break
             prev = sv
-        q = _orth(a32 @ z)
-    return _orth(a @ z.astype(np.float64)), it
+    # Rayleigh-Ritz: the leading right singular vectors of basis^T a = images^T, i.e. the
+    # left ones of images = Q R: with R = Ur S Vr^T they are images Vr S^-1 (no Q needed)
+    img = images[:, : used * b]
+    if r_at is None or r_at.shape[1] != used * b:
+        r_at = _r_factor(img)
+    _, sr, vr = sla.svd(r_at, check_finite=False)
+    sr = np.maximum(sr[:ell], sr[0] * 1e-7 + 1e-300)  # float32 round-off directions: kept
+    z = img @ (vr[:ell].T / sr[None, :])
+    return _orth(a @ z.astype(np.float64)), used
 
 
-def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
+def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = False) -> HankelSVD:
     """Leading ``k`` singular triplets of ``h``, without a full SVD.
 
     Parameters
@@ -129,6 +173,9 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     k : number of triplets wanted, ``1 <= k <= min(M, N)``.
     seed : seed of the Gaussian test matrix of the randomized method (results are
         deterministic for a given seed).
+    signal_only : the randomized method stops when the leading ``suggest_order(s) + 64``
+        of the ``k`` values have converged (the rest then only show where the spectrum
+        ends, to a few percent): what :func:`factorize` needs when it sizes from the data.
 
     Returns
     -------
@@ -158,7 +205,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0) -> HankelSVD:
     # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
     wide = N > M
     a = h.T if wide else h
-    q, _ = _range_basis(a, ell, rng, k)
+    q, _ = _range_basis(a, ell, rng, k, focus=signal_only)
     # SVD of the short, wide projection b = Q^T a (ell, N) through the QR of b^T = Qb Rb:
     # b = Rb^T Qb^T, so b's triplets are those of the small Rb^T with Vt rotated by Qb^T.
     qb, rb = sla.qr((q.T @ a).T, mode="economic", overwrite_a=True, check_finite=False)
@@ -373,7 +420,7 @@ def _leading_svd_sized(h0: np.ndarray, seed: int, start: int) -> HankelSVD:
     small = min(h0.shape)
     k = min(small, max(start, 2))
     while True:
-        svd = leading_svd(h0, k, seed=seed)
+        svd = leading_svd(h0, k, seed=seed, signal_only=True)
         if svd.method == "thin" or k >= small or _spectrum_complete(svd.s, k):
             return svd
         k = min(small, 2 * k)

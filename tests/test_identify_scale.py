@@ -62,9 +62,9 @@ def test_identify_computes_one_svd(monkeypatch):
     calls = []
     real = era_module.leading_svd
 
-    def counting(h, k, seed=0):
+    def counting(h, k, seed=0, **kw):
         calls.append((h.shape, k))
-        return real(h, k, seed=seed)
+        return real(h, k, seed=seed, **kw)
 
     monkeypatch.setattr(era_module, "leading_svd", counting)
     # The thin SVD on both sides, so that the shared triplets are era()'s exactly.
