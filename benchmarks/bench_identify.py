@@ -2,7 +2,9 @@
 
 (a) ``harness.pipeline.identify.identify`` on the 36-DOF truss at 1 % noise (simulated once
     with MuJoCo, not timed), in units of a thin LAPACK SVD of a random 2700 x 300 matrix
-    measured in the same run (issue 12's goal: <= 10 units).
+    measured in the same run (issue 12's goal: <= 10 units, set before the bootstrap
+    intervals existed: measured with ``n_boot=0`` and, separately, as called by default);
+    ``harness.run`` of the same without figures (goal <= 45 units).
 (b) ERA peers on the benchmark structure of :mod:`benchmarks.bench_era` (36 modes, 18
     outputs, 2 inputs, 4000 samples), order 72, both Hankel shapes (150 x 150 and
     150 x 900 blocks), exact data and 2 % noise: ``identification.era``; a plain thin-SVD
@@ -17,7 +19,8 @@
     reaches, and mdof did not install within 90 s.
 
 BLAS is pinned to one thread; repeats are interleaved; medians. Run:
-``python -m benchmarks.bench_identify [--repeats N] [--skip-identify]``.
+``python -m benchmarks.bench_identify [--repeats N] [--skip-identify] [--skip-peers]
+[--skip-run]``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ from benchmarks.bench_era import build_structure, markov_error, python_control_e
 
 #: issue 12's goal for identify on the truss at 1 % noise, in thin-SVD units.
 IDENTIFY_GOAL_UNITS = 10.0
+#: issue 12's goal for ``harness.run`` of the same without figures, in thin-SVD units.
+RUN_GOAL_UNITS = 45.0
 SHAPES = ((150, 150), (150, 900))
 NOISE = 0.02
 
@@ -92,27 +97,45 @@ def _timed(fn: Callable[[], object]) -> tuple[float, object]:
     return time.perf_counter() - t0, out
 
 
-def bench_identify(repeats: int, unit: float) -> list[str]:
-    """identify() on the truss at 1 % noise (simulation excluded)."""
+def bench_identify(repeats: int, unit: float, run: bool = True) -> list[str]:
+    """identify() on the truss at 1 % noise (simulation excluded): without the bootstrap
+    (``n_boot=0``, what a sweep trial runs and what issue 12's goal was set on) and as
+    called by default (30 bootstrap replicates for the 90 % intervals); and
+    ``harness.run`` of the same without figures (simulation included)."""
     import scenes
     from harness.pipeline.identify import identify
+    from harness.pipeline.run_job import run as harness_run
     from harness.simulation.mujoco_tests import simulate_experiment
 
     exp = simulate_experiment(scenes.load("planar_truss_36dof"), noise=0.01, seed=0)
-    identify(exp)  # warm-up
-    ts = []
+    identify(exp, n_boot=0)  # warm-up
+    ts: dict[str, list[float]] = {"point": [], "default": [], "run": []}
     ident = None
-    for _ in range(repeats):
-        t, ident = _timed(lambda: identify(exp))
-        ts.append(t)
-    t = float(np.median(ts))
+    for _ in range(repeats):  # interleaved
+        t, ident = _timed(lambda: identify(exp, n_boot=0))
+        ts["point"].append(t)
+        ts["default"].append(_timed(lambda: identify(exp))[0])
+        if run:
+            ts["run"].append(_timed(lambda: harness_run("planar_truss_36dof", noise=0.01,
+                                                        seed=0, figures=False))[0])
+    t = float(np.median(ts["point"]))
     era = ident.era
     p, m = ident.markov.shape[1:]
     ok = "ok" if t / unit <= IDENTIFY_GOAL_UNITS else "MISS"
-    return [f"identify(truss, 1 % noise): {t:.3f} s = {t / unit:.1f} units "
-            f"(goal <= {IDENTIFY_GOAL_UNITS:g}: {ok}); H(0) {era.rows * p} x {era.cols * m} "
-            f"{era.svd_method}, {era.singular_values.size} triplets, order {era.A.shape[0]}, "
-            f"{ident.physical.size} physical modes"]
+    td = float(np.median(ts["default"]))
+    lines = [f"identify(truss, 1 % noise, n_boot=0): {t:.3f} s = {t / unit:.1f} units "
+             f"(goal <= {IDENTIFY_GOAL_UNITS:g}: {ok}); H(0) {era.rows * p} x {era.cols * m} "
+             f"{era.svd_method}, {era.singular_values.size} triplets, order {era.A.shape[0]}, "
+             f"{ident.physical.size} physical modes",
+             f"identify(truss, 1 % noise) with the default 30 bootstrap replicates: "
+             f"{td:.3f} s = {td / unit:.1f} units"]
+    if run:
+        tr = float(np.median(ts["run"]))
+        ok = "ok" if tr / unit <= RUN_GOAL_UNITS else "MISS"
+        lines.append(f"harness.run(truss, 1 % noise, figures=False): {tr:.3f} s = "
+                     f"{tr / unit:.1f} units (goal <= {RUN_GOAL_UNITS:g}: {ok}; simulation "
+                     "and the bootstrap included)")
+    return lines
 
 
 def bench_peers(repeats: int, unit: float) -> list[str]:
@@ -167,13 +190,16 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=3, help="timed repeats (median)")
     ap.add_argument("--skip-identify", action="store_true", help="only the ERA peers")
+    ap.add_argument("--skip-peers", action="store_true", help="only identify and run")
+    ap.add_argument("--skip-run", action="store_true", help="without harness.run")
     args = ap.parse_args([] if argv is None else argv)
     with threadpool_limits(limits=1):
         unit = unit_seconds()
         lines = [f"unit: thin SVD of a random 2700 x 300 matrix, one BLAS thread = {unit:.4f} s"]
         if not args.skip_identify:
-            lines += bench_identify(args.repeats, unit)
-        lines += [""] + bench_peers(args.repeats, unit)
+            lines += bench_identify(args.repeats, unit, run=not args.skip_run)
+        if not args.skip_peers:
+            lines += [""] + bench_peers(args.repeats, unit)
     print("\n".join(lines))
     return 0
 

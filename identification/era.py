@@ -39,9 +39,10 @@ _OVERSAMPLE_FRAC = 0.25
 #: blocks on, every ``_KRYLOV_CHECK_EVERY`` blocks, the Ritz values are compared with the
 #: previous check and the iteration stops when the wanted ones moved by less than
 #: ``_KRYLOV_TOL`` (relative). Measured on the truss's noisy 2826 x 2816 Hankel (1 % noise,
-#: against an exact SVD): the leading 136 singular values within 1e-5, where the former 13
-#: power iterations left 3e-5, at about half their time; on the 2700 x 1800 benchmark Hankel
-#: at 2 % noise the 72nd within 1e-7 (power iterations: 1e-3).
+#: against an exact SVD, 200 triplets asked for as ``factorize`` does): the leading 136
+#: singular values within 1.2e-7, where the former 13 power iterations left 3.3e-5, in
+#: about 0.6x their time; on the 2700 x 1800 benchmark Hankel at 2 % noise, order 72, the
+#: 72nd within 3e-7 (power iterations: 1.2e-3).
 _KRYLOV_BLOCK_MIN = 16
 _KRYLOV_BLOCK_FRAC = 0.25
 _KRYLOV_DEPTH = 16
