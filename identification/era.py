@@ -41,7 +41,8 @@ _OVERSAMPLE_FRAC = 0.25
 #: ``_KRYLOV_TOL`` (relative). Measured on the truss's noisy 2826 x 2816 Hankel (1 % noise,
 #: against an exact SVD, 200 triplets asked for as ``factorize`` does): the leading 136
 #: singular values within 1.2e-7, where the former 13 power iterations left 3.3e-5, in
-#: about 0.6x their time; on the 2700 x 1800 benchmark Hankel at 2 % noise, order 72, the
+#: about 0.7x their CPU time (1.15-1.34 s against 1.69-1.83 s, one BLAS thread); on the
+#: 2700 x 1800 benchmark Hankel at 2 % noise, order 72, the
 #: 72nd within 3e-7 (power iterations: 1.2e-3).
 _KRYLOV_BLOCK_MIN = 16
 _KRYLOV_BLOCK_FRAC = 0.25
@@ -75,12 +76,6 @@ def _orth(x: np.ndarray) -> np.ndarray:
     return sla.qr(x, mode="economic", overwrite_a=True, check_finite=False)[0]
 
 
-def _r_factor(x: np.ndarray) -> np.ndarray:
-    """The (n, n) triangular factor of the economic QR of ``x`` (m, n), m >= n, without
-    forming Q (``scipy.linalg.qr(mode="r")`` returns it padded to (m, n))."""
-    return sla.qr(x, mode="r", check_finite=False)[0][: x.shape[1]]
-
-
 def _range_basis(
     a: np.ndarray, ell: int, rng: np.random.Generator, k: int | None = None,
     focus: bool = False,
@@ -103,10 +98,12 @@ def _range_basis(
     Z, and the last step ``Q = orth(a Z)`` is a float64 product with the float64 matrix, so
     range(Q) lies in range(a) to float64 round-off: on exact data of rank <= ell the
     triplets are exact to float64 round-off, whatever the float32 part did. The Krylov
-    blocks, their reorthogonalization and the Rayleigh-Ritz step run in float32 (they only
-    choose which directions of range(a) are kept; float32 halves the cost of the products
-    that dominate the run time). On exact data of low rank the space is complete after a
-    few blocks (a new block's image is float32 round-off) and the iteration stops there.
+    blocks and their reorthogonalization run in float32 (they only choose which directions
+    of range(a) are kept; float32 halves the cost of the products that dominate the run
+    time); the Ritz values and vectors come from the float64 Gram matrix of the blocks'
+    images ``a^T basis`` (eigh of a (d, d) matrix: no QR of the images, no SVD). On exact
+    data of low rank the space is complete after a few blocks (a new block's image is
+    float32 round-off) and the iteration stops there.
     """
     M, N = a.shape
     k = ell if k is None else min(k, ell)
@@ -124,13 +121,20 @@ def _range_basis(
     depth = max(1, min(_KRYLOV_DEPTH, N // b))
     omega = rng.standard_normal((N, b), dtype=np.float32)
     basis = np.empty((M, depth * b), dtype=np.float32)
-    images = np.empty((N, depth * b), dtype=np.float32)  # a^T basis, for Rayleigh-Ritz
+    # a^T basis in float64 and its Gram matrix G = basis^T a a^T basis: the Ritz values
+    # are sqrt(eig(G)) and the Rayleigh-Ritz vectors follow from eigh(G), so neither a QR
+    # of the images nor an SVD is needed (float64: the noise floor's eigenvalues are 1e-7
+    # of the largest, far above float64 round-off, not above float32's)
+    images = np.empty((N, depth * b))
+    gram = np.empty((depth * b, depth * b))
     basis[:, :b] = _orth(a32 @ omega)
-    images[:, :b] = a32.T @ basis[:, :b]
-    top = float(np.max(np.linalg.norm(images[:, :b], axis=0)))  # ~ the largest singular value
-    used, prev, r_at = 1, None, None
+    w = a32.T @ basis[:, :b]
+    images[:, :b] = w
+    gram[:b, :b] = images[:, :b].T @ images[:, :b]
+    top = float(np.sqrt(np.max(np.diag(gram[:b, :b]))))  # ~ the largest singular value
+    used, prev = 1, None
     while used < depth:
-        y = a32 @ images[:, (used - 1) * b : used * b]
+        y = a32 @ w
         done = basis[:, : used * b]
         for _ in range(2):  # classical block Gram-Schmidt twice: orthogonal to float32 eps
             y -= done @ (done.T @ y)
@@ -139,30 +143,29 @@ def _range_basis(
         if used * b >= ell and float(np.max(np.linalg.norm(w, axis=0))) <= (
                 _KRYLOV_EXHAUSTED * top):
             break  # the new directions are outside range(a): the space is complete
-        basis[:, used * b : (used + 1) * b] = new
-        images[:, used * b : (used + 1) * b] = w
+        lo, hi = used * b, (used + 1) * b
+        basis[:, lo:hi] = new
+        images[:, lo:hi] = w
+        gram[:hi, lo:hi] = images[:, :hi].T @ images[:, lo:hi]
+        gram[lo:hi, :lo] = gram[:lo, lo:hi].T
         used += 1
         if used >= _KRYLOV_FIRST_CHECK and used * b >= ell and (
                 (used - _KRYLOV_FIRST_CHECK) % _KRYLOV_CHECK_EVERY == 0):
-            # Ritz values: the singular values of a^T basis (those of its R factor)
-            r_at = _r_factor(images[:, : used * b])
-            sv = sla.svd(r_at, compute_uv=False, check_finite=False).astype(np.float64)
-            kk = k
-            if focus:
-                kk = min(k, suggest_order(sv[:k]) + _STATES_MARGIN)
+            lam = sla.eigvalsh(gram[:hi, :hi], subset_by_index=[max(0, hi - k), hi - 1],
+                               check_finite=False)
+            sv = np.sqrt(np.maximum(lam[::-1], 0.0))
+            kk = min(k, suggest_order(sv) + _STATES_MARGIN) if focus else k
             if prev is not None and np.max(
                     np.abs(sv[:kk] - prev[:kk]) / np.maximum(sv[:kk], 1e-300)) < _KRYLOV_TOL:
                 break
             prev = sv
     # Rayleigh-Ritz: the leading right singular vectors of basis^T a = images^T, i.e. the
-    # left ones of images = Q R: with R = Ur S Vr^T they are images Vr S^-1 (no Q needed)
-    img = images[:, : used * b]
-    if r_at is None or r_at.shape[1] != used * b:
-        r_at = _r_factor(img)
-    _, sr, vr = sla.svd(r_at, check_finite=False)
-    sr = np.maximum(sr[:ell], sr[0] * 1e-7 + 1e-300)  # float32 round-off directions: kept
-    z = img @ (vr[:ell].T / sr[None, :])
-    return _orth(a @ z.astype(np.float64)), used
+    # leading left ones of images: images v / sqrt(lam) for the eigenpairs of G
+    d = used * b
+    lam, vec = sla.eigh(gram[:d, :d], subset_by_index=[d - ell, d - 1], check_finite=False)
+    lam = np.maximum(lam[::-1], lam[-1] * 1e-14 + 1e-300)  # round-off directions: kept
+    z = images[:, :d] @ (vec[:, ::-1] / np.sqrt(lam)[None, :])
+    return _orth(a @ z), used
 
 
 def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = False) -> HankelSVD:
