@@ -353,18 +353,32 @@ def _default_guess(n_markov: int) -> int:
     return min(2 * (n_markov // 4), 200)
 
 
+#: A noise floor's values past the suggested order span less than this factor (their
+#: last three quarters; see :func:`_spectrum_complete`).
+_FLOOR_SPAN = 2.0
+
+
 def _spectrum_complete(s: np.ndarray, k: int) -> bool:
     """Whether the ``k`` leading singular values computed show where the signal ends: the
     suggested order plus :data:`_STATES_MARGIN` fits, and the last values are either at
     round-off (exact data, 1e-10 of the first) or on a flat noise floor (the last quarter
     spans less than a factor 1.25: 1.07 on the truss at 1 % noise, 1.6 on a noise-free
-    150-DOF chain whose spectrum still decays). A spectrum still decaying has more signal."""
+    150-DOF chain whose spectrum still decays). A spectrum still decaying has more signal.
+
+    The floor must also be flat over its own span: past the suggested order, the last
+    three quarters of the values computed within a factor :data:`_FLOOR_SPAN`. A
+    noise-free 500-DOF chain's spectrum has a shelf (its 150th..250th values within a factor
+    1.2) that passed the last-quarter test alone at 200 states, with the suggested order 4:
+    its values past that order span a factor 5.5 (the truss at 1 % noise: 1.13-1.53 at
+    150..500 states computed)."""
     s = s[:k]
-    if suggest_order(s) + _STATES_MARGIN > k:
+    suggested = suggest_order(s)
+    if suggested + _STATES_MARGIN > k:
         return False
     if s[-1] <= 1e-10 * s[0]:
         return True
-    return bool(s[(3 * k) // 4] <= 1.25 * s[-1])
+    floor = s[suggested + (k - suggested) // 4]
+    return bool(s[(3 * k) // 4] <= 1.25 * s[-1] and floor <= _FLOOR_SPAN * s[-1])
 
 
 def _leading_svd_sized(h0: np.ndarray, seed: int, start: int) -> HankelSVD:

@@ -165,3 +165,50 @@ def test_suggest_order_counts_a_roll_off_into_round_off():
     s = np.concatenate([np.logspace(0, -5, 500), np.logspace(-6, -12, 8),
                         np.full(100, 1e-16)])
     assert idn.suggest_order(s) == 508
+
+
+def _with_spectrum(s: np.ndarray, shape: tuple[int, int], seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    left = np.linalg.qr(rng.standard_normal((shape[0], s.size)))[0]
+    right = np.linalg.qr(rng.standard_normal((shape[1], s.size)))[0]
+    return (left * s) @ right.T
+
+
+def _shelf_spectrum() -> np.ndarray:
+    """Noise-free, the shape of a 500-DOF chain's Hankel spectrum (docs/scaling.md): a
+    steep first drop, a steady decay, a shelf (a factor 1.2 over 100 values), a decay to
+    3e-5, then round-off: 380 values."""
+    return np.concatenate([[1.0, 0.5, 0.2, 0.1], np.logspace(-1.1, -2.75, 147),
+                           np.logspace(-2.76, -2.84, 100), np.logspace(-2.85, -4.5, 129)])
+
+
+def test_a_shelf_in_a_noise_free_spectrum_is_not_a_noise_floor():
+    """The 500-DOF chain failure: 200 states of a noise-free spectrum that ends on its
+    shelf passed the former flat-floor test (last quarter within 1.25) with the order
+    suggested from them 4; the floor test now also needs the values past that order flat."""
+    s = _shelf_spectrum()
+    k = 200
+    assert s[(3 * k) // 4] <= 1.25 * s[k - 1]  # what fooled the former test
+    assert idn.suggest_order(s[:k]) == 4
+    assert not era_module._spectrum_complete(s, k)
+    noisy = np.concatenate([np.logspace(0, -3, 40), 1e-4 * np.linspace(1.1, 1.0, 160)])
+    assert era_module._spectrum_complete(noisy, 200)  # a flat floor still ends the search
+
+
+def test_sized_svd_computes_every_state_of_a_noise_free_shelf(monkeypatch):
+    """The triplets are re-computed with more states until the noise-free spectrum reaches
+    round-off: the suggested order is the rank (380), not the 4 of the first 200 values.
+    (An exact SVD stands in for the randomized one, so that the first 200 values are the
+    spectrum's own and end on its shelf.)"""
+
+    def exact_leading(h, k, seed=0):
+        u, sv, vt = np.linalg.svd(h, full_matrices=False)
+        ell = min(sv.size, k + max(16, k // 4))
+        return era_module.HankelSVD(u[:, :ell], sv[:ell], vt[:ell], "randomized")
+
+    monkeypatch.setattr(era_module, "leading_svd", exact_leading)
+    s = _shelf_spectrum()
+    h = _with_spectrum(s, (420, 450))
+    svd = era_module._leading_svd_sized(h, 0, 200)
+    assert svd.s.size >= s.size
+    assert idn.suggest_order(svd.s) == s.size
