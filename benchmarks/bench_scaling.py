@@ -30,6 +30,9 @@ DOF_SWEEP = (25, 50, 100, 150, 200, 300, 500, 1000)
 SENSOR_SWEEP = (10, 25, 50, 100)  # at 100 DOF
 RECORD_SWEEP = (2048, 4096, 8192, 16384)  # at 100 DOF, all sensors
 QUICK_DOF = (25, 50, 100, 150)
+#: The chain with the root dashpot only (``dampers=(0,)``): no mid-span dashpot mixing the
+#: normal modes below the cut-off frequency (docs/scaling.md).
+ROOT_ONLY_SWEEP = (100, 300, 500)
 
 
 @dataclass(frozen=True)
@@ -54,8 +57,15 @@ def _rss_mb(field: str) -> float:
     return float("nan")
 
 
-def run_one(n_dof: int, n_sensors: int, n_samples: int) -> dict:
-    """One case in this process (the child side); returns a JSON-able dict."""
+def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
+            root_only: int = 0) -> dict:
+    """One case in this process (the child side); returns a JSON-able dict.
+
+    ``n_boot``: bootstrap replicates of the 90 % intervals (``identify``'s default is
+    :data:`harness.config.N_BOOT`); 0 measures the identification alone. Each replicate
+    is one more SVD of the Hankel: on a noise-free 150-DOF chain 30 replicates were 94 %
+    of ``identify``'s time (79 of 84 s, cProfile, loaded machine). ``root_only``: the chain
+    with a dashpot at the root spring only (``dampers=(0,)``, plus the end dashpot)."""
     from threadpoolctl import threadpool_limits
 
     import scenes
@@ -67,7 +77,8 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int) -> dict:
     if n_sensors and n_sensors < n_dof:
         # Evenly spread, always including the driven last mass (collocation for CBSI).
         sensors = sorted({int(i) for i in np.linspace(0, n_dof - 1, n_sensors).round()})
-    scene = scenes.load("chain", n=n_dof, sensors=sensors)
+    extra = {"dampers": (0,)} if root_only else {}
+    scene = scenes.load("chain", n=n_dof, sensors=sensors, **extra)
     exp = simulate_experiment(scene, method="exact",
                               n_samples=n_samples or None)
     with threadpool_limits(limits=1):
@@ -79,7 +90,7 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int) -> dict:
         t0 = time.perf_counter()
         err = ""
         try:
-            ident = identify(exp)
+            ident = identify(exp, n_boot=n_boot)
         except Exception as exc:  # noqa: BLE001 - a failing case is a result, not a crash
             ident, err = None, f"{type(exc).__name__}: {exc}"
         seconds = time.perf_counter() - t0
@@ -95,10 +106,11 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int) -> dict:
     return out
 
 
-def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float = 3600) -> Case:
+def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float = 3600,
+             n_boot: int = 0, root_only: bool = False) -> Case:
     """One case in a fresh process (its own peak memory)."""
     cmd = [sys.executable, "-m", "benchmarks.bench_scaling", "--child",
-           f"{n_dof},{n_sensors},{n_samples}"]
+           f"{n_dof},{n_sensors},{n_samples},{n_boot},{int(root_only)}"]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
     except subprocess.TimeoutExpired:
@@ -157,7 +169,7 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, len(sweeps), figsize=(4.2 * len(sweeps), 7), squeeze=False)
+    fig, axes = plt.subplots(3, len(sweeps), figsize=(4.2 * len(sweeps), 9.5), squeeze=False)
     for j, (label, (key, cases)) in enumerate(sweeps.items()):
         attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]
         x = [getattr(c, attr) for c in cases]
@@ -175,6 +187,14 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
             ax.set_xlabel(key)
             ax.set_ylabel(unit_label)
             ax.grid(True, which="both", alpha=0.3)
+        ax = axes[2, j]
+        ax.semilogx(x, [100 * c.n_paired / c.n_dof for c in cases], "o-")
+        ax.axhline(95, color="k", lw=0.8, ls="--")
+        ax.set_ylim(0, 102)
+        ax.set_xlabel(key)
+        ax.set_ylabel("exact modes paired, %")
+        ax.set_title(f"{label}: paired (goal 95 %, dashed)", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
     fig.suptitle("identify() on noise-free chains, one BLAS thread", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -198,29 +218,35 @@ def main(argv: list[str] | None = None) -> int:
                     help="seconds per case before it is reported as a timeout")
     ap.add_argument("--from-json", type=Path, default=None,
                     help="re-print and re-plot the cases of an earlier --json run")
+    ap.add_argument("--n-boot", type=int, default=0,
+                    help="bootstrap replicates of identify's intervals (default 0: the "
+                         "identification alone; each replicate is one more Hankel SVD)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args([] if argv is None else argv)
     if args.child:
-        n, p, s = (int(v) for v in args.child.split(","))
-        print(json.dumps(run_one(n, p, s)), flush=True)
+        n, p, s, b, r = ([int(v) for v in args.child.split(",")] + [0, 0])[:5]
+        print(json.dumps(run_one(n, p, s, b, r)), flush=True)
         return 0
     if args.from_json:
         data = json.loads(args.from_json.read_text())
         unit = data["unit_s"]
         keys = {"DOF (all sensors)": "DOF", "sensors (100 DOF)": "sensors",
-                "record (100 DOF)": "samples"}
+                "record (100 DOF)": "samples", "DOF, root dashpot only": "DOF"}
         sweeps = {k: (keys[k], [Case(**{**c, "hankel": tuple(c["hankel"])}) for c in cs])
                   for k, cs in data["sweeps"].items()}
         return _report(sweeps, unit, args)
     unit = unit_seconds()
     dofs = QUICK_DOF if args.quick else tuple(n for n in DOF_SWEEP if n <= args.max_dof)
     sweeps: dict[str, tuple[str, list[Case]]] = {}
-    sweeps["DOF (all sensors)"] = ("DOF", [run_case(n, timeout=args.timeout) for n in dofs])
+    kw = {"timeout": args.timeout, "n_boot": args.n_boot}
+    sweeps["DOF (all sensors)"] = ("DOF", [run_case(n, **kw) for n in dofs])
     if not args.quick:
-        sweeps["sensors (100 DOF)"] = ("sensors", [run_case(100, p, timeout=args.timeout)
-                                                   for p in SENSOR_SWEEP])
-        sweeps["record (100 DOF)"] = ("samples", [run_case(100, 0, s, timeout=args.timeout)
+        sweeps["sensors (100 DOF)"] = ("sensors", [run_case(100, p, **kw) for p in SENSOR_SWEEP])
+        sweeps["record (100 DOF)"] = ("samples", [run_case(100, 0, s, **kw)
                                                     for s in RECORD_SWEEP])
+        sweeps["DOF, root dashpot only"] = ("DOF", [run_case(n, root_only=True, **kw)
+                                                    for n in ROOT_ONLY_SWEEP
+                                                    if n <= args.max_dof])
     return _report(sweeps, unit, args)
 
 
