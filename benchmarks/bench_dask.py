@@ -12,7 +12,9 @@ workers' start-up. Trials per second are wall-clock over the whole sweep, the on
 simulation included (a serial part that bounds the speed-up, Amdahl).
 
 Speed-up is against 1 worker in the same run; per worker it is ``speed-up / workers``
-(1.0 = linear). The machine's cores are stated: with fewer cores than workers the extra
+(1.0 = linear). "cores used" is the CPU time the tasks got over the wall time: on a
+machine other jobs share it shows whether the workers got the cores at all (a speed-up
+cannot exceed it). The machine's cores are stated: with fewer cores than workers the extra
 workers only time-share the cores (on 2 cores 4 workers cannot beat 2). Times are also
 given in units of a thin LAPACK SVD of a random 2700 x 300 matrix on one BLAS thread,
 measured before and after each sweep (the machines are shared; only ratios repeat).
@@ -70,7 +72,8 @@ def sweep_on(address: str, trials: int, noise: tuple[float, ...], out: Path) -> 
     run = json.loads((out / "sweep.json").read_text()).get("run", {})
     n = len(res.trials)
     return {"wall_s": wall, "trials": n, "failed": sum(t.failed for t in res.trials),
-            "trials_per_s": n / wall, "simulate_s": run.get("simulate_wall_s", float("nan"))}
+            "trials_per_s": n / wall, "simulate_s": run.get("simulate_wall_s", float("nan")),
+            "cores_used": run.get("task_cpu_s", float("nan")) / wall}
 
 
 def run_cli(address: str, out: Path) -> tuple[int, int, str]:
@@ -120,14 +123,17 @@ def bench(workers: tuple[int, ...], trials: int, noise: tuple[float, ...],
     base = rows[0][1]["trials_per_s"] if rows and rows[0][0] == 1 else float("nan")
     lines.append(f"{'workers':>7} {'wall s':>8} {'trials/s':>9} {'s/trial':>8} "
                  f"{'units/trial':>11} {'speed-up':>9} {'per worker':>10} {'sim s':>6} "
-                 f"{'failed':>6}")
+                 f"{'cores used':>10} {'failed':>6}")
     for n, r, unit in rows:
         sp = r["trials_per_s"] / base
         lines.append(f"{n:>7} {r['wall_s']:>8.1f} {r['trials_per_s']:>9.3f} "
                      f"{1 / r['trials_per_s']:>8.2f} {1 / r['trials_per_s'] / unit:>11.1f} "
-                     f"{sp:>9.2f} {sp / n:>10.2f} {r['simulate_s']:>6.1f} {r['failed']:>6}")
+                     f"{sp:>9.2f} {sp / n:>10.2f} {r['simulate_s']:>6.1f} "
+                     f"{r['cores_used']:>10.2f} {r['failed']:>6}")
     lines.append(f"unit: thin SVD 2700x300, 1 BLAS thread = {rows[-1][2] * 1e3:.1f} ms "
                  "(mean of before and after the last sweep)")
+    lines.append("cores used: CPU seconds the tasks got over the sweep's wall time (1 per "
+                 "busy worker on an idle machine; less when other jobs take the cores)")
     if any(n > cores() for n, _, _ in rows):
         lines.append(f"note: {cores()} cores: worker counts above {cores()} time-share them "
                      "and cannot be faster than "
