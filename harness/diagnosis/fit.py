@@ -108,7 +108,7 @@ class Fit:
 
 def effect_names(e: FittedEffect, p: int) -> tuple[str, ...]:
     """Names of the fitted parameters of ``e`` in a model of ``p`` outputs."""
-    return registry.get(e.kind).fit_names(p, e.channel)
+    return registry.get(e.kind).parameter_names(e, p)
 
 
 def effect_bounds(effects: Sequence[FittedEffect], p: int, dt: float, *,
@@ -117,7 +117,7 @@ def effect_bounds(effects: Sequence[FittedEffect], p: int, dt: float, *,
     lo, hi = [], []
     for e in effects:
         k = registry.get(e.kind)
-        for name in k.fit_names(p, e.channel):
+        for name in k.parameter_names(e, p):
             a, b = k.bounds(name, dt, config)
             lo.append(a), hi.append(b)
     return np.array(lo, float), np.array(hi, float)

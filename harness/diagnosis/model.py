@@ -82,6 +82,44 @@ def frequency_response(mm: ModalModel, omega: np.ndarray, dt: float,
     return H
 
 
+def with_extra_modes(mm: ModalModel, effects) -> ModalModel:
+    """``mm`` with the modes its ``effects`` add (an extra mode, issue 14 item 4), appended
+    after its own: one more coordinate per added mode, with its ``omega2``, its row and
+    column of ``Xi`` (its damping and its coupling to the model's modes), its shape entries
+    at the outputs (a column of ``phi_y``) and its participation at the inputs (a column of
+    ``phi_u``). ``mm`` itself when no effect adds a mode. A mode of the second-order model,
+    not an output-side oscillator: coupled through ``Xi`` its residues are complex, and a
+    structural effect's force at an output drives it through its shape there."""
+    from harness.effects import registry
+
+    added = []
+    for e in effects:
+        term = registry.get(e.kind).added_mode(e.parameters, mm)
+        if term is not None:
+            added.append(term)
+    if not added:
+        return mm
+    n, k = mm.n, len(added)
+    omega2 = np.concatenate([mm.omega2, [float(a[0]) for a in added]])
+    Xi = np.zeros((n + k, n + k))
+    Xi[:n, :n] = mm.Xi
+    phi_y = np.hstack([mm.phi_y, np.column_stack([a[3] for a in added])])
+    phi_u = np.hstack([mm.phi_u, np.column_stack([a[4] for a in added])])
+    for i, (_, xi, coupling, _, _) in enumerate(added):
+        Xi[n + i, n + i] = xi
+        Xi[n + i, :n] = Xi[:n, n + i] = coupling
+    return ModalModel(omega2, Xi, phi_y, phi_u, mm.residual, mm.xi_diagonal)
+
+
+def base_states(states: np.ndarray, n: int) -> np.ndarray:
+    """(..., 2n) the states of a model's own ``n`` modes, of the (..., 2 (n + k)) states of
+    :func:`with_extra_modes`' model (positions first, then velocities)."""
+    total = states.shape[-1] // 2
+    if total == n:
+        return states
+    return np.concatenate([states[..., :n], states[..., total : total + n]], axis=-1)
+
+
 def model_dict(mm: ModalModel) -> dict:
     """Frequencies (Hz), damping ratios and Xi of ``mm`` (the JSON's ``model_after``)."""
     w = np.sqrt(np.abs(mm.omega2))
@@ -89,4 +127,5 @@ def model_dict(mm: ModalModel) -> dict:
             "damping_ratio": (np.diag(mm.Xi) / (2 * w)).tolist(), "Xi": mm.Xi.tolist()}
 
 
-__all__ = ["ModalModel", "frequency_response", "model_dict", "state_matrices"]
+__all__ = ["ModalModel", "base_states", "frequency_response", "model_dict", "state_matrices",
+           "with_extra_modes"]

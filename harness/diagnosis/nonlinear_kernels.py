@@ -48,7 +48,7 @@ from harness.effects.base import FittedEffect, RelativeEffect
 from harness.effects.lti import HOLDS
 
 from .kernel import KernelError, _kernel, numba_available, run_kernel  # noqa: F401 (tests)
-from .model import ModalModel
+from .model import ModalModel, base_states, with_extra_modes
 from .simulate import force_rows, simulate_model
 
 #: kind -> (kernel code, parameter name, relative), of the registry's kinds the kernel runs;
@@ -105,6 +105,8 @@ def _simulate(mm, effects, u, dt, quantity, substeps, hold, want_sens, kernel,
               config: DiagnosisConfig = DEFAULT):
     structural, others = _check(effects, hold)
     u = np.asarray(u, float)
+    n_own = mm.n
+    mm = with_extra_modes(mm, effects)  # an extra mode's state is in the recursion
     W = force_rows(mm, structural)
     if substeps is None:
         friction = any(KERNEL_KINDS[e.kind][0] == 0 for e in structural)
@@ -134,7 +136,7 @@ def _simulate(mm, effects, u, dt, quantity, substeps, hold, want_sens, kernel,
             dy = np.stack([_output_effects(np.ascontiguousarray(dy[..., c]), others, u, dt,
                                            quantity, hold) - zero
                            for c in range(dy.shape[-1])], axis=-1)
-    return y, states, dy
+    return y, base_states(states, n_own), dy
 
 
 def simulate_model_compiled(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarray,

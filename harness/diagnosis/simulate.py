@@ -24,7 +24,7 @@ from harness.effects.lti import (
 )
 
 from .kernel import KernelError, numba_available, run_kernel
-from .model import ModalModel, state_matrices
+from .model import ModalModel, base_states, state_matrices, with_extra_modes
 
 #: simulation engines: "auto" (the compiled kernel when numba is importable and every
 #: structural kind has a kernel code, else the Python loop), "python", "kernel"
@@ -50,6 +50,10 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     u = np.asarray(u, float)
     nb, N, _ = u.shape
+    # an extra mode is a mode of the model with its own state (issue 14 item 4): the
+    # recursion runs the enlarged model; the states returned are the model's own modes'
+    n_own = mm.n
+    mm = with_extra_modes(mm, effects)
     n = mm.n
     A, B = state_matrices(mm)
     kinds = [registry.get(e.kind) for e in effects]
@@ -83,6 +87,7 @@ def simulate_model(mm: ModalModel, effects: Sequence[FittedEffect], u: np.ndarra
     if mm.residual is not None:
         udd = np.gradient(np.gradient(u, axis=1), axis=1)  # u'' dt^2
         y = y + u @ mm.residual[:, :, 0].T + udd @ mm.residual[:, :, 1].T
+    states = base_states(states, n_own) if return_state else states
     if not np.all(np.isfinite(y)):  # an unstable trial model: no output effects on inf
         y = np.full_like(y, np.nan)
         return (y, states) if return_state else y

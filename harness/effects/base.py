@@ -153,6 +153,11 @@ class EffectKind:
         """Names of the fitted parameters (in fit order) for ``p`` outputs."""
         return tuple(self.defaults)
 
+    def parameter_names(self, e: FittedEffect, p: int) -> tuple[str, ...]:
+        """Names of ``e``'s fitted parameters (in fit order): :meth:`fit_names`, unless the
+        fitted set depends on the effect itself (an extra mode's input participations)."""
+        return self.fit_names(p, e.channel)
+
     def bounds(self, name: str, dt: float, config) -> tuple[float, float]:
         """Physical (lo, hi) bounds of fitted parameter ``name`` (dt in seconds)."""
         return -np.inf, np.inf
@@ -185,6 +190,12 @@ class EffectKind:
                      params: dict[str, float]) -> tuple[np.ndarray, np.ndarray] | None:
         """(Ad, Bd) per sample of the modal model ``mm`` (``omega2``, ``Xi``, ``phi_u``) as
         the simulator steps it, or None (integrator kinds)."""
+        return None
+
+    def added_mode(self, params: dict[str, float], mm) -> tuple | None:
+        """The mode this effect adds to the modal model ``mm`` (a ``ModalModel``), or None:
+        ``(omega2, Xi diagonal entry, (n,) Xi coupling to mm's modes, (p,) shape at the
+        outputs, (m,) participation at the inputs)`` (rad/s units as ``ModalModel``)."""
         return None
 
     def output(self, y: np.ndarray, u: np.ndarray, t: np.ndarray, dt: float,

@@ -1,5 +1,20 @@
 """``unmodeled_mode``: an extra lightly damped mode driven by the input, seen at one channel
-or at all (at logging); in the diagnosis an output-side oscillator with a gain per channel."""
+or at all (injected at logging); in the diagnosis one physical mode of the second-order
+model (issue 14 item 4).
+
+In the diagnosis model the mode is appended to the modal model
+(:func:`harness.diagnosis.model.with_extra_modes`) with its own state: one frequency
+(``frequency_hz``), one damping (``damping_ratio``), its shape at every output
+(``gain_<j>``, the symmetric gauge of :class:`harness.diagnosis.model.ModalModel`), its
+participation at the inputs (a collocated input shares its output's shape entry,
+``tie_<i>`` = that output, not fitted; any other input has its own ``input_<i>``) and its
+damping coupling to each mode of the model (``xi_<k>``, rad/s: the off-diagonal terms of
+``Xi``). Coupled, its residues are complex: an in-band mode of a non-proportionally damped
+structure is one mode, not a cancelling pair of output-side oscillators (measured before:
+gains +24 and -24 on every output at one frequency). An effect without ``tie_``/``input_``
+entries (the form before) is driven by every input with unit participation, which is the
+output-side oscillator of that form exactly.
+"""
 
 from __future__ import annotations
 
@@ -11,12 +26,29 @@ import numpy as np
 from .base import Candidate, EffectKind, FittedEffect
 from .lti import mode_response, oscillator_response
 
+#: the driving-point residue of a candidate mode is at least this fraction of its largest
+#: residue when it is put in the symmetric gauge (a mode seen away from the driving point
+#: only has a tiny shape there and a large one elsewhere)
+_MIN_DRIVE = 1e-3
+
+
+def _indexed(params, prefix: str) -> dict[int, float]:
+    """{index: value} of the ``<prefix><index>`` entries of ``params``."""
+    return {int(k[len(prefix):]): v for k, v in params.items() if k.startswith(prefix)}
+
 
 @dataclass(frozen=True)
 class UnmodeledMode(EffectKind):
     def fit_names(self, p, channel):
         cols = range(p) if channel is None else (channel,)
         return ("frequency_hz", "damping_ratio", *(f"gain_{j}" for j in cols))
+
+    def parameter_names(self, e, p):
+        extra = sorted((k for k in e.parameters if k.startswith("input_")),
+                       key=lambda k: int(k[6:]))
+        extra += sorted((k for k in e.parameters if k.startswith("xi_")),
+                        key=lambda k: int(k[3:]))
+        return self.fit_names(p, e.channel) + tuple(extra)
 
     def bounds(self, name, dt, config):
         if name == "damping_ratio":
@@ -35,13 +67,23 @@ class UnmodeledMode(EffectKind):
         y[..., cols] += scale * x[..., None]
         return y
 
-    def output(self, y, u, t, dt, channel, params, quantity, hold):
-        xm = oscillator_response(u, dt, params["frequency_hz"],
-                                 max(params["damping_ratio"], 0.0), quantity, hold)
-        cols = range(y.shape[-1]) if channel is None else (channel,)
-        for c in cols:
-            y[..., c] += params[f"gain_{c}"] * xm
-        return y
+    def added_mode(self, params, mm):
+        w = 2 * np.pi * params["frequency_hz"]
+        p, m = mm.phi_y.shape[0], mm.phi_u.shape[0]
+        shape = np.zeros(p)
+        for j, g in _indexed(params, "gain_").items():
+            shape[j] = g
+        ties, own = _indexed(params, "tie_"), _indexed(params, "input_")
+        drive = np.ones(m) if not ties and not own else np.zeros(m)
+        for i, j in ties.items():
+            drive[i] = shape[int(j)]
+        for i, b in own.items():
+            drive[i] = b
+        coupling = np.zeros(mm.n)
+        for k, x in _indexed(params, "xi_").items():
+            if k < mm.n:
+                coupling[k] = x
+        return w * w, 2 * max(params["damping_ratio"], 0.0) * w, coupling, shape, drive
 
     def signature(self, ctx, channel):
         # the strongest peaks of the pooled residual spectrum, each with the damping (of a
@@ -83,8 +125,10 @@ class UnmodeledMode(EffectKind):
             e_sse, zeta, gains = best
             scored = P[1:] if d.lines is None else P[d.lines]
             peak = P[k] / max(np.median(scored), 1e-300)
-            out.append(Candidate(FittedEffect(self.name, None, {
-                "frequency_hz": fpk, "damping_ratio": zeta, **gains}), e_sse / ctx.sse,
+            r = np.array([gains[f"gain_{c}"] for c in range(p)])
+            prm = physical_mode(fpk, zeta, r, d.tied, d.u.shape[-1],
+                                0 if f.model.xi_diagonal else f.model.n)
+            out.append(Candidate(FittedEffect(self.name, None, prm), e_sse / ctx.sse,
                 math.sqrt(e_sse / ctx.sse), f"residual spectral peak at {fpk:.3g} Hz "
                 f"({peak:.0f}x the median level): explains {100 * e_sse / ctx.sse:.0f}% of "
                 "the residual energy"))
@@ -109,12 +153,15 @@ class UnmodeledMode(EffectKind):
         return None
 
     def public(self, e, outputs, weight, config):
-        """Gains renamed by output; the location is the output where the mode is strongest
-        (its gain relative to each channel's RMS), never None: an extra mode is one
-        physical mode, seen most at one place."""
-        prm = dict(e.parameters)
-        gains = {int(k.split("_")[1]): v for k, v in prm.items() if k.startswith("gain_")}
-        prm = {k: v for k, v in prm.items() if not k.startswith("gain_")}
+        """Shape entries renamed by output (``gain_<output>``); the location is the output
+        where the mode is strongest (its shape entry relative to each channel's RMS), never
+        None: an extra mode is one physical mode, seen most at one place. The participation
+        of an input not collocated with an output (``input_<index>``) and the damping
+        coupling to mode k of the model (``xi_<k>``, rad/s) are reported as fitted; the
+        ties to collocated outputs are not parameters."""
+        gains = _indexed(e.parameters, "gain_")
+        prm = {k: float(v) for k, v in e.parameters.items()
+               if not k.startswith(("gain_", "tie_"))}
         w = np.mean(weight, axis=(0, 1))
         rel = {j: abs(g) * w[j] for j, g in gains.items()}
         top = max(rel, key=rel.get)
@@ -125,6 +172,38 @@ class UnmodeledMode(EffectKind):
     def public_std(self, std, outputs):
         return {(f"gain_{outputs[int(k[5:])]}" if k.startswith("gain_") else k): v
                 for k, v in std.items()}
+
+
+def physical_mode(frequency_hz: float, damping_ratio: float, residue: np.ndarray,
+                  tied: dict[int, int], m: int, n_coupled: int) -> dict[str, float]:
+    """Parameters of an extra mode (symmetric gauge) whose response to the sum of the
+    inputs has residue ``residue[j]`` at output j (the regressor of the search).
+
+    With a collocated input (``tied``: input -> output), its shape entry at that output
+    ``b = sqrt(r_drive)`` is also its participation there, and ``gain_j = r_j / b``
+    elsewhere, so the residues are those asked for. A driving-point residue below
+    ``_MIN_DRIVE`` of the largest (a mode seen away from the driving point only) is raised
+    to it: the fit then moves the shape. Inputs not collocated get participation ``b``;
+    ``n_coupled`` couplings ``xi_k`` start at zero. Without a collocated input the form
+    before (unit participation at every input, ``gain_j = r_j``) is returned.
+    """
+    r = np.asarray(residue, float)
+    prm = {"frequency_hz": float(frequency_hz), "damping_ratio": float(damping_ratio)}
+    if not tied:
+        return {**prm, **{f"gain_{j}": float(v) for j, v in enumerate(r)}}
+    top = float(np.max(np.abs(r))) if r.size else 0.0
+    j0 = tied[min(tied)]
+    b = math.sqrt(max(float(r[j0]), _MIN_DRIVE * top, 1e-300))
+    gains = r / b
+    gains[j0] = b
+    prm.update({f"gain_{j}": float(v) for j, v in enumerate(gains)})
+    for i in range(m):
+        if i in tied:
+            prm[f"tie_{i}"] = float(tied[i])
+        else:
+            prm[f"input_{i}"] = b
+    prm.update({f"xi_{k}": 0.0 for k in range(n_coupled)})
+    return prm
 
 
 KIND = UnmodeledMode("unmodeled_mode", "output",
