@@ -32,6 +32,18 @@ class DiagnosisConfig:
     substeps_smooth : ... for smooth effect forces (cubic, v|v|).
     era_extra_states : ERA order of the pulse start is 2 p + this: record-wide artifacts (a
         bias is a real pole at z = 1, a drift a double one) do not crowd out a mode.
+    split_tol, split_mac : poles of one ERA order closer than ``split_tol`` (relative
+        frequency) with output shapes of MAC >= ``split_mac`` are one mode split by a
+        nonlinearity (dry friction on the chain: 5.08 and 5.62 Hz for 5.53): merged.
+    start_orders : ERA orders of the pulse start's stabilization route (2 p +
+        ``era_extra_states``, then every 4 states more).
+    start_freq_tol : a start pole must stand at a lower order within this relative frequency
+    start_min_weight : ... and have at least this fraction of the largest pulse amplitude.
+    firm_freq_tol, firm_damp_tol : a pole this close in frequency and damping (relative) at
+        every order is kept beyond one mode per sensor.
+    start_min_drive : a start pole whose residue at the driving point is below this
+        fraction of its largest is not physical (not driven where it is seen).
+    start_extra_modes : firm poles kept beyond one mode per sensor.
     mode_peaks : residual spectral peaks tried as a missing mode.
     peak_separation : ... at least this far apart (relative frequency).
     mode_damping_grid : damping ratios tried for a missing mode's regressor.
@@ -72,6 +84,15 @@ class DiagnosisConfig:
     substeps: int = 8
     substeps_smooth: int = 4
     era_extra_states: int = 4
+    split_tol: float = 0.2
+    split_mac: float = 0.8
+    start_orders: int = 3
+    start_freq_tol: float = 0.05
+    start_min_weight: float = 0.01
+    firm_freq_tol: float = 0.01
+    firm_damp_tol: float = 0.1
+    start_min_drive: float = 0.05
+    start_extra_modes: int = 0
     mode_peaks: int = 3
     peak_separation: float = 0.03
     mode_damping_grid: tuple[float, ...] = (0.003, 0.01, 0.03)

@@ -3,7 +3,7 @@ Park 1997) of the experiment's tests, as a second-order :class:`ModalModel`."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -17,25 +17,46 @@ from .model import ModalModel
 
 def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None = None, *,
                   config: DiagnosisConfig = DEFAULT) -> ModalModel:
-    """Second-order model of the strongest underdamped ERA modes (at most one per output).
+    """Second-order model the diagnosis starts from.
+
+    Without ``order`` (pulse records): :func:`stable_start`, the modes of a short
+    stabilization route, split poles merged, more modes than sensors allowed, checked stable
+    and physical. With ``order``: the ``p`` underdamped ERA modes at that order with the
+    largest pulse amplitude |c| |b| (the start before issue 14).
+    """
+    if order is None and periodic is None:
+        return stable_start(exp, config=config).model
+    return _strongest_modes(exp, order, periodic, config)
+
+
+def _strongest_modes(exp: Experiment, order: int | None, periodic: Periodic | None,
+                     config: DiagnosisConfig) -> ModalModel:
+    """The ``p`` ERA modes at ``order`` (default ``2 p + config.era_extra_states``) with the
+    largest |c| |b|, as a second-order model.
 
     ERA is asked for ``config.era_extra_states`` states more than two per output so that
     record-wide artifacts (a bias is a real pole at z = 1, a drift a double one) do not crowd
-    out a structural mode; the modes kept are the ``p`` with the largest pulse amplitude
-    |c| |b|.
+    out a structural mode; the amplitude is the initial pulse-response amplitude, not its
+    energy: a lightly damped, lightly excited extra mode has a large energy but a small
+    amplitude, and it is the one the model should lack.
     """
-    from harness.pipeline.identify import collocated_indices, identify
+    from harness.pipeline.identify import identify
 
     p = len(exp.outputs)
     idf = identify(exp, order=order or 2 * p + config.era_extra_states, emac_min=0.0,
                    periodic=periodic, n_boot=0)
     modes = idf.modes
-    # initial pulse-response amplitude, not energy: a lightly damped, lightly excited extra
-    # mode has a large energy but a small amplitude, and it is the one the model should lack
     weight = np.linalg.norm(modes.c, axis=0) * np.linalg.norm(modes.b, axis=1)
-    keep = np.sort(np.argsort(-weight)[:p])
-    modes = idn.ComplexModes(lam=modes.lam[keep], b=modes.b[keep], c=modes.c[:, keep],
-                             d=modes.d, excluded=modes.excluded)
+    return second_order(exp, modes.subset(np.sort(np.argsort(-weight)[:p])))
+
+
+def second_order(exp: Experiment, modes: idn.ComplexModes, *,
+                 damping_matrix: bool = False) -> ModalModel:
+    """CBSI -> correction (Alvin, Peterson & Park 1997) of displacement ``modes`` as a
+    :class:`ModalModel`; the CBSI model (diagonal Xi) when the correction fails, or, with
+    ``damping_matrix``, when its Xi is not positive semi-definite."""
+    from harness.pipeline.identify import collocated_indices
+
     colloc = collocated_indices(exp)
     if not colloc:
         raise ValueError("diagnose needs at least one collocated input/output pair")
@@ -47,12 +68,204 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
         cm = idn.correct(cb)
         Xi, phi_y, phi_u = cm.Xi, cm.phi_y, cm.phi_u  # correct() returns Xi symmetric
         omega2 = cm.omega2
+        if damping_matrix and np.linalg.eigvalsh(Xi)[0] < 0:
+            raise idn.IdentificationError("the corrected Xi is not a damping matrix")
     except idn.IdentificationError:
         # an effect can distort the modes past a physical correction; the CBSI model
         # (diagonal Xi) is still a fair start for the output-error fit
         omega2, Xi, phi_y, phi_u = cb.omega2, np.diag(cb.xi), cb.phi_y, cb.phi_u
+    p = len(exp.outputs)
     return ModalModel(np.asarray(omega2, float), np.asarray(Xi, float),
-                      np.real(np.asarray(phi_y, float)), np.real(np.asarray(phi_u, float)))
+                      np.real(np.asarray(phi_y, float)), np.real(np.asarray(phi_u, float)),
+                      xi_diagonal=len(omega2) > p)
+
+
+@dataclass(frozen=True)
+class StableStart:
+    """The start of a pulse diagnosis and how it was chosen.
+
+    Attributes
+    ----------
+    model : the second-order model.
+    frequency_hz : (n,) the kept poles' natural frequencies |lam| / 2 pi (measured
+        quantity, before CBSI).
+    merged : (frequency kept, frequency merged into it) of the split poles, Hz.
+    dropped : (frequency, reason) of the poles left out after merging.
+    orders : the ERA orders of the stabilization route.
+    """
+
+    model: ModalModel
+    frequency_hz: np.ndarray
+    merged: tuple[tuple[float, float], ...]
+    dropped: tuple[tuple[float, str], ...]
+    orders: tuple[int, ...]
+
+
+def _merged_poles(level, config: DiagnosisConfig):
+    """(modes, weights, merged pairs) of one stabilization order: its underdamped poles
+    (0 < zeta < ``ZETA_MAX``), each pole within ``config.split_tol`` in frequency of a
+    stronger one whose output shape it shares (MAC >= ``config.split_mac``) merged into it.
+
+    A nonlinearity splits a mode into poles of nearby frequency and one shape (dry friction
+    on the chain: 5.08 and 5.62 Hz for 5.53); merged, the pole is their amplitude-weighted
+    mean (5.55 Hz) and the weight their sum, so the split mode no longer takes two places
+    and pushes a real mode out of the model."""
+    from harness.pipeline.identify import ZETA_MAX
+
+    md = level.modes
+    zeta = md.damping_ratio
+    ok = np.flatnonzero((zeta > 0) & (zeta < ZETA_MAX))
+    w = np.linalg.norm(md.c, axis=0) * np.linalg.norm(md.b, axis=1)
+    order = ok[np.argsort(-w[ok])]
+    groups: list[list[int]] = []
+    for i in order:
+        fi = abs(md.lam[i])
+        for g in groups:
+            j = g[0]
+            if abs(fi - abs(md.lam[j])) <= config.split_tol * abs(md.lam[j]) and \
+                    float(idn.mac(md.c[:, i], md.c[:, j])) >= config.split_mac:
+                g.append(int(i))
+                break
+        else:
+            groups.append([int(i)])
+    lam = np.array([np.sum(w[g] * md.lam[g]) / np.sum(w[g]) for g in groups], complex)
+    head = [g[0] for g in groups]
+    gain = np.array([np.sum(w[g]) / w[g[0]] for g in groups])
+    modes = idn.ComplexModes(lam=lam, b=md.b[head] * gain[:, None], c=md.c[:, head], d=md.d,
+                             excluded=md.excluded)
+    pairs = tuple((float(abs(md.lam[g[0]]) / (2 * np.pi)), float(abs(md.lam[k]) / (2 * np.pi)))
+                  for g in groups for k in g[1:])
+    return modes, np.array([np.sum(w[g]) for g in groups]), pairs
+
+
+def _driving_point_ratio(exp: Experiment, modes: idn.ComplexModes) -> np.ndarray:
+    """(n,) per mode, the largest over collocated pairs of |residue at the pair| / max over
+    outputs of |residue for that input| (1 for a mode strongest at its driving point)."""
+    from harness.pipeline.identify import collocated_indices
+
+    r = np.abs(modes.c[:, :, None] * modes.b.T[None, :, :])  # (p, n, m)
+    out = np.zeros(modes.n_modes)
+    for i, j in collocated_indices(exp).items():
+        out = np.maximum(out, r[j, :, i] / (np.max(r[:, :, i], axis=0) + 1e-300))
+    return out
+
+
+def _amplitude_markov(exp: Experiment) -> np.ndarray:
+    """(N, p, m) Markov parameters with every pulse test weighted alike: the mean of the
+    tests' responses per unit pulse, input by input. The least-squares combination
+    (``sum a y / sum a^2``) weights a test by its amplitude squared (9:1 for pulses of 3 and
+    1), so the test a nonlinearity distorts most (the strongest, for a hardening spring)
+    would shape the start alone."""
+    from harness.pipeline.markov import pulse_amplitude
+
+    m = len(exp.inputs)
+    acc = None
+    count = np.zeros(m)
+    for k, t in enumerate(exp.tests):
+        j = exp.inputs.index(t.input)
+        a = pulse_amplitude(t.u, j, f"test {k} ({t.topic})")
+        if acc is None:
+            acc = np.zeros((t.y.shape[0], t.y.shape[1], m))
+        acc[:, :, j] += t.y / a
+        count[j] += 1
+    if acc is None or np.any(count == 0):
+        raise ValueError("every input needs at least one pulse test")
+    return acc / count
+
+
+def stable_start(exp: Experiment, *, config: DiagnosisConfig = DEFAULT) -> StableStart:
+    """The linear start of a pulse diagnosis, one the nonlinearity cannot bend (issue 14
+    item 0): the modes that stand in a short stabilization route, not the ``p`` strongest
+    poles of one ERA order.
+
+    1. Markov parameters with every test weighted alike (:func:`_amplitude_markov`).
+    2. ERA at ``config.start_orders`` orders above ``2 p + config.era_extra_states`` (one
+       SVD, :func:`identification.stabilization`); at each, the split poles of one mode
+       merged (:func:`_merged_poles`).
+    3. Of the poles of the highest order whose amplitude |c| |b| is at least
+       ``config.start_min_weight`` of the largest, every firm one (within
+       ``config.firm_freq_tol`` in frequency and ``config.firm_damp_tol`` in damping at
+       every lower order) is kept, up to ``p + config.start_extra_modes`` (more modes than
+       sensors are allowed; the default 0 keeps one per sensor: with one more, the
+       injected 2 Hz extra mode of ``tests/test_diagnose.py`` entered the start of the 3-DOF
+       and CBSI of the four modes dropped the real 0.75 Hz one). Up to ``p`` modes,
+       the strongest of those that stand within ``config.start_freq_tol`` at a lower order
+       are added, then the strongest others (a nonlinear record moves its poles with the
+       order; the start before kept the ``p`` strongest of one order).
+       Before that, a pole whose driving-point residue is below ``config.start_min_drive``
+       of its largest is dropped (:func:`_driving_point_ratio`: not physical).
+    4. CBSI and the correction; a mode that is not physical (omega2 <= 0 or damping ratio
+       >= 1) is dropped and the rest identified again.
+
+    Measured (chain of 4, dry friction at q1, 1 % noise): the strongest-4 start had 5.08
+    and 5.62 Hz (one mode split) and lacked the 29.9 Hz mode.
+    """
+    from harness.pipeline.markov import markov_estimate
+    from identification.stabilization import stabilization
+
+    p = len(exp.outputs)
+    markov = (_amplitude_markov(exp) if all(t.excitation == "pulse" for t in exp.tests)
+              else markov_estimate(exp).markov)
+    base = 2 * p + config.era_extra_states
+    orders = [base + 4 * k for k in range(config.start_orders)]
+    diagram = stabilization(markov, exp.dt, orders)
+    levels = [_merged_poles(lv, config) for lv in diagram.levels]
+    # the highest order holds every pole the lower ones do, and the weak modes they miss
+    modes, weight, merged = levels[-1]
+    f = np.abs(modes.lam)
+    dropped: list[tuple[float, str]] = []
+    drive = _driving_point_ratio(exp, modes)
+    firm, stable, shaky = [], [], []
+    for i in np.argsort(-weight):
+        f_hz = float(f[i] / (2 * np.pi))
+        if weight[i] < config.start_min_weight * np.max(weight):
+            dropped.append((f_hz, f"amplitude {weight[i] / np.max(weight):.2g} of the largest"))
+            continue
+        if drive[i] < config.start_min_drive:
+            # reciprocity: a mode is driven through its shape at the driving point, so its
+            # residue there is |phi_drive| / max |phi| of its largest; a mode seen elsewhere
+            # only (the 3-DOF's injected 2 Hz mode: 0.006; its weakest real one: 0.11) is
+            # not a mode of this structure
+            dropped.append((f_hz, f"not physical: its driving-point residue is "
+                                  f"{drive[i]:.2g} of its largest"))
+            continue
+        near = [int(np.argmin(np.abs(np.abs(o[0].lam) - f[i]))) for o in levels[:-1]]
+        df = [abs(abs(o[0].lam[j]) - f[i]) / f[i] for o, j in zip(levels[:-1], near,
+                                                                  strict=True)]
+        dz = [abs(o[0].damping_ratio[j] / modes.damping_ratio[i] - 1)
+              for o, j in zip(levels[:-1], near, strict=True)]
+        if max(df) <= config.firm_freq_tol and max(dz) <= config.firm_damp_tol:
+            firm.append(int(i))
+        elif min(df) <= config.start_freq_tol:
+            stable.append(int(i))
+        else:
+            shaky.append(int(i))
+    # every firm pole (the same at every order: more modes than sensors allowed), then up
+    # to p the strongest of those that stand at a lower order, then of the others
+    ranked = firm[: p + config.start_extra_modes]
+    ranked += (firm[len(ranked):] + stable + shaky)[: max(p - len(ranked), 0)]
+    keep = sorted(ranked)
+    dropped += [(float(f[i] / (2 * np.pi)), "beyond the modes kept" if i in firm
+                 else "not stable over the orders")
+                for i in firm + stable + shaky if i not in ranked]
+    if not keep:
+        raise ValueError("no linear model: no mode stands over the ERA orders of the start")
+    chosen = modes.subset(np.array(keep))
+    if exp.output_quantity != "displacement":
+        chosen = idn.to_displacement(chosen, exp.output_quantity)
+    while True:
+        mm = second_order(exp, chosen, damping_matrix=True)
+        w = np.sqrt(np.abs(mm.omega2))
+        zeta = np.diag(mm.Xi) / (2 * w + 1e-300)
+        bad = np.flatnonzero((mm.omega2 <= 0) | ~(zeta < 1))
+        if bad.size == 0 or chosen.n_modes == 1:
+            break
+        # CBSI orders its modes as the complex modes are ordered
+        i = int(bad[0])
+        dropped.append((float(abs(chosen.lam[i]) / (2 * np.pi)), "not physical"))
+        chosen = chosen.subset(np.delete(np.arange(chosen.n_modes), i))
+    return StableStart(mm, np.abs(chosen.lam) / (2 * np.pi), merged, tuple(dropped),
+                       tuple(orders))
 
 
 def periodic_linear_modes(exp: Experiment, periodic: Periodic):
@@ -98,4 +311,5 @@ def periodic_model(exp: Experiment, periodic: Periodic, order: int | None = None
     return mm, (note,)
 
 
-__all__ = ["initial_model", "periodic_linear_modes", "periodic_model"]
+__all__ = ["StableStart", "initial_model", "periodic_linear_modes", "periodic_model",
+           "second_order", "stable_start"]
