@@ -19,14 +19,34 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
                   config: DiagnosisConfig = DEFAULT) -> ModalModel:
     """Second-order model the diagnosis starts from.
 
-    Without ``order`` (pulse records): :func:`stable_start`, the modes of a short
-    stabilization route, split poles merged, more modes than sensors allowed, checked stable
-    and physical. With ``order``: the ``p`` underdamped ERA modes at that order with the
-    largest pulse amplitude |c| |b| (the start before issue 14).
+    With ``order`` (or a periodic record): the ``p`` underdamped ERA modes at that order
+    with the largest pulse amplitude |c| |b| (:func:`_strongest_modes`, the start before
+    issue 14). Without (pulse records): that start is checked against
+    :func:`stable_start` (a short stabilization route, split poles merged, checked stable
+    and physical) and replaced by it unless the two have the same modes
+    (:func:`same_modes`: a split pole, a dropped or a non-physical mode make them differ).
     """
-    if order is None and periodic is None:
-        return stable_start(exp, config=config).model
-    return _strongest_modes(exp, order, periodic, config)
+    strongest = _strongest_modes(exp, order, periodic, config)
+    if order is not None or periodic is not None:
+        return strongest
+    start = stable_start(exp, config=config).model
+    # where the two agree mode for mode the strongest-p start is kept: the figures measured
+    # with it stay (the README's bias + delay example converges from it to a delay of
+    # 0.0292 s for 0.03; from the stabilization start, to 0.0273)
+    return strongest if same_modes(strongest, start, config.start_freq_tol) else start
+
+
+def same_modes(a: ModalModel, b: ModalModel, rtol: float) -> bool:
+    """``a`` and ``b`` have as many modes, each physical (omega2 > 0, damping ratio in
+    (0, 1)) and at the same frequency within ``rtol`` (sorted)."""
+    if a.n != b.n:
+        return False
+    for mm in (a, b):
+        zeta = np.diag(mm.Xi) / (2 * np.sqrt(np.abs(mm.omega2)) + 1e-300)
+        if np.any(mm.omega2 <= 0) or not np.all((zeta > 0) & (zeta < 1)):
+            return False
+    fa, fb = np.sort(np.sqrt(a.omega2)), np.sort(np.sqrt(b.omega2))
+    return bool(np.all(np.abs(fa / fb - 1) <= rtol))
 
 
 def _strongest_modes(exp: Experiment, order: int | None, periodic: Periodic | None,
@@ -312,4 +332,4 @@ def periodic_model(exp: Experiment, periodic: Periodic, order: int | None = None
 
 
 __all__ = ["StableStart", "initial_model", "periodic_linear_modes", "periodic_model",
-           "second_order", "stable_start"]
+           "same_modes", "second_order", "stable_start"]
