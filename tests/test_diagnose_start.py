@@ -69,3 +69,19 @@ def test_a_mode_not_seen_at_its_driving_point_is_not_in_the_start():
     start = stable_start(exp)
     assert _is_the_structure(start.model, _truth_hz(exp)), _hz(start.model)
     assert any(abs(f - 2.0) < 0.02 and "not physical" in why for f, why in start.dropped)
+
+
+def test_more_modes_than_sensors_start_the_diagnosis():
+    """The 4-DOF chain sensed at q2 and q4 only (force at q4): the start has all four modes
+    (within 2 %), and the clean record is consistent with its noise with no effect. With one
+    mode per sensor (the start before) the two highest structural modes were reported as
+    extra modes (measured: 24.36 and 29.82 Hz)."""
+    from harness.diagnosis import diagnose
+
+    s = scenes.load("chain", n=4, sensors=(1, 3), inputs=(3,))
+    exp = harness.simulate_experiment(s, noise=0.01, seed=1, amplitudes=(1.0, 3.0))
+    assert _is_the_structure(stable_start(exp).model, _truth_hz(exp))
+    dg = diagnose(exp)
+    assert dg.effects == (), dg.trials
+    assert dg.consistent_with_noise
+    assert dg.model_before.n == 4

@@ -43,7 +43,8 @@ class DiagnosisConfig:
         every order is kept beyond one mode per sensor.
     start_min_drive : a start pole whose residue at the driving point is below this
         fraction of its largest is not physical (not driven where it is seen).
-    start_extra_modes : firm poles kept beyond one mode per sensor.
+    start_extra_modes : firm poles kept beyond one mode per sensor (6: every one the
+        start's highest ERA order, 2 p + era_extra_states + 8, can hold).
     mode_peaks : residual spectral peaks tried as a missing mode.
     peak_separation : ... at least this far apart (relative frequency).
     mode_damping_grid : damping ratios tried for a missing mode's regressor.
@@ -92,7 +93,7 @@ class DiagnosisConfig:
     firm_freq_tol: float = 0.01
     firm_damp_tol: float = 0.1
     start_min_drive: float = 0.05
-    start_extra_modes: int = 0
+    start_extra_modes: int = 6
     mode_peaks: int = 3
     peak_separation: float = 0.03
     mode_damping_grid: tuple[float, ...] = (0.003, 0.01, 0.03)
