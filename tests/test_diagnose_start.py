@@ -60,6 +60,22 @@ def test_the_start_has_the_structures_modes(scene, effect):
         assert any(abs(a / b - 1) < DEFAULT.split_tol for a, b in start.merged), start.merged
 
 
+@pytest.mark.parametrize("scene, effect", [
+    ("chain4", "coulomb_friction:q1:force=0.02"),
+    ("spring_mass_3dof", "cubic_stiffness:q2:k3=20"),
+    ("spring_mass_3dof", "coulomb_friction:q1:force=0.003"),
+])
+def test_the_diagnosis_starts_from_the_structures_modes(scene, effect):
+    """What ``diagnose`` starts from (:func:`initial_model`): on the chain with friction
+    and the cubic 3-DOF the stabilization start; on the 3-DOF with friction q1, where that
+    start's correction fails (its poles move with the order) and it predicts the record 40x
+    worse, the strongest-p start, which is right there."""
+    from harness.diagnosis import initial_model
+
+    exp = _record(scene, effect)
+    assert _is_the_structure(initial_model(exp, None), _truth_hz(exp))
+
+
 def test_a_mode_not_seen_at_its_driving_point_is_not_in_the_start():
     """The 3-DOF with an extra 2 Hz mode seen at q1 only (driven at q2, where its residue
     is 0.006 of its largest): by reciprocity not a mode of the structure, so the start is

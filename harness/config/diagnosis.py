@@ -45,6 +45,9 @@ class DiagnosisConfig:
         fraction of its largest is not physical (not driven where it is seen).
     start_extra_modes : firm poles kept beyond one mode per sensor (6: every one the
         start's highest ERA order, 2 p + era_extra_states + 8, can hold).
+    start_sse_ratio : where the stabilization start and the strongest-p start differ, the
+        stabilization start is used unless its weighted SSE (as identified) is over this
+        multiple of the other's.
     mode_peaks : residual spectral peaks tried as a missing mode.
     peak_separation : ... at least this far apart (relative frequency).
     mode_damping_grid : damping ratios tried for a missing mode's regressor.
@@ -94,6 +97,7 @@ class DiagnosisConfig:
     firm_damp_tol: float = 0.1
     start_min_drive: float = 0.05
     start_extra_modes: int = 6
+    start_sse_ratio: float = 2.0
     mode_peaks: int = 3
     peak_separation: float = 0.03
     mode_damping_grid: tuple[float, ...] = (0.003, 0.01, 0.03)

@@ -23,8 +23,9 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     with the largest pulse amplitude |c| |b| (:func:`_strongest_modes`, the start before
     issue 14). Without (pulse records): that start is checked against
     :func:`stable_start` (a short stabilization route, split poles merged, checked stable
-    and physical) and replaced by it unless the two have the same modes
-    (:func:`same_modes`: a split pole, a dropped or a non-physical mode make them differ).
+    and physical); where the two differ (:func:`same_modes`: a split pole, a dropped or a
+    non-physical mode), the stabilization start, unless its prediction of the record, as
+    identified, has a weighted SSE over ``config.start_sse_ratio`` times the other's.
     """
     strongest = _strongest_modes(exp, order, periodic, config)
     if order is not None or periodic is not None:
@@ -33,18 +34,46 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     # where the two agree mode for mode the strongest-p start is kept: the figures measured
     # with it stay (the README's bias + delay example converges from it to a delay of
     # 0.0292 s for 0.03; from the stabilization start, to 0.0273)
-    return strongest if same_modes(strongest, start, config.start_freq_tol) else start
+    if same_modes(strongest, start, config.start_freq_tol):
+        return strongest
+    # where they differ, the stabilization start, unless it predicts the record as
+    # identified far worse (config.start_sse_ratio): a split pole predicts a nonlinear
+    # record better than the one mode it stands for (dry friction on the chain: weighted
+    # SSE 54.9 against 64.7), so the better prediction is no test; but dry friction on the
+    # 3-DOF moves its heavily damped poles with the order, the stabilization start's
+    # correction fails, and it predicts 40x worse (527 against 13)
+    if _start_sse(exp, start) <= config.start_sse_ratio * _start_sse(exp, strongest):
+        return start
+    return strongest
+
+
+def _start_sse(exp: Experiment, mm: ModalModel) -> float:
+    """Weighted SSE of the pulse record's prediction by ``mm`` as it stands (inf when it
+    cannot be simulated)."""
+    from .fit import evaluate
+    from .records import pulse_data
+
+    if _unstable(mm):
+        return float("inf")
+    try:
+        with np.errstate(all="ignore"):
+            sse = evaluate(pulse_data(exp), mm, ()).sse
+    except (ValueError, np.linalg.LinAlgError):
+        return float("inf")
+    return sse if np.isfinite(sse) else float("inf")
+
+
+def _unstable(mm: ModalModel) -> bool:
+    """A mode with omega2 <= 0 or a damping ratio outside (0, 1)."""
+    zeta = np.diag(mm.Xi) / (2 * np.sqrt(np.abs(mm.omega2)) + 1e-300)
+    return bool(np.any(mm.omega2 <= 0) or not np.all((zeta > 0) & (zeta < 1)))
 
 
 def same_modes(a: ModalModel, b: ModalModel, rtol: float) -> bool:
     """``a`` and ``b`` have as many modes, each physical (omega2 > 0, damping ratio in
     (0, 1)) and at the same frequency within ``rtol`` (sorted)."""
-    if a.n != b.n:
+    if a.n != b.n or _unstable(a) or _unstable(b):
         return False
-    for mm in (a, b):
-        zeta = np.diag(mm.Xi) / (2 * np.sqrt(np.abs(mm.omega2)) + 1e-300)
-        if np.any(mm.omega2 <= 0) or not np.all((zeta > 0) & (zeta < 1)):
-            return False
     fa, fb = np.sort(np.sqrt(a.omega2)), np.sort(np.sqrt(b.omega2))
     return bool(np.all(np.abs(fa / fb - 1) <= rtol))
 
