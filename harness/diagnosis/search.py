@@ -331,6 +331,11 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
             if (c is other and best is not None
                     and c.explained < config.runner_up * cands[0].explained):
                 continue
+            if best is not None and best[3]:
+                # the best fit so far leaves noise: no candidate can explain more (a bias on
+                # one hammer test: the implicit integrator, runner-up at 0.96 because the
+                # biased linear model is poor, cost 8 s of a 17 s diagnosis)
+                break
             # a periodic record's warm-up makes one nonlinear simulation cost a fit of the
             # whole linear model (46 parameters on the F-16): with a structural effect in the
             # model the effects are fitted first with the linear model held, then, when that
@@ -370,7 +375,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 # visible gain
                 passes = change < -config.bic_margin and trial.sse < (1 - config.min_gain) * f.sse
                 if passes and (best is None or change < best[2]):
-                    best = (c, trial, change)
+                    best = (c, trial, change, consistent(d, trial, config=config)[0])
                 if (linear == "none" and not passes
                         and registry.family(c.effect.kind) == "structural"):
                     # inconclusive held: frequencies and damping free, from the held fit's
@@ -378,7 +383,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                     attempts.append(("modal", trial.effects, config.joint_nfev))
         if best is None:
             break
-        c, trial, change = best
+        c, trial, change, _ = best
         next(t for t in reversed(tried) if t["bic_change"] == float(change))["kept"] = True
         before = nrmse(d, f.residual)[1]
         f = trial
