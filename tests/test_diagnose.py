@@ -440,6 +440,9 @@ def test_f16_full_record_names_the_softening_interface_spring_from_the_cli(tmp_p
     cubic = next(e for e in doc["effects"] if e["kind"] == "cubic_stiffness")
     assert cubic["location"] == "Acceleration3" and cubic["parameters"]["k3"] < 0
     assert 1 - (cubic["nrmse_after"] / cubic["nrmse_before"]) ** 2 > 0.5
+    # a credible std (measured 1.8 %; a profile over k3 gives 4.9e8-5.1e8 for 5.2e8), not
+    # the 1.5 that the pseudo-inverse of J^T J gave
+    assert 0.005 < cubic["parameters_std"]["k3"] / abs(cubic["parameters"]["k3"]) < 0.1
     assert any(t.get("joint") and t["kept"] for t in doc["trials"])
     assert "cubic_stiffness at Acceleration3" in capsys.readouterr().out
 

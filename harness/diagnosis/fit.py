@@ -159,6 +159,43 @@ def evaluate(d: Data, mm: ModalModel, effects: Sequence[FittedEffect], jac=None,
     return Fit(mm, tuple(effects), r, yp, st, sse, k, jac, tuple(effect_std))
 
 
+def parameter_std(jac: np.ndarray, sse: float, n_obs: int, *,
+                  rcond: float = 1e-10) -> np.ndarray:
+    """Gauss-Newton standard deviations ``sqrt(diag(s^2 (J^T J)^-1))``, s^2 = SSE / (n_obs -
+    k), from the SVD of the column-scaled Jacobian ``J``; NaN for a parameter the data do
+    not determine.
+
+    Each column is scaled to unit norm first and the SVD is of ``J`` itself, not of
+    ``J^T J``: the parameters differ by 1e14 in size (an F-16 k3 of -2.9e10 beside extra-mode
+    gains of 2e-4), ``J^T J`` then had a condition number past 1e22, and its pseudo-inverse
+    cut off the k3 direction, so k3 got a std of 1.5 (it is 5e8 there). ``n_obs`` is the
+    number of independent observations (a band-limited periodic residual has 2 per DFT line
+    and channel, not one per sample: 1602, not 24576, on the F-16). A direction whose
+    singular value is below ``rcond`` times the largest is not determined: every parameter
+    with a weight above 1e-3 in it gets NaN, never the zero variance a truncated inverse
+    gives.
+    """
+    jac = np.asarray(jac, float)
+    k = jac.shape[1]
+    std = np.full(k, np.nan)
+    if k == 0 or not np.all(np.isfinite(jac)):
+        return std
+    s2 = sse / max(n_obs - k, 1)
+    norms = np.linalg.norm(jac, axis=0)
+    live = norms > 0
+    if not live.any():
+        return std
+    try:
+        _, S, Vt = np.linalg.svd(jac[:, live] / norms[live], full_matrices=False)
+    except np.linalg.LinAlgError:
+        return std
+    keep = S > rcond * S[0]
+    var = np.sum((Vt[keep] / S[keep, None]) ** 2, axis=0) * s2
+    lost = np.any(np.abs(Vt[~keep]) > 1e-3, axis=0)
+    std[live] = np.where(lost, np.nan, np.sqrt(var) / norms[live])
+    return std
+
+
 def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
         linear: str | None = None, max_nfev: int | None = None,
         config: DiagnosisConfig = DEFAULT) -> Fit:
@@ -247,17 +284,7 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
         res = scipy.optimize.least_squares(fun, v0, x_scale=scale, method="trf",
                                            max_nfev=max_nfev, bounds=(lo, hi))
     m2, e2 = split(res.x)
-    # parameter std from the Gauss-Newton covariance s^2 (J^T J)^-1
-    n_obs = res.fun.size
-    s2 = 2 * res.cost / max(n_obs - len(res.x), 1)
-    try:
-        # in the solver's scaled coordinates: parameters differ by 1e12 in size (k3 vs a
-        # mode shape), and pinv's cut-off would otherwise drop the small ones
-        Js = res.jac * scale
-        cov = s2 * np.linalg.pinv(Js.T @ Js)
-        std = np.sqrt(np.clip(np.diag(cov), 0, None)) * scale
-    except np.linalg.LinAlgError:
-        std = np.full(len(res.x), np.nan)
+    std = parameter_std(res.jac, 2 * res.cost, d.n_obs)
     std_e = std[n_lin:]
     stds, k = [], 0
     for e in e2:
@@ -300,4 +327,4 @@ def fit_periodic_linear(d: Data, mm: ModalModel, *,
 
 
 __all__ = ["Fit", "Layout", "effect_bounds", "effect_names", "effect_vector", "effects_from",
-           "evaluate", "fit", "fit_periodic_linear", "layout"]
+           "evaluate", "fit", "fit_periodic_linear", "layout", "parameter_std"]

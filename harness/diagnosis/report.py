@@ -88,6 +88,16 @@ class Diagnosis:
             out["truth_error_after"] = self.truth_error_after
         return out
 
+    def std_method(self) -> str:
+        """How ``parameters_std`` was computed, and what it means for this record."""
+        ratio = self.nrmse_after / self.noise_floor if self.noise_floor > 0 else float("inf")
+        what = ("the residual is consistent with noise" if self.consistent_with_noise else
+                f"the residual is {ratio:.3g}x the noise floor, so s^2 holds model error: "
+                "a local interval given the model, not one the noise alone would give")
+        return ("Gauss-Newton at the solution, sqrt(diag(s^2 (J^T J)^-1)) from the SVD of the "
+                "column-scaled Jacobian, s^2 = SSE / (independent observations - parameters); "
+                f"NaN: not determined by the data; {what}")
+
     def as_dict(self) -> dict:
         """The JSON form (keys pinned: ``nrmse_before``, ``nrmse_after``, ``noise_floor``,
         ``consistent_with_noise``, ``effects``, ``trials``)."""
@@ -101,7 +111,7 @@ class Diagnosis:
                "noise_test_p": self.noise_test_p, "notes": list(self.notes),
                "first_candidates": list(self.candidates), "trials": list(self.trials),
                "model_after": model_dict(self.model_after), "modal": self.modal(),
-               "heldout": self.heldout}
+               "heldout": self.heldout, "parameters_std_method": self.std_method()}
         if self.truth_error_before is not None:
             out["truth_error_before"] = self.truth_error_before
             out["truth_error_after"] = self.truth_error_after
