@@ -451,6 +451,13 @@ def heldout_nrmse(d: Data, first: Fit, final: Fit, *, fraction: float = 0.6,
         what = f"samples {cut}-{N} of the one test (fitted on the first {cut})"
     out = {"held_out": what}
     for key, fitted in (("nrmse_before", first), ("nrmse_after", final)):
+        if key == "nrmse_after" and final is first:
+            # nothing was added: the same refit (a clean 36-DOF truss: five Jacobians of 513
+            # finite-difference columns each)
+            out[key] = out["nrmse_before"]
+            if "nrmse_before_failure" in out:
+                out["nrmse_after_failure"] = out["nrmse_before_failure"]
+            continue
         # from the in-sample fit, a few iterations: the held-out part moves it little
         refit, why = guarded_fit(train, fitted, fitted.effects, linear=None, config=config,
                                  max_nfev=5)
