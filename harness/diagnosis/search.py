@@ -22,7 +22,7 @@ from harness.effects.base import Candidate, Effect, FittedEffect
 from harness.effects.lti import HOLDS
 from harness.pipeline.markov import Periodic
 
-from .fit import Fit, evaluate, fit, fit_periodic_linear
+from .fit import Fit, evaluate, fit, fit_periodic_linear, layout
 from .linear import initial_model, periodic_model
 from .records import Data, periodic_data, pulse_data
 from .report import Diagnosis, FoundEffect
@@ -275,6 +275,11 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
               progress: Progress | None) -> Diagnosis:
     d, mm0, notes = _start(exp, order, periodic, hold, config)
     notes += (f"input hold between samples: {d.hold}",)
+    if progress:
+        # the first fit can take minutes on a large model (a 36-DOF truss: 513 parameters on
+        # 288,000 residuals), and it used to run silent
+        progress(f"fitting the linear model: {layout(d, mm0).size()} parameters on "
+                 f"{d.y_scored.size} residuals")
     f = fit(d, mm0, config=config)
     bent = _unphysical(f.model)
     if bent and not _unphysical(mm0):
