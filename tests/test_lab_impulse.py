@@ -19,17 +19,24 @@ PRE = 16  # pre-trigger samples before the hit
 OUTPUTS = ("q1_mm", "q2_mm", "q3_mm")
 
 
-def _record(effects=(), amplitude=1.0, seed=1, bias=0.0, noise=0.01):
+def _record(effects=(), amplitude=1.0, seed=1, bias=0.0, noise=0.01, hit=(1.0,)):
     """(t, force, outputs in m) of one 3-DOF hammer test as a lab system logs it: the
     response with ``noise`` of each channel's RMS, ``bias`` (m) on q1 from the first
-    sample, and force-sensor noise of 0.1 % of the peak."""
+    sample, and force-sensor noise of 0.1 % of the peak. ``hit``: the force's shape over
+    its samples (a clean record only: the response is the pulse response superposed)."""
     exp = harness.simulate_experiment(scenes.load("spring_mass_3dof"), noise=0.0, seed=seed,
                                       amplitudes=(amplitude,), effects=list(effects))
     test = exp.tests[0]
+    n = test.y.shape[0]
+
+    def spread(x):
+        return sum(w * np.vstack([np.zeros((k, x.shape[1])), x[: n - k]])
+                   for k, w in enumerate(hit))
+
     rng = np.random.default_rng(seed)
-    u = np.vstack([np.zeros((PRE, 1)), test.u])
-    y = np.vstack([np.zeros((PRE, 3)), test.y])
-    y = y + noise * np.sqrt(np.mean(test.y**2, axis=0)) * rng.standard_normal(y.shape)
+    u = np.vstack([np.zeros((PRE, 1)), spread(test.u)])
+    y = np.vstack([np.zeros((PRE, 3)), spread(test.y)])
+    y = y + noise * np.sqrt(np.mean(y[PRE:] ** 2, axis=0)) * rng.standard_normal(y.shape)
     y[:, 0] += bias
     u = u + 1e-3 * amplitude * rng.standard_normal(u.shape)
     return np.arange(y.shape[0]) * exp.dt, u[:, 0], y
@@ -55,7 +62,7 @@ def _write_uff(path, t, u, y):
     return path
 
 
-def _diagnose(src, tmp_path, fmt="csv"):
+def _diagnose(src, tmp_path, fmt="csv", samples=512):
     """``import FMT SRC --excitation pulse`` then ``diagnose --json``: the JSON document."""
     mcap, out = tmp_path / "hammer.mcap", tmp_path / "d.json"
     cols = (["--inputs", "hammer_N", "--outputs", ",".join(OUTPUTS), "--time", "time_s",
@@ -66,7 +73,7 @@ def _diagnose(src, tmp_path, fmt="csv"):
     exp = harness.read_experiment(mcap)
     # cut at the hit, the hit taken as a one-sample pulse of its impulse, in SI
     assert [t.excitation for t in exp.tests] == ["pulse"]
-    assert exp.tests[0].u.shape[0] == 512
+    assert exp.tests[0].u.shape[0] == samples
     assert main(["diagnose", str(mcap), "--json", str(out)]) == 0
     return json.loads(out.read_text())
 
@@ -88,6 +95,31 @@ def test_a_clean_lab_impulse_csv_is_consistent_with_noise(tmp_path, seed):
     assert doc["effects"] == []
     assert doc["consistent_with_noise"]
     assert doc["noise_floor"] == pytest.approx(0.01, rel=0.15)
+
+
+def test_a_three_sample_hit_is_a_pulse_at_its_centre_not_a_delay(tmp_path):
+    """A hit over 3 samples (1/4, 1/2, 1/4): the pulse is put at its middle sample. Put at
+    its first sample (before), the clean record got a record-wide sample offset of 0.092 s
+    (about one sample, 0.1 s) as an effect."""
+    doc = _diagnose(_write_csv(tmp_path / "hammer.csv", *_record(hit=(0.25, 0.5, 0.25))),
+                    tmp_path, samples=511)
+    assert doc["effects"] == []
+    assert doc["consistent_with_noise"]
+
+
+def test_a_hit_is_placed_at_its_impulse_centre():
+    from harness.data.lab_import import pulse_test_from_record
+
+    u = np.zeros((200, 1))
+    u[10:14, 0] = [1.0, 3.0, 3.0, 1.0]  # centre 11.5: half-way rounds to the earlier sample
+    y = np.arange(200.0)[:, None]
+    pulse, y_cut, note = pulse_test_from_record(u, y, ["F"])
+    assert pulse[0, 0] == 8.0 and np.count_nonzero(pulse) == 1
+    assert y_cut[0, 0] == 11.0 and "centred at 11.5" in note
+    u[10:14, 0] = [1.0, 3.0, 4.0, 0.0]  # centre 11.375
+    assert pulse_test_from_record(u, y, ["F"])[1][0, 0] == 11.0
+    u[10:14, 0] = [0.0, 1.0, 0.0, 0.0]  # one sample: unchanged
+    assert pulse_test_from_record(u, y, ["F"])[1][0, 0] == 11.0
 
 
 @pytest.mark.slow

@@ -362,11 +362,13 @@ def pulse_test_from_record(u: np.ndarray, y: np.ndarray,
                            names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, str]:
     """An impulse (hammer) record as a pulse test: (u, y, a note for the description).
 
-    The record is cut to start at the hit's first sample (|u| above 5 % of its peak) and
-    the hit replaced by a one-sample pulse of the same impulse (``sum(u) dt``, so amplitude
-    ``sum(u)`` over the hit): exact when the force already is a one-sample pulse, an
-    approximation good to the hit's duration otherwise (a hit of w samples shapes the
-    spectrum above ~1 / (w dt); the note states w). Refused when the force is on more
+    The hit is the samples where |u| is above 5 % of its peak. It is replaced by a one-sample
+    pulse of the same impulse (``sum(u) dt``, so amplitude ``sum(u)`` over the hit) at the
+    sample nearest the hit's centre (its impulse-weighted mean time; the first sample for a
+    hit whose impulse cancels), and the record is cut to start there: exact when the force
+    already is a one-sample pulse, an approximation good to the hit's duration otherwise
+    (a hit of w samples shapes the spectrum above ~1 / (w dt), and a centre between two
+    samples leaves half a sample of timing; the note states both). Refused when the force is on more
     than one input or lasts more than 2 % of the record: that is arbitrary excitation.
     """
     peak = np.abs(u).max(axis=0)
@@ -390,11 +392,22 @@ def pulse_test_from_record(u: np.ndarray, y: np.ndarray,
             f"{100 * _HIT_MAX_FRACTION:.0f} %): not an impulse; use excitation 'arbitrary' "
             "(OKID) or cut the record to one hit")
     a = float(u[k0:k1, j].sum())
-    pulse = np.zeros((u.shape[0] - k0, u.shape[1]))
+    # the pulse goes where the hit's impulse is centred: put at a wide hit's first sample
+    # it leads the response by (width - 1) / 2 samples, and the diagnosis found that as a
+    # record-wide sample offset (a 2-sample hit at 0.1 s: 0.045 s)
+    w = u[k0:k1, j]
+    c = float(np.arange(k0, k1) @ w / a) if abs(a) > 1e-9 * np.abs(w).sum() else float(k0)
+    # half-way rounds to the earlier sample: the response is then late, a positive delay
+    # the diagnosis can fit (a sample_offset), never an early one it cannot
+    kc = int(np.clip(np.ceil(c - 0.5), k0, k1 - 1))
+    pulse = np.zeros((u.shape[0] - kc, u.shape[1]))
     pulse[0, j] = a
-    note = (f"impulse on {names[j]!r} at sample {k0} ({width} sample(s) wide) taken as a "
-            f"one-sample pulse of {a:.6g} N (same impulse), record cut to start there")
-    return pulse, np.array(y[k0:], dtype=float), note
+    where = (f"at sample {kc}" if width == 1 else
+             f"at samples {k0}-{k1 - 1}, impulse centred at {c:.3g}")
+    note = (f"impulse on {names[j]!r} {where} ({width} sample(s) wide) taken as a one-sample "
+            f"pulse of {a:.6g} N (same impulse) at sample {kc}, record cut to start there"
+            + ("" if c == kc else f" (the hit's centre is {c - kc:+.3g} sample from it)"))
+    return pulse, np.array(y[kc:], dtype=float), note
 
 
 def experiment_from_table(table: Table, opts: ImportOptions) -> Experiment:
