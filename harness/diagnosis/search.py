@@ -22,7 +22,7 @@ from harness.effects.base import Candidate, Effect, FittedEffect
 from harness.effects.lti import HOLDS
 from harness.pipeline.markov import Periodic
 
-from .fit import Fit, evaluate, fit, fit_periodic_linear
+from .fit import Fit, evaluate, fit, fit_periodic_linear, layout
 from .linear import initial_model, periodic_model
 from .records import Data, periodic_data, pulse_data
 from .report import Diagnosis, FoundEffect
@@ -275,6 +275,11 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
               progress: Progress | None) -> Diagnosis:
     d, mm0, notes = _start(exp, order, periodic, hold, config)
     notes += (f"input hold between samples: {d.hold}",)
+    if progress:
+        # the first fit can take minutes on a large model (a 36-DOF truss: 513 parameters on
+        # 288,000 residuals), and it used to run silent
+        progress(f"fitting the linear model: {layout(d, mm0).size()} parameters on "
+                 f"{d.y_scored.size} residuals")
     f = fit(d, mm0, config=config)
     bent = _unphysical(f.model)
     if bent and not _unphysical(mm0):
@@ -331,6 +336,11 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
             if (c is other and best is not None
                     and c.explained < config.runner_up * cands[0].explained):
                 continue
+            if best is not None and best[3]:
+                # the best fit so far leaves noise: no candidate can explain more (a bias on
+                # one hammer test: the implicit integrator, runner-up at 0.96 because the
+                # biased linear model is poor, cost 8 s of a 17 s diagnosis)
+                break
             # a periodic record's warm-up makes one nonlinear simulation cost a fit of the
             # whole linear model (46 parameters on the F-16): with a structural effect in the
             # model the effects are fitted first with the linear model held, then, when that
@@ -370,7 +380,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 # visible gain
                 passes = change < -config.bic_margin and trial.sse < (1 - config.min_gain) * f.sse
                 if passes and (best is None or change < best[2]):
-                    best = (c, trial, change)
+                    best = (c, trial, change, consistent(d, trial, config=config)[0])
                 if (linear == "none" and not passes
                         and registry.family(c.effect.kind) == "structural"):
                     # inconclusive held: frequencies and damping free, from the held fit's
@@ -378,7 +388,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                     attempts.append(("modal", trial.effects, config.joint_nfev))
         if best is None:
             break
-        c, trial, change = best
+        c, trial, change, _ = best
         next(t for t in reversed(tried) if t["bic_change"] == float(change))["kept"] = True
         before = nrmse(d, f.residual)[1]
         f = trial
@@ -446,6 +456,13 @@ def heldout_nrmse(d: Data, first: Fit, final: Fit, *, fraction: float = 0.6,
         what = f"samples {cut}-{N} of the one test (fitted on the first {cut})"
     out = {"held_out": what}
     for key, fitted in (("nrmse_before", first), ("nrmse_after", final)):
+        if key == "nrmse_after" and final is first:
+            # nothing was added: the same refit (a clean 36-DOF truss: five Jacobians of 513
+            # finite-difference columns each)
+            out[key] = out["nrmse_before"]
+            if "nrmse_before_failure" in out:
+                out["nrmse_after_failure"] = out["nrmse_before_failure"]
+            continue
         # from the in-sample fit, a few iterations: the held-out part moves it little
         refit, why = guarded_fit(train, fitted, fitted.effects, linear=None, config=config,
                                  max_nfev=5)
