@@ -382,7 +382,7 @@ def correct(
         CBSI, Vd = 0, to the least-squares Vd with a positive definite mass): the solution
         of Eq. 22 constrained to a physical mass along that segment. The factors are in
         ``CorrectedModel.vd_scale``. Measured on the truss at 5 % noise (docs/uncertainty.md):
-        11 of 49 corrections raise; shrunk, all 11 give better coupled shapes than CBSI.
+        11 of 50 corrections raise; shrunk, all 11 give better coupled shapes than CBSI.
     mass_margin : in (0, 1]: how far inside the bound (at the bound itself Mh is singular
         and Xi unbounded).
 
