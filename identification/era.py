@@ -50,9 +50,11 @@ _KRYLOV_DEPTH = 16
 _KRYLOV_FIRST_CHECK = 8
 _KRYLOV_CHECK_EVERY = 2
 _KRYLOV_TOL = 1e-3
-#: The Krylov space is complete (exact data of low rank) when a new block's image is below
-#: this fraction of the largest singular value: float32 round-off, nothing more to find.
-_KRYLOV_EXHAUSTED = 1e-6
+#: The Krylov space is complete (exact data of low rank) when block Gram-Schmidt leaves of
+#: every column of a new block less than this fraction: float32 round-off (a noise floor
+#: leaves 1e-3 .. 1 of it: on the truss at 1 % noise its eigenvalues are 4e-7 of the first,
+#: the new directions are of that size, not of round-off's 6e-8 relative to them).
+_KRYLOV_EXHAUSTED = 1e-4
 #: Below this many columns (of the smaller side) a thin LAPACK SVD is cheaper than the
 #: (2q + 2) passes over the matrix that the randomized finder makes. (At 2700 x 300 the thin
 #: SVD takes 55 ms on one thread, the float32 finder 30 ms, but the thin SVD also returns
@@ -131,18 +133,22 @@ def _range_basis(
     w = a32.T @ basis[:, :b]
     images[:, :b] = w
     gram[:b, :b] = images[:, :b].T @ images[:, :b]
-    top = float(np.sqrt(np.max(np.diag(gram[:b, :b]))))  # ~ the largest singular value
+    tiny = 1e-30 * float(np.sqrt(np.max(np.diag(gram[:b, :b]))))
     used, prev = 1, None
     while used < depth:
         y = a32 @ w
+        before = np.linalg.norm(y, axis=0)
         done = basis[:, : used * b]
         for _ in range(2):  # classical block Gram-Schmidt twice: orthogonal to float32 eps
             y -= done @ (done.T @ y)
+        if used * b >= ell and np.all(
+                np.linalg.norm(y, axis=0) <= _KRYLOV_EXHAUSTED * np.maximum(before, tiny)):
+            # what is left of the new block is float32 round-off (exact data of low rank):
+            # the space holds all float32 can resolve, and normalizing round-off would
+            # add directions that are not orthogonal to it
+            break
         new = _orth(y)
         w = a32.T @ new
-        if used * b >= ell and float(np.max(np.linalg.norm(w, axis=0))) <= (
-                _KRYLOV_EXHAUSTED * top):
-            break  # the new directions are outside range(a): the space is complete
         lo, hi = used * b, (used + 1) * b
         basis[:, lo:hi] = new
         images[:, lo:hi] = w
