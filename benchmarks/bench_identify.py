@@ -109,32 +109,42 @@ def bench_identify(repeats: int, unit: float, run: bool = True) -> list[str]:
 
     exp = simulate_experiment(scenes.load("planar_truss_36dof"), noise=0.01, seed=0)
     identify(exp, n_boot=0)  # warm-up
-    ts: dict[str, list[float]] = {"point": [], "default": [], "run": []}
-    ident = None
+    # the machines are shared and their load drifts over seconds: each time is taken in
+    # units of the mean of the unit measured just before and just after it
+    ratios: dict[str, list[float]] = {"point": [], "default": [], "run": []}
+    secs: dict[str, list[float]] = {"point": [], "default": [], "run": []}
+    out: dict[str, object] = {}
+    jobs = {"point": lambda: identify(exp, n_boot=0), "default": lambda: identify(exp)}
+    if run:
+        jobs["run"] = lambda: harness_run("planar_truss_36dof", noise=0.01, seed=0,
+                                          figures=False)
     for _ in range(repeats):  # interleaved
-        t, ident = _timed(lambda: identify(exp, n_boot=0))
-        ts["point"].append(t)
-        ts["default"].append(_timed(lambda: identify(exp))[0])
-        if run:
-            ts["run"].append(_timed(lambda: harness_run("planar_truss_36dof", noise=0.01,
-                                                        seed=0, figures=False))[0])
-    t = float(np.median(ts["point"]))
+        for name, job in jobs.items():
+            u0 = unit_seconds(3)
+            t, out[name] = _timed(job)
+            u = (u0 + unit_seconds(3)) / 2
+            secs[name].append(t)
+            ratios[name].append(t / u)
+    ident = out["point"]
+    t, r = float(np.median(secs["point"])), float(np.median(ratios["point"]))
     era = ident.era
     p, m = ident.markov.shape[1:]
-    ok = "ok" if t / unit <= IDENTIFY_GOAL_UNITS else "MISS"
-    td = float(np.median(ts["default"]))
-    lines = [f"identify(truss, 1 % noise, n_boot=0): {t:.3f} s = {t / unit:.1f} units "
+    ok = "ok" if r <= IDENTIFY_GOAL_UNITS else "MISS"
+    td, rd = float(np.median(secs["default"])), float(np.median(ratios["default"]))
+    lines = [f"identify(truss, 1 % noise, n_boot=0): {t:.3f} s = {r:.1f} units "
              f"(goal <= {IDENTIFY_GOAL_UNITS:g}: {ok}); H(0) {era.rows * p} x {era.cols * m} "
              f"{era.svd_method}, {era.singular_values.size} triplets, order {era.A.shape[0]}, "
              f"{ident.physical.size} physical modes",
              f"identify(truss, 1 % noise) with the default 30 bootstrap replicates: "
-             f"{td:.3f} s = {td / unit:.1f} units"]
+             f"{td:.3f} s = {rd:.1f} units"]
     if run:
-        tr = float(np.median(ts["run"]))
-        ok = "ok" if tr / unit <= RUN_GOAL_UNITS else "MISS"
+        tr, rr = float(np.median(secs["run"])), float(np.median(ratios["run"]))
+        ok = "ok" if rr <= RUN_GOAL_UNITS else "MISS"
         lines.append(f"harness.run(truss, 1 % noise, figures=False): {tr:.3f} s = "
-                     f"{tr / unit:.1f} units (goal <= {RUN_GOAL_UNITS:g}: {ok}; simulation "
+                     f"{rr:.1f} units (goal <= {RUN_GOAL_UNITS:g}: {ok}; simulation "
                      "and the bootstrap included)")
+    lines.append(f"(medians of {repeats} interleaved repeats, each against the unit measured "
+                 "just before and after it)")
     return lines
 
 
