@@ -5,10 +5,11 @@ Each case runs in its own process (so its peak memory is its own): the chain sce
 ``harness.pipeline.identify.identify`` timed on one BLAS thread, its peak resident memory
 read from ``/proc/self/status`` (VmHWM, reset before the identification with
 ``/proc/self/clear_refs``), and its modes scored (``harness.pipeline.scoring``: exact modes
-paired by MAC and frequency). Three sweeps: DOF with every DOF a sensor; sensors at a
-fixed DOF; record length at a fixed DOF. Exponents are least-squares slopes of log(time)
-and log(memory) against log(size). Times are in units of a thin LAPACK SVD of a random
-2700 x 300 matrix measured in the parent in the same run.
+paired by MAC and frequency). Four sweeps: DOF with every DOF a sensor; sensors at a
+fixed DOF; record length at a fixed DOF; DOF for the chain with the root dashpot only
+(``dampers=(0,)``). ``identify`` runs with ``n_boot=0`` unless ``--n-boot``. Exponents are
+least-squares slopes of log(time) and log(memory) against log(size). Times are in units
+of a thin LAPACK SVD of a random 2700 x 300 matrix measured in the parent in the same run.
 
 Run: ``python -m benchmarks.bench_scaling [--quick] [--max-dof N] [--plot PATH]``.
 """

@@ -4,8 +4,9 @@ modes (issue 12).
 Noise-free chains are simulated exactly (``method="exact"``, no MuJoCo) and scored with
 the harness scoring (exact modes paired by MAC and frequency). The chains keep one
 dashpot at the root (``dampers=(0,)``) plus the end dashpot: the default chain's extra
-dashpot at mid-span makes pairs of its highest complex modes coalesce within 2e-5 in
-frequency, which data from one input cannot separate (see docs/scaling.md).
+dashpot at mid-span mixes neighbouring normal modes near the cut-off frequency so much
+that CBSI's pseudo-normal modes, even from the exact complex modes, pair only about 94 %
+of them (see docs/scaling.md and the test below).
 """
 
 from __future__ import annotations
@@ -212,3 +213,38 @@ def test_sized_svd_computes_every_state_of_a_noise_free_shelf(monkeypatch):
     svd = era_module._leading_svd_sized(h, 0, 200)
     assert svd.s.size >= s.size
     assert idn.suggest_order(svd.s) == s.size
+
+
+def _exact_cbsi_paired(scene) -> int:
+    """Exact normal modes the scorer pairs with CBSI applied to the scene's exact complex
+    modes (no data, no ERA)."""
+    from harness.pipeline.scoring import ExactModes, pair_modes
+    from identification.modal import complex_modes_continuous
+    from identification.realization import ContinuousRealization
+    from scenes.truth import compute_truth
+
+    n = scene.M.shape[0]
+    mi = np.linalg.inv(scene.M)
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [-mi @ scene.K, -mi @ scene.D]])
+    b = np.zeros((2 * n, 1))
+    b[n:, 0] = mi[:, scene.inputs[0]]
+    c = np.hstack([np.eye(n), np.zeros((n, n))])
+    modes = complex_modes_continuous(ContinuousRealization(a, b, c, np.zeros((n, 1))))
+    cb = idn.cbsi(modes, collocated={0: scene.inputs[0]})
+    t = compute_truth(scene.M, scene.D, scene.K, tuple(range(n)))
+    exact = ExactModes(t.omega2, t.phi, t.Xi, np.zeros(n), np.zeros(n))
+    return len(pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact))
+
+
+def test_default_chain_pairing_is_capped_by_cbsi_not_by_era():
+    """The 95 % goal and the default chain: CBSI on the EXACT complex modes of the 100-DOF
+    default chain already pairs fewer than 95 of its 100 normal modes (the mid-span dashpot
+    mixes close normal modes), and ERA on noise-free data loses at most one mode more;
+    without the mid-span dashpot the exact ceiling is above 95 %."""
+    default = scenes.load("chain", n=100)
+    ceiling = _exact_cbsi_paired(default)
+    assert ceiling < 95
+    assert _exact_cbsi_paired(scenes.load("chain", n=100, dampers=(0,))) >= 95
+    exp = simulate_experiment(default, method="exact")
+    got = len(score_experiment(identify(exp, n_boot=0), exp, 0.0)["modes"])
+    assert ceiling - 1 <= got <= ceiling
