@@ -202,7 +202,7 @@ def test_sized_svd_computes_every_state_of_a_noise_free_shelf(monkeypatch):
     (An exact SVD stands in for the randomized one, so that the first 200 values are the
     spectrum's own and end on its shelf.)"""
 
-    def exact_leading(h, k, seed=0):
+    def exact_leading(h, k, seed=0, **_):  # the speed branch passes signal_only
         u, sv, vt = np.linalg.svd(h, full_matrices=False)
         ell = min(sv.size, k + max(16, k // 4))
         return era_module.HankelSVD(u[:, :ell], sv[:ell], vt[:ell], "randomized")
