@@ -19,9 +19,9 @@ Steps (issue 5), from the experiment's tests alone (the truth record is read onl
 3. Candidates (:mod:`.search`) are scored by a Lagrange-multiplier (score) test: each effect
    kind's first-order signature (:mod:`harness.effects`: delay: -dy/dt of the prediction;
    bias: 1 and t; structural: the linear model's response to the effect force g(y_j, v_j) at
-   DOF j; missing mode: one mode of the second-order model at the residual's spectral peak), projected off
-   what the linear parameters can absorb (the fit's Jacobian), and ranked by the residual
-   energy it explains.
+   DOF j; missing mode: one mode of the second-order model at the residual's spectral
+   peak), projected off what the linear parameters can absorb (the fit's Jacobian), and
+   ranked by the residual energy it explains.
 4. The best candidate is added and fitted together with the linear parameters (nonlinear
    modal simulation for structural effects, :mod:`.simulate`); it is kept when BIC drops by
    more than ``bic_margin``; repeat until consistent with noise. The thresholds are

@@ -186,6 +186,11 @@ def _refuse_noise_dominated(markov: np.ndarray, r: idn.EraResult) -> None:
     from identification.realization import markov_parameters
     from identification.uncertainty import noise_level
 
+    # Only the samples the Hankel spans: beyond them the realization extrapolates, and a
+    # pole a hair outside the unit circle (the 1000-DOF chain's near-cut-off modes, |z| up
+    # to 1.00023) grows there into a residual that noise-free data do not have.
+    span = r.rows + r.cols + 1 if r.rows and r.cols else markov.shape[0]
+    markov = markov[: min(span, markov.shape[0])]
     sigma = noise_level(markov, r)
     fit = markov_parameters(r, markov.shape[0])
     rms = np.sqrt(np.mean(fit[1:] ** 2, axis=0))
