@@ -57,7 +57,7 @@ from .era import (
 )
 from .errors import IdentificationError
 from .indicators import mac, mpc
-from .modal import ComplexModes, complex_modes_discrete
+from .modal import ComplexModes, _eig_modes, complex_modes_discrete
 from .output_quantity import to_displacement
 from .realization import DiscreteRealization, markov_parameters
 
@@ -165,16 +165,24 @@ def pair_to_nominal(lam: np.ndarray, c: np.ndarray, lam0: np.ndarray, c0: np.nda
 
     Cost: relative eigenvalue distance plus (1 - MAC) of the complex shapes, minimized by
     the Hungarian method; a pair further than ``freq_tol`` in |lam| or below ``mac_min``
-    in MAC is refused.
+    in MAC is refused. Refused pairs cost more than any set of allowed ones, so the
+    assignment first pairs as many modes as the tolerances allow: a nominal mode absent
+    from the replicate is not handed a far-off replicate mode that another nominal mode
+    needs (on the beam, one lost mode used to unpair its three neighbours in a cascade).
     """
     out = np.full(lam0.size, -1, dtype=int)
     if lam.size == 0:
         return out
     m = np.atleast_2d(mac(c0, c))
     rel = np.abs(lam[None, :] - lam0[:, None]) / np.abs(lam0)[:, None]
-    rows, cols = linear_sum_assignment(rel + (1.0 - m))
+    allowed = (rel <= freq_tol) & (m >= mac_min)
+    cost = rel + (1.0 - m)
+    # an allowed pair costs at most freq_tol + 1 - mac_min; one refused pair must outweigh
+    # every allowed pair of the assignment together
+    refused = (freq_tol + 1.0 - mac_min) * (min(lam0.size, lam.size) + 1) + 1.0
+    rows, cols = linear_sum_assignment(np.where(allowed, cost, refused))
     for i, j in zip(rows, cols, strict=True):
-        if rel[i, j] <= freq_tol and m[i, j] >= mac_min:
+        if allowed[i, j]:
             out[i] = j
     return out
 
@@ -264,6 +272,30 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
     u, vt = q @ ub, vr @ qb.T
     svd = HankelSVD(vt.T, sv, u.T, "warm") if wide else HankelSVD(u, sv, vt, "warm")
     return factorization_from_svd(noisy, dt, rows, cols, svd, states=order).realization(order)
+
+
+def _unstable_modes(r: DiscreteRealization, cm: ComplexModes) -> ComplexModes | None:
+    """The underdamped conjugate pairs of ``r`` that :func:`complex_modes_discrete` left
+    out as unstable (``Re lam > 0``), as modes (upper eigenvalues, ZOH input rows as there;
+    displacement conversion is the caller's); None when there are none.
+
+    The nominal selection drops them, rightly: a structure has no negative damping. A
+    replicate, though, is a draw of the estimator, and the estimate of a lightly damped
+    mode scatters across zero damping (the beam's 51 Hz mode: zeta 2.5e-4, the pole
+    outside the unit circle in 4 of 30 replicates). Dropping those draws censors the
+    damping's lower tail and takes the mode's frequency with it.
+    """
+    lam_u = [e.lam for e in cm.excluded if e.reason.startswith("unstable")]
+    if not lam_u:
+        return None
+    z, w, winv = _eig_modes(np.asarray(r.A, dtype=float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam_all = np.log(z.astype(complex)) / r.dt
+    idx = np.array([int(np.argmin(np.abs(lam_all - lu))) for lu in lam_u], dtype=int)
+    lam = lam_all[idx]
+    gain = lam / (z[idx] - 1)  # ZOH: b_d = (z - 1) / lam * b_c, as complex_modes_discrete
+    return ComplexModes(lam=lam.astype(complex), b=gain[:, None] * (winv[idx] @ r.B),
+                        c=(r.C @ w[:, idx]).astype(complex), d=cm.d)
 
 
 def replicate_interval(samples: np.ndarray, nominal: np.ndarray, level: float, kind: str,
@@ -418,19 +450,43 @@ def modal_intervals(
         noisy[0] = markov[0]
         try:
             rb = _replicate_era(noisy, dt, order, r0.rows, r0.cols, start, seed + b + 1)
-            cm = _displacement(complex_modes_discrete(rb), output_quantity)
+            modes_b = complex_modes_discrete(rb)
+            cm = _displacement(modes_b, output_quantity)
         except IdentificationError:
             continue
         match = pair_to_nominal(cm.lam, cm.c, cm0.lam, cm0.c)
         ok = match >= 0
-        if not np.any(ok):
+        # A nominal mode unpaired among the stable ones may be there with its damping
+        # estimate across zero: its frequency, damping and MPC are this replicate's draw.
+        # Second stage only, so it never displaces a stable pair; CBSI and the correction
+        # (whose inputs need a stable mode) treat it as unpaired.
+        lam_all, mpc_all = np.full(n, np.nan + 0j), np.full(n, np.nan)
+        lost = np.flatnonzero(~ok)
+        seen = ok.copy()
+        try:
+            cu = None if lost.size == 0 else _unstable_modes(rb, modes_b)
+            if cu is not None:
+                cu = _displacement(cu, output_quantity)
+        except IdentificationError:
+            cu = None
+        if cu is not None:
+            mu = pair_to_nominal(cu.lam, cu.c, cm0.lam[lost], cm0.c[:, lost])
+            got = mu >= 0
+            seen[lost[got]] = True
+            if np.any(got):
+                lam_all[lost[got]] = cu.lam[mu[got]]
+                mpc_all[lost[got]] = np.atleast_1d(mpc(cu.c[:, mu[got]]))
+        lam_all[ok] = cm.lam[match[ok]]
+        if np.any(ok):
+            mpc_all[ok] = np.atleast_1d(mpc(cm.c[:, match[ok]]))
+        if not np.any(seen):
+            continue
+        f[b, seen] = np.abs(lam_all[seen]) / (2 * np.pi)
+        z[b, seen] = -lam_all[seen].real / np.abs(lam_all[seen])
+        mp[b, seen] = mpc_all[seen]
+        if cb0 is None or not np.any(ok):
             continue
         lam = cm.lam[match[ok]]
-        f[b, ok] = np.abs(lam) / (2 * np.pi)
-        z[b, ok] = -lam.real / np.abs(lam)
-        mp[b, ok] = np.atleast_1d(mpc(cm.c[:, match[ok]]))
-        if cb0 is None:
-            continue
         # Unpaired modes take the nominal's modal data so CBSI (per mode) and a correction
         # of groups that do not contain them still run; their own entries stay NaN.
         lam_b = cm0.lam.copy()
