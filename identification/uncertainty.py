@@ -10,7 +10,12 @@ Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
 3. ``n_boot`` replicates: the nominal realization's Markov parameters plus white Gaussian
    noise of that level, re-identified at the same order and block sizes; each replicate's
    modes are paired to the nominal ones by eigenvalue distance and MAC (an assignment
-   problem), so a noise mode cannot stand in for a physical one.
+   problem), so a noise mode cannot stand in for a physical one; a pair outside the
+   tolerances is refused in the assignment itself, so a mode missing from a replicate does
+   not take a neighbour's partner. A nominal mode not found among the replicate's stable
+   modes is sought among its unstable underdamped pairs (frequency, damping and MPC only):
+   a lightly damped mode's estimate scatters across zero damping, and dropping those draws
+   would censor its damping's lower tail (the beam's 51 Hz mode, 4 of 30 replicates).
 4. Interval per quantity from the replicates' spread. ``kind="normal"`` (default):
    ``q0 - bias +- t s`` with ``s`` the replicates' standard deviation (outliers beyond five
    robust sigmas, e.g. a mis-paired mode, left out), ``bias`` their mean minus the nominal
@@ -32,7 +37,9 @@ Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
    replicates: the replicates that lose a mode are its worst ones, and more than the
    interval's tail mass ``1 - level`` of them missing could hide a whole tail.
 
-Everything is a pure function of its arguments and the seed.
+Everything is a pure function of its arguments and the seed. (Above 500 lines: the
+replicate loop, its pairing and the interval rules are one procedure whose parts must
+change together; split, each part would be read only through the others.)
 """
 
 from __future__ import annotations
