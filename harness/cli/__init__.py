@@ -162,11 +162,16 @@ def _plain(message: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from threadpoolctl import threadpool_limits
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         precheck(args)
-        return int(args._run(args) or 0)
+        # One BLAS thread per process (see harness.pipeline.identify.identify): the verbs'
+        # linear algebra is on skinny blocks, and oversubscribed threads cost up to 10x.
+        with threadpool_limits(limits=1, user_api="blas"):
+            return int(args._run(args) or 0)
     except (HarnessError, ValueError, FileNotFoundError, PermissionError) as exc:
         print(f"modal-harness {args.verb}: error: {_plain(str(exc))}", file=sys.stderr)
         # a verdict on the data (too noisy) is not a usage error: its own exit code

@@ -247,7 +247,23 @@ def identify(
 
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
+
+    BLAS runs on one thread inside: the identification's QR and SVD of tall, skinny blocks
+    gain nothing from a second thread, and on a machine where other jobs hold the cores the
+    oversubscribed threads made the same call 10x slower (noise-free truss, 2 cores:
+    13.9 s and 141 s unpinned in two consecutive calls, 12.9 s and 11.7 s pinned).
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(exp, order, sensors, subset, rows, cols, n_markov, emac_min,
+                         periodic, n_boot, seed)
+
+
+def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
+              subset: str | int | list[int], rows: int | None, cols: int | None,
+              n_markov: int | None, emac_min: float, periodic: Periodic | None,
+              n_boot: int, seed: int) -> Identification:
     colloc = collocated_indices(exp)
     if periodic is not None and order is None:
         return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed)
