@@ -208,6 +208,12 @@ def modal_table(scores: dict, exp: Experiment | None = None) -> str:
             f"{m['mac']['standard']:>8.4f} {m['mac']['cbsi']:>8.4f} "
             f"{'-' if corr is None else f'{corr:.4f}':>8} {m.get('method') or '-':>9}"
         )
+    if any(m["freq_hz"].get("ci90_of") == "pole" for m in scores["modes"]):
+        # The interval covers what was identified; for a mode the correction did not couple
+        # that is the complex pole, whose |lambda| differs from the undamped "f exact" by the
+        # damping coupling, so a reader must not expect the interval to contain it.
+        lines.append("90%: noise-only half-widths; for uncoupled modes f ident is the pole's "
+                     "|lambda|/2pi (scores.json freq_hz.exact_pole), not the undamped f exact")
     xe = scores["xi_error"]
     fmt = lambda v: "-" if v is None else f"{v:.3g}"  # noqa: E731
     lines.append("")
