@@ -182,7 +182,10 @@ class Runner:
         elif self._pool is not None:
             import concurrent.futures as cf
 
-            futures = {self._pool.submit(fn, task, **shared): task for task in tasks}
+            # submit() spawns the workers; started with SIGINT ignored, a Ctrl-C that comes
+            # while one is still importing (before its initializer) cannot print its traceback
+            with _sigint_ignored():
+                futures = {self._pool.submit(fn, task, **shared): task for task in tasks}
             completed = cf.as_completed(futures)
         else:
             for task in tasks:
