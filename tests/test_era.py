@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 from systems import random_system
-from threadpoolctl import threadpool_limits
 
 import identification as idn
 from identification.stabilization import (
@@ -28,12 +27,6 @@ era_module = importlib.import_module("identification.era")
 stab_module = importlib.import_module("identification.stabilization")
 
 DT = 0.05
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_blas_thread():
-    with threadpool_limits(limits=1):
-        yield
 
 
 def _markov_error(r: idn.DiscreteRealization, markov: np.ndarray) -> float:

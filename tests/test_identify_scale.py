@@ -18,7 +18,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from systems import random_system
-from threadpoolctl import threadpool_limits
 
 import identification as idn
 import scenes
@@ -31,12 +30,6 @@ from identification.stabilization import diagram_from_factorization, stabilizati
 
 era_module = importlib.import_module("identification.era")
 DT = 0.05
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_blas_thread():
-    with threadpool_limits(limits=1):
-        yield
 
 
 def _paired_fraction(n: int) -> tuple[float, object]:
