@@ -39,7 +39,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.bench_scaling import unit_seconds
+from benchmarks.units import unit_seconds
 
 SCENE = "planar_truss_36dof"
 

@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.bench_scaling import unit_seconds
+from benchmarks.units import unit_seconds
 
 
 def former_path(scene_names: list[str], noise: list[float], seeds: int, out: Path) -> dict:

@@ -31,11 +31,11 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-import scipy.linalg as sla
 from threadpoolctl import threadpool_limits
 
 import identification as idn
 from benchmarks.bench_era import build_structure, markov_error, python_control_era
+from benchmarks.units import unit_seconds
 
 #: issue 12's goal for identify on the truss at 1 % noise, in thin-SVD units.
 IDENTIFY_GOAL_UNITS = 10.0
@@ -43,17 +43,6 @@ IDENTIFY_GOAL_UNITS = 10.0
 RUN_GOAL_UNITS = 45.0
 SHAPES = ((150, 150), (150, 900))
 NOISE = 0.02
-
-
-def unit_seconds(repeats: int = 7) -> float:
-    """Median time of a thin LAPACK SVD (gesdd) of a random 2700 x 300 matrix."""
-    a = np.random.default_rng(0).standard_normal((2700, 300))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        sla.svd(a, full_matrices=False, lapack_driver="gesdd", check_finite=False)
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
 
 
 def plain_era(markov: np.ndarray, dt: float, order: int, rows: int, cols: int):

@@ -20,7 +20,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import scenes
-from benchmarks.bench_identify import unit_seconds
+from benchmarks.units import unit_seconds
 from harness.pipeline.identify import identify
 from harness.pipeline.trust import N_BOOT
 from harness.simulation.mujoco_tests import simulate_experiment

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.units import unit_seconds
+
 #: (n_dof, n_sensors or 0 for all, n_samples or 0 for the scene's default) per sweep.
 DOF_SWEEP = (25, 50, 100, 150, 200, 300, 500, 1000)
 SENSOR_SWEEP = (10, 25, 50, 100)  # at 100 DOF
@@ -125,21 +127,6 @@ def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float 
     d = json.loads(lines[-1])
     return Case(d["n_dof"], d["n_sensors"], d["n_samples"], d["seconds"], d["peak_mb"],
                 d["base_mb"], d["n_paired"], d["order"], tuple(d["hankel"]), d["svd"], d["error"])
-
-
-def unit_seconds(repeats: int = 5) -> float:
-    """Median time of a thin LAPACK SVD of a random 2700 x 300 matrix, one BLAS thread."""
-    import scipy.linalg as sla
-    from threadpoolctl import threadpool_limits
-
-    a = np.random.default_rng(0).standard_normal((2700, 300))
-    ts = []
-    with threadpool_limits(limits=1):
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            sla.svd(a, full_matrices=False, lapack_driver="gesdd")
-            ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
 
 
 def exponent(x: list[float], y: list[float]) -> float:

@@ -16,20 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-from threadpoolctl import threadpool_limits
-
-
-def svd_unit(repeat: int = 5) -> float:
-    """Seconds of one thin SVD of a random 2700 x 300 matrix on one BLAS thread (best of)."""
-    a = np.random.default_rng(0).standard_normal((2700, 300))
-    best = float("inf")
-    with threadpool_limits(limits=1):
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            np.linalg.svd(a, full_matrices=False)
-            best = min(best, time.perf_counter() - t0)
-    return best
+from benchmarks.units import unit_seconds
 
 
 def bench_sweep(trials: int, noise: tuple[float, ...], workers: int,
@@ -74,9 +61,9 @@ def main(argv: list[str] | None = None) -> None:
     # the machines are shared and their load drifts over minutes: each figure is against
     # the mean of the units measured just before and just after it
     for w in (int(x) for x in a.workers.split(",")) if a.trials else ():
-        u0 = svd_unit()
+        u0 = unit_seconds()
         r = bench_sweep(a.trials, noise, w, a.scheduler)
-        unit = (u0 + svd_unit()) / 2
+        unit = (u0 + unit_seconds()) / 2
         print(f"unit: thin SVD 2700x300, 1 BLAS thread = {unit * 1e3:.1f} ms (before "
               f"{u0 * 1e3:.1f})")
         u = r["per_trial_s"] / unit
@@ -85,9 +72,9 @@ def main(argv: list[str] | None = None) -> None:
               f"per trial, {u * w:.1f} worker-units per trial; {r['failed']} failed")
     if a.dataset_seeds:
         for w in (1, 2):
-            u0 = svd_unit()
+            u0 = unit_seconds()
             r = bench_dataset(a.dataset_seeds, w)
-            unit = (u0 + svd_unit()) / 2
+            unit = (u0 + unit_seconds()) / 2
             print(f"dataset, {r['files']} files (3-DOF + chain, noise 0 and 0.01), {w} "
                   f"worker(s): {r['wall_s']:.2f} s, {r['files_per_s']:.1f} files/s, "
                   f"{r['wall_s'] / r['files'] / unit:.2f} units per file")
