@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -18,6 +19,7 @@ import scenes
 from harness import cli
 from harness.simulation.mujoco_tests import simulate_batch
 from harness.studies import sweep as sw
+from harness.studies import sweep_results as sr
 
 SCENE = "spring_mass_3dof"
 #: an explicit order skips the order search: one ERA per trial, a fraction of a second
@@ -284,3 +286,30 @@ def test_sigint_prints_one_line_and_no_traceback(tmp_path):
     assert p.returncode == 130, err
     assert "Traceback" not in err and err.strip().endswith("modal-harness sweep: interrupted")
     assert sum("interrupted" in line for line in err.splitlines()) == 1
+
+
+def test_median_interval_has_its_nominal_coverage_and_needs_five_trials():
+    """The order-statistics interval of the median covers the population median in at least
+    90 % of samples (it is exact-conservative: 90-95 % at n = 50 on a skewed law), and
+    below 5 trials no pair of order statistics reaches 90 %."""
+    rng = np.random.default_rng(7)
+    true_median = np.log(2.0)  # exponential(1)
+    hits = 0
+    for _ in range(2000):
+        lo, hi = sr.median_interval(rng.exponential(1.0, 50))
+        hits += lo <= true_median <= hi
+    assert 0.90 <= hits / 2000 <= 0.95
+    assert sr.median_interval(np.arange(4.0)) == (None, None)
+    assert sr.median_interval(np.arange(5.0)) == (0.0, 4.0)  # coverage 1 - 2/32 = 0.9375
+
+
+def test_fraction_interval_reference_values():
+    """Clopper-Pearson at the edges in closed form: k = n gives [(0.05)^(1/n), 1], k = 0
+    gives [0, 1 - 0.05^(1/n)]; inside it brackets the observed fraction."""
+    lo, hi = sr.fraction_interval(50, 50)
+    assert hi == 1.0 and lo == pytest.approx(0.05 ** (1 / 50), rel=1e-9)
+    lo, hi = sr.fraction_interval(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(1 - 0.05 ** (1 / 20), rel=1e-9)
+    lo, hi = sr.fraction_interval(27, 50)
+    assert lo < 27 / 50 < hi and lo < 0.5 < hi  # 27 of 50 is not evidence either way
+    assert sr.fraction_interval(0, 0) == (None, None)

@@ -93,14 +93,66 @@ class TrialResult:
                    seconds=float(d.get("seconds", 0.0)))
 
 
+#: Confidence level of the intervals the sweep puts on its own statistics (the median of a
+#: metric, the fraction of trials the correction wins).
+SWEEP_LEVEL = 0.90
+
+
 @dataclass(frozen=True)
 class Stat:
-    """Median and the 10th / 90th percentiles over the trials where a metric is defined."""
+    """Median and the 10th / 90th percentiles over the trials where a metric is defined,
+    and a distribution-free 90 % confidence interval of the median (``median_lo90``,
+    ``median_hi90``: order statistics, see :func:`median_interval`; None below 5 trials,
+    where no pair of order statistics reaches 90 %)."""
 
     median: float | None
     p10: float | None
     p90: float | None
     n: int
+    median_lo90: float | None = None
+    median_hi90: float | None = None
+
+
+def median_interval(values: np.ndarray, level: float = SWEEP_LEVEL
+                    ) -> tuple[float | None, float | None]:
+    """Distribution-free ``level`` confidence interval of the population median.
+
+    ``[x_(j), x_(n+1-j)]`` of the sorted sample with the largest ``j`` whose coverage
+    ``P(j <= Binomial(n, 1/2) <= n - j) >= level`` (the sign-test interval; Conover,
+    *Practical Nonparametric Statistics*, 3rd ed., section 3.2). It assumes nothing about
+    the distribution, which matters for the sweep's metrics: an error across Monte Carlo
+    trials is skewed and heavy-tailed (a few trials whose correction barely passed).
+    Returns (None, None) when even ``[x_(1), x_(n)]`` covers less than ``level`` (n < 5 at
+    90 %).
+    """
+    from scipy.stats import binom
+
+    v = np.sort(np.asarray(values, dtype=float))
+    n = v.size
+    if n == 0:
+        return None, None
+    # coverage of [x_(j), x_(n+1-j)] is 1 - 2 P(B <= j - 1); j = 1 is the whole range
+    j = int(binom.ppf((1.0 - level) / 2.0, n, 0.5))  # largest j with 2 P(B <= j-1) <= 1-level
+    while j >= 1 and 1.0 - 2.0 * binom.cdf(j - 1, n, 0.5) < level:
+        j -= 1
+    if j < 1:
+        return None, None
+    return float(v[j - 1]), float(v[n - j])
+
+
+def fraction_interval(k: int, n: int, level: float = SWEEP_LEVEL
+                      ) -> tuple[float | None, float | None]:
+    """Clopper-Pearson ``level`` confidence interval of a binomial fraction from ``k``
+    successes in ``n`` trials (exact, conservative: its coverage is at least ``level``
+    for every true fraction). (None, None) without trials."""
+    from scipy.stats import beta
+
+    if n <= 0:
+        return None, None
+    a = (1.0 - level) / 2.0
+    lo = 0.0 if k <= 0 else float(beta.ppf(a, k, n - k + 1))
+    hi = 1.0 if k >= n else float(beta.ppf(1.0 - a, k + 1, n - k))
+    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -163,7 +215,8 @@ def _stat(values: Sequence[float | None]) -> Stat:
     if v.size == 0:
         return Stat(None, None, None, 0)
     p10, med, p90 = np.percentile(v, [10, 50, 90])
-    return Stat(float(med), float(p10), float(p90), int(v.size))
+    lo, hi = median_interval(v)
+    return Stat(float(med), float(p10), float(p90), int(v.size), lo, hi)
 
 
 def _better(corrected: float | None, cbsi: float | None, higher: bool) -> bool:
@@ -219,8 +272,10 @@ def verdicts(summary: Sequence[LevelSummary]) -> tuple[Verdict, ...]:
             i = beats.index(False)
             stop, (c, b) = levels[i], medians[i]
             later = [nz for nz in won if nz > stop]
+            st_c, st_b = summary[i].stats[f"{key}_corrected"], summary[i].stats[f"{key}_cbsi"]
             why = ("no corrected value there (correction failed or no coupled mode paired)"
-                   if c is None else f"median corrected {c:.4g} vs CBSI {_g(b, 4)}")
+                   if c is None else f"median corrected {c:.4g}{_ci_text(st_c)} vs CBSI "
+                   f"{_g(b, 4)}{_ci_text(st_b)}")
             text = (f"{label}: the correction stops beating CBSI at noise {stop:g} (first "
                     f"level where its median is not better: {why})")
             text += (f"; it is better again at {', '.join(f'{x:g}' for x in later)}."
@@ -229,9 +284,41 @@ def verdicts(summary: Sequence[LevelSummary]) -> tuple[Verdict, ...]:
             text += (" Per trial (a failed correction counts as not better) it is better in "
                      + ", ".join(f"{lv.wins.get(key, 0)}/{lv.trials - lv.failed}"
                                  for lv in summary)
-                     + " trials at those levels.")
+                     + " trials at those levels")
+            text += _wins_evidence(summary, key) + "."
         out.append(Verdict(key, label, stop, won, text))
     return tuple(out)
+
+
+def _ci_text(st: Stat) -> str:
+    """' (90 % CI lo-hi)' of a median, or '' when the trials are too few for one."""
+    if st.median_lo90 is None or st.median_hi90 is None:
+        return ""
+    return f" (90 % CI {st.median_lo90:.3g}-{st.median_hi90:.3g})"
+
+
+def win_intervals(lv: LevelSummary) -> dict[str, list[float | None]]:
+    """Per verdict metric: the Clopper-Pearson 90 % interval of the fraction of the level's
+    (not failed) trials in which the correction beats CBSI."""
+    n = lv.trials - lv.failed
+    return {key: list(fraction_interval(lv.wins.get(key, 0), n)) for key in lv.wins}
+
+
+def _wins_evidence(summary: Sequence[LevelSummary], key: str) -> str:
+    """What the per-trial counts say beyond the medians: the win fraction's 90 % interval
+    per level, and whether it lies above or below one half."""
+    parts = []
+    for lv in summary:
+        n = lv.trials - lv.failed
+        lo, hi = fraction_interval(lv.wins.get(key, 0), n)
+        if lo is None or hi is None:
+            continue
+        side = ("better in most trials" if lo > 0.5 else
+                "worse in most trials" if hi < 0.5 else "not distinguishable from even")
+        parts.append(f"{lv.noise:g}: {lo:.2f}-{hi:.2f}, {side}")
+    if not parts:
+        return ""
+    return f" (90 % CI of the fraction of trials won, per level: {'; '.join(parts)})"
 
 
 #: Columns of the printed and reported summary table: (header, metric, transform).
@@ -278,13 +365,14 @@ def summary_csv(summary: Sequence[LevelSummary]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["noise", "metric", "median", "p10", "p90", "n", "trials", "failed",
-                "correction_failed"])
+                "correction_failed", "median_lo90", "median_hi90"])
     for lv in summary:
         for k in METRICS + ALT_METRICS:
             st = lv.stats[k]
             w.writerow([lv.noise, k, *("" if v is None else v for v in (st.median, st.p10,
                                                                          st.p90)),
-                        st.n, lv.trials, lv.failed, lv.correction_failed])
+                        st.n, lv.trials, lv.failed, lv.correction_failed,
+                        *("" if v is None else v for v in (st.median_lo90, st.median_hi90))])
     return buf.getvalue()
 
 
@@ -363,7 +451,11 @@ def _report(res: SweepResult, config: Mapping, timing: Mapping, command: str | N
     lines += [
         f"{len(res.noise_levels)} noise levels x {len(res.seeds)} seeds (seeds "
         f"{res.seeds[0]}..{res.seeds[-1]}); measurement noise std as a fraction of each "
-        "channel's RMS. Medians over the trials, [10th, 90th percentile] in brackets. "
+        "channel's RMS. Medians over the trials, [10th, 90th percentile] in brackets "
+        "(the trials' spread); the verdicts add the 90 % confidence interval of a median "
+        "(order statistics, distribution-free) and of the fraction of trials won "
+        "(Clopper-Pearson), with `median_lo90` / `median_hi90` per metric in `sweep.csv` "
+        "and `sweep.json` and `wins_fraction_ci90` in `sweep.json`. "
         f"'low' = the modes the correction coupled (MPC < {MPC_COMPLEX:g}), matched to exact "
         "modes by the scorer's pairing; 'Xi blk' = relative Frobenius error of the modal damping "
         "matrix on the block of those modes; 'Xi' = on every mode paired by both methods. "
@@ -437,6 +529,8 @@ def write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
                      # trials better than CBSI per verdict metric, the sweep's correction
                      # and ("<metric>_<alternative>") the weighted / constrained ones
                      "wins": dict(lv.wins), "wins_alternatives": dict(lv.alt_wins),
+                     # Clopper-Pearson 90 % interval of the fraction won, per "wins" key
+                     "wins_fraction_ci90": win_intervals(lv),
                      "correction_failed_alternatives": dict(lv.alt_failed)}
                     for lv in res.summary],
         "verdicts": [asdict(v) for v in res.verdicts],
@@ -462,4 +556,5 @@ def write_outputs(out: Path, res: SweepResult, config: Mapping, timing: Mapping,
 __all__ = ["ALTERNATIVES", "ALT_METRICS", "LevelSummary", "METHODS", "METRICS", "Stat",
            "SweepResult", "TrialResult",
            "VERDICT_METRICS", "Verdict", "summarize", "summary_csv", "summary_table",
-           "trials_csv", "verdicts", "write_outputs", "alternatives_table"]
+           "trials_csv", "verdicts", "write_outputs", "alternatives_table", "median_interval",
+           "fraction_interval", "win_intervals", "SWEEP_LEVEL"]
