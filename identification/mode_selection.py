@@ -186,6 +186,7 @@ def mode_methods(
     real_mpc: float = REAL_MPC,
     cbsi_shape_uncertainty: np.ndarray | None = None,
     max_shape_uncertainty: float = MAX_SHAPE_UNCERTAINTY,
+    corrected_shape_uncertainty: np.ndarray | None = None,
 ) -> tuple[str, ...]:
     """The method whose shape is reported, per CBSI mode.
 
@@ -199,6 +200,16 @@ def mode_methods(
         than ``max_shape_uncertainty`` is reported with the standard technique: CBSI's gauge
         comes from the collocated pair, and a mode with little amplitude there gets a noisy
         gauge (issue 11: truss mode 35 at 1 %, CBSI MAC 0.725, standard 0.995).
+    corrected_shape_uncertainty : (n,) the same for the corrected shape of each CBSI mode an
+        accepted correction coupled (NaN elsewhere, and where the corrected shape has no
+        interval), or None. Where finite it, not the CBSI one, decides for a coupled mode:
+        the correction mixes the modes of a close group, so a group's CBSI shapes can be
+        uncertain (one mode's amplitude leaks into its neighbour's) while its corrected
+        shapes are not (truss at 1 %, seed 0: the
+        24.27 Hz mode, MPC 0.52, CBSI shape uncertainty 0.14 against the limit 0.1, is
+        reported with the standard shape, MAC 0.971, where its corrected shape has 0.9999;
+        its correction succeeds in only 20 of 30 replicates there, so its corrected shape
+        has no interval and the CBSI rule stays).
 
     Returns
     -------
@@ -206,13 +217,24 @@ def mode_methods(
     by an accepted correction and not real) or "cbsi".
     """
     real = is_real(mpc, mpc_hi, real_mpc)
+    coupled = set(int(i) for i in corrected_modes) if accepted else set()
+    is_coupled = np.array([i in coupled for i in range(real.size)], dtype=bool)
+    untrusted = np.zeros(real.size, dtype=bool)
     if cbsi_shape_uncertainty is not None:
         u = _vec(cbsi_shape_uncertainty, "cbsi_shape_uncertainty", real.size)
-        real = real | ~(u <= max_shape_uncertainty)  # NaN (no interval): not trusted either
-    coupled = set(int(i) for i in corrected_modes) if accepted else set()
+        untrusted = ~(u <= max_shape_uncertainty)  # NaN (no interval): not trusted either
+    if corrected_shape_uncertainty is not None:
+        uc = _vec(corrected_shape_uncertainty, "corrected_shape_uncertainty", real.size)
+        # where the corrected shape has no interval (the correction failed in too many
+        # replicates) the CBSI shape's uncertainty still decides, as without it
+        untrusted = np.where(is_coupled & np.isfinite(uc), ~(uc <= max_shape_uncertainty),
+                             untrusted)
     out = []
-    for i, r in enumerate(real):
-        out.append("standard" if r else ("corrected" if i in coupled else "cbsi"))
+    for i in range(real.size):
+        if real[i] or untrusted[i]:
+            out.append("standard")
+        else:
+            out.append("corrected" if is_coupled[i] else "cbsi")
     return tuple(out)
 
 

@@ -148,11 +148,17 @@ def assess(
                            xi_psd_abs=allowance)
     owner = corrected_owner(corrected)
     coupled = sorted({int(i) for g in groups for i in g})
-    uncertainty = None
+    uncertainty = uncertainty_c = None
     if iv is not None:
         uncertainty = shape_uncertainty(cbsi.phi_y, iv.phi_y_lo, iv.phi_y_hi)
+        if corrected is not None and owner.size:
+            # per CBSI mode, the uncertainty of the corrected shape it became (NaN if none)
+            uc = shape_uncertainty(corrected.phi_y, iv.phi_c_lo, iv.phi_c_hi)
+            uncertainty_c = np.full(cbsi.n_modes, np.nan)
+            uncertainty_c[owner] = uc
     methods = mode_methods(np.asarray(mpc), coupled, mpc_hi=None if iv is None else iv.mpc_hi,
-                           accepted=gate.accepted, cbsi_shape_uncertainty=uncertainty)
+                           accepted=gate.accepted, cbsi_shape_uncertainty=uncertainty,
+                           corrected_shape_uncertainty=uncertainty_c)
     f = np.sqrt(cbsi.omega2) / (2 * np.pi)
     if iv is None:
         verdict = Verdict("ok", tuple(range(cbsi.n_modes)), "no intervals were computed")

@@ -2,8 +2,10 @@
 
 Columns: MPC of the identified complex mode; the standard technique; symmetric CBSI; the
 correction with the over-determined MPC-selected subset (the "auto" rule, cluster by
-cluster); and two under-determined sets with more modes than sensors (the lowest-MPC two
-thirds of the modes, and all modes), solved by the paper's SQP.
+cluster); two under-determined sets with more modes than sensors (the lowest-MPC two
+thirds of the modes, and all modes), solved by the paper's SQP; and the shape the
+identification reports for the mode (standard, CBSI or corrected: the method per mode of
+:mod:`harness.pipeline.trust`). On noisy data the MPC carries its 90 % bootstrap interval.
 """
 
 from __future__ import annotations
@@ -19,9 +21,12 @@ import scenes
 from harness.data.atomic import write_text
 from harness.pipeline.identify import Identification, identify
 from harness.pipeline.scoring import exact_modes, pair_modes
+from harness.pipeline.trust import N_BOOT
 from harness.simulation.mujoco_tests import simulate_experiment
 
-COLUMNS = ("mpc", "standard", "cbsi", "overdetermined", "underdetermined", "all")
+#: MAC columns after the MPC; "reported" (appended: the CSV's old columns keep their order)
+#: is the shape the identification reports for the mode.
+COLUMNS = ("mpc", "standard", "cbsi", "overdetermined", "underdetermined", "all", "reported")
 
 
 @dataclass(frozen=True)
@@ -29,8 +34,9 @@ class Table1:
     """Rows (one per paired exact mode with MPC below ``mpc_max``) and what each column was.
 
     ``rows[k]`` = {"mode": exact index (1-based), "freq_hz": f, "mpc": ..., "standard": MAC,
-    "cbsi": MAC, "overdetermined": MAC, "underdetermined": MAC, "all": MAC} (None where a
-    method failed or left the mode unpaired); ``columns`` says what each set was and
+    "cbsi": MAC, "overdetermined": MAC, "underdetermined": MAC, "all": MAC, "reported": MAC,
+    "method": the reported one, "mpc_ci90": [lo, hi] or None} (None where a method failed or
+    left the mode unpaired, or without intervals); ``columns`` says what each set was and
     ``errors`` holds the message of any correction that failed.
     """
 
@@ -80,6 +86,11 @@ def build_table1(ident: Identification, truth, scene: str, noise: float,
         except idn.IdentificationError as exc:
             errors[key] = str(exc)
             macs[key] = {}
+    trust = ident.trust
+    if trust is not None:
+        macs["reported"] = _mac_by_exact(
+            trust.reported_shapes(ident.standard, cb, ident.corrected), np.sqrt(cb.omega2), ex)
+    iv = None if trust is None else trust.intervals
     pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), ex)
     rows = []
     for e in sorted(pairs):
@@ -89,7 +100,10 @@ def build_table1(ident: Identification, truth, scene: str, noise: float,
         row = {"mode": e + 1, "freq_hz": float(np.sqrt(ex.omega2[e]) / (2 * np.pi)),
                "mpc": float(mpc_id[k])}
         for key in COLUMNS[1:]:
-            row[key] = macs[key].get(e)
+            row[key] = macs.get(key, {}).get(e)
+        row["method"] = None if trust is None else trust.methods[k]
+        lo, hi = (np.nan, np.nan) if iv is None else (iv.mpc_lo[k], iv.mpc_hi[k])
+        row["mpc_ci90"] = [float(lo), float(hi)] if np.isfinite([lo, hi]).all() else None
         rows.append(row)
     return Table1(scene, float(noise), tuple(rows), columns, errors)
 
@@ -114,27 +128,46 @@ def _std_macs(ident: Identification, ex) -> dict[int, float]:
 
 
 def table1(scene: str = "planar_truss_36dof", noise: float = 0.0, seed: int = 0,
-           mpc_max: float = 0.99) -> Table1:
-    """Simulate the scene's pulse tests, identify from the data, and build Table 1."""
+           mpc_max: float = 0.99, n_boot: int | None = None) -> Table1:
+    """Simulate the scene's pulse tests, identify from the data, and build Table 1.
+
+    ``n_boot``: bootstrap replicates of the MPC intervals; default none on noise-free data
+    (nothing to bound) and the identification's default (:data:`N_BOOT`) on noisy data.
+    """
     sc = scenes.load(scene)
     exp = simulate_experiment(sc, noise=noise, seed=seed)
-    ident = identify(exp, n_boot=0)  # Table 1 compares shapes; no intervals needed
+    if n_boot is None:
+        n_boot = N_BOOT if noise > 0 else 0
+    ident = identify(exp, n_boot=n_boot)
     return build_table1(ident, exp.truth, sc.name, noise, mpc_max)
 
 
 def format_table1(t: Table1) -> str:
-    head = (f"{'mode':>4} {'f (Hz)':>8} {'MPC':>7} {'standard':>9} {'CBSI':>8} "
-            f"{'over-det':>9} {'under-det':>9} {'all':>8}")
+    ci = any(r.get("mpc_ci90") for r in t.rows)
+    mpc_w = 23 if ci else 7
+    head = (f"{'mode':>4} {'f (Hz)':>8} {'MPC' + (' [90 % CI]' if ci else ''):>{mpc_w}} "
+            f"{'standard':>9} {'CBSI':>8} {'over-det':>9} {'under-det':>9} {'all':>8} "
+            f"{'reported':>9} {'method':>9}")
     lines = [head, "-" * len(head)]
 
     def cell(v):
         return f"{v:.4f}" if v is not None else "-"
 
     for r in t.rows:
-        lines.append(f"{r['mode']:>4} {r['freq_hz']:>8.3f} {r['mpc']:>7.4f} "
-                     + " ".join(f"{cell(r[c]):>{w}}" for c, w in
-                                zip(COLUMNS[1:], (9, 8, 9, 9, 8), strict=True)))
+        mpc = f"{r['mpc']:.4f}"
+        if r.get("mpc_ci90"):
+            lo, hi = r["mpc_ci90"]
+            mpc += f" [{lo:.4f}, {hi:.4f}]"
+        lines.append(f"{r['mode']:>4} {r['freq_hz']:>8.3f} {mpc:>{mpc_w}} "
+                     + " ".join(f"{cell(r.get(c)):>{w}}" for c, w in
+                                zip(COLUMNS[1:], (9, 8, 9, 9, 8, 9), strict=True))
+                     + f" {r.get('method') or '-':>9}")
     lines.append("")
+    if ci:
+        lines.append("MPC [90 % CI]: bootstrap interval of the identified mode's MPC "
+                     "(docs/uncertainty.md)")
+    lines.append("reported: the shape the identification reports for the mode (the method "
+                 "column: standard, CBSI or corrected, chosen from the data)")
     for key, what in t.columns.items():
         lines.append(f"{key}: {what}")
     for key, msg in t.errors.items():
@@ -148,10 +181,13 @@ def write_table1(t: Table1, out: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     data = {"scene": t.scene, "noise": t.noise, "rows": list(t.rows), "columns": t.columns,
             "errors": t.errors}
-    csv_lines = [",".join(("mode", "freq_hz") + COLUMNS)]
+    extra = ("method", "mpc_lo90", "mpc_hi90")  # appended: old columns keep their place
+    csv_lines = [",".join(("mode", "freq_hz") + COLUMNS + extra)]
     for r in t.rows:
-        csv_lines.append(",".join("" if r[c] is None else repr(r[c])
-                                  for c in ("mode", "freq_hz") + COLUMNS))
+        ci = r.get("mpc_ci90") or (None, None)
+        vals = [r.get(c) for c in ("mode", "freq_hz") + COLUMNS] + [r.get("method"), *ci]
+        csv_lines.append(",".join("" if v is None else (v if isinstance(v, str) else repr(v))
+                                  for v in vals))
     md = f"# Table 1 analog: {t.scene}, noise {t.noise:g}\n\n```\n{format_table1(t)}\n```\n"
     return {
         "json": write_text(out / "table1.json", json.dumps(data, indent=2) + "\n"),
