@@ -34,22 +34,38 @@ from .realization import DiscreteRealization
 _OVERSAMPLE = 16
 #: Oversampling as a fraction of the states asked for.
 _OVERSAMPLE_FRAC = 0.25
-#: Block Krylov range finder (see :func:`_range_basis`): blocks of ``ell / 4`` columns (at
-#: least ``_KRYLOV_BLOCK_MIN``), at most ``_KRYLOV_DEPTH`` blocks; from ``_KRYLOV_FIRST_CHECK``
-#: blocks on, every ``_KRYLOV_CHECK_EVERY`` blocks, the Ritz values are compared with the
-#: previous check and the iteration stops when the wanted ones moved by less than
-#: ``_KRYLOV_TOL`` (relative). Measured on the truss's noisy 2826 x 2816 Hankel (1 % noise,
-#: against an exact SVD, 200 triplets asked for as ``factorize`` does): the leading 136
-#: singular values within 1.2e-7, where the former 13 power iterations left 3.3e-5, in
-#: about 0.7x their CPU time (1.15-1.34 s against 1.69-1.83 s, one BLAS thread); on the
-#: 2700 x 1800 benchmark Hankel at 2 % noise, order 72, the
-#: 72nd within 3e-7 (power iterations: 1.2e-3).
+#: Block Krylov range finder (see :func:`_range_basis`): blocks of ``ell / 8`` columns (at
+#: least ``_KRYLOV_BLOCK_MIN``), at most ``_KRYLOV_MAX_COLS * ell`` columns in all; once the
+#: space holds ``_KRYLOV_FIRST_COLS * ell`` columns, every ``_KRYLOV_CHECK_COLS * ell``
+#: columns, the Ritz values are compared with the previous check and the iteration stops
+#: when the wanted ones moved by less than ``_KRYLOV_TOL`` (relative). Smaller blocks reach
+#: a higher polynomial degree for the same products (the float32 product costs about the
+#: same per column at 32 columns as at 63 on one thread): on the truss's noisy 2826 x 2816
+#: Hankel (1 % noise, 250 triplets, against an exact SVD) 512 columns in blocks of 32 leave
+#: the leading 120 singular values within 1.2e-5 and 1 - cos of the largest principal angle
+#: of the leading 104 left vectors at 6e-6; blocks of 63 needed 756 columns for 6e-8 and
+#: 1.5e-7, with no difference in the modes identified (seeds 0..4: the same 36 modes,
+#: mean MAC equal to 4 digits).
 _KRYLOV_BLOCK_MIN = 16
-_KRYLOV_BLOCK_FRAC = 0.25
-_KRYLOV_DEPTH = 16
-_KRYLOV_FIRST_CHECK = 8
-_KRYLOV_CHECK_EVERY = 2
+_KRYLOV_BLOCK_FRAC = 0.125
+_KRYLOV_MAX_COLS = 4.0
+_KRYLOV_FIRST_COLS = 1.5
+_KRYLOV_CHECK_COLS = 0.25
 _KRYLOV_TOL = 1e-3
+#: With ``focus``, the Ritz values judged are the suggested order plus this margin: the
+#: states a stabilization diagram realizes (identify's margin is 48); the values past them
+#: only show where the spectrum ends and are not waited for.
+_FOCUS_MARGIN = 48
+#: The last step of the range finder (see :func:`_range_basis`) is one float64 pass over
+#: the matrix, not two, when the Krylov space did not run out and its smallest wanted
+#: Ritz value is above this fraction of the largest (a noise floor): the float32 rounding
+#: of the Krylov basis (6e-8 of the largest singular value) is then below 1e-3 of the
+#: noise the data carry in every direction kept. Below it (exact or nearly exact data)
+#: the float64 step ``orth(a Z)`` keeps the triplets exact to float64 round-off.
+_ONE_PASS_FLOOR = 1e-4
+#: :func:`_projected_svd` takes the singular values from the Gram matrix of the
+#: projection when all are above this fraction of the largest (accurate to 1e-8 then).
+_GRAM_SVD_MIN = 1e-4
 #: The Krylov space is complete (exact data of low rank) when block Gram-Schmidt leaves of
 #: every column of a new block less than this fraction: float32 round-off (a noise floor
 #: leaves 1e-3 .. 1 of it: on the truss at 1 % noise its eigenvalues are 4e-7 of the first,
@@ -93,19 +109,25 @@ def _range_basis(
     truss and still 3e-5 off), the Krylov space at the rate of a Chebyshev polynomial of
     the same degree. The depth grows until the ``k`` (default ``ell``) leading Ritz values
     change by less than ``_KRYLOV_TOL`` between checks; with ``focus`` only the leading
-    ``suggest_order(values) + _STATES_MARGIN`` of them are judged (the rest of the ``k``
+    ``suggest_order(values) + _FOCUS_MARGIN`` of them are judged (the rest of the ``k``
     only sizes the Hankel and need not be as accurate).
 
-    A Rayleigh-Ritz step on the Krylov space picks the ``ell`` leading right Ritz vectors
-    Z, and the last step ``Q = orth(a Z)`` is a float64 product with the float64 matrix, so
-    range(Q) lies in range(a) to float64 round-off: on exact data of rank <= ell the
-    triplets are exact to float64 round-off, whatever the float32 part did. The Krylov
-    blocks and their reorthogonalization run in float32 (they only choose which directions
-    of range(a) are kept; float32 halves the cost of the products that dominate the run
-    time); the Ritz values and vectors come from the float64 Gram matrix of the blocks'
-    images ``a^T basis`` (eigh of a (d, d) matrix: no QR of the images, no SVD). On exact
-    data of low rank the space is complete after a few blocks (a new block's image is
-    float32 round-off) and the iteration stops there.
+    The Krylov blocks and their reorthogonalization run in float32 (they only choose which
+    directions of range(a) are kept; float32 halves the cost of the products that dominate
+    the run time); the Ritz values and vectors come from the float64 Gram matrix of the
+    blocks' images ``a^T basis`` (eigh of a (d, d) matrix: no QR of the images, no SVD).
+    The last step depends on the data:
+
+    * a noise floor (the ``ell``-th Ritz value above ``_ONE_PASS_FLOOR`` of the first):
+      Q is the ``ell`` leading left Ritz vectors, orthonormalized in float64; the float32
+      rounding they carry is far below the noise in every direction, and
+      :func:`_projected_svd` then makes one float64 pass ``Q^T a``;
+    * exact or nearly exact data: the ``ell`` leading right Ritz vectors Z and
+      ``Q = orth(a Z)``, a float64 product with the float64 matrix, so range(Q) lies in
+      range(a) to float64 round-off: on exact data of rank <= ell the triplets are exact
+      to float64 round-off, whatever the float32 part did. On exact data of low rank the
+      space is complete after a few blocks (a new block's image is float32 round-off) and
+      the iteration stops there.
     """
     M, N = a.shape
     k = ell if k is None else min(k, ell)
@@ -120,13 +142,12 @@ def _range_basis(
     else:
         a32 = (a * (1.0 / amax)).astype(np.float32)
     b = min(ell, max(_KRYLOV_BLOCK_MIN, int(np.ceil(_KRYLOV_BLOCK_FRAC * ell))))
-    depth = max(1, min(_KRYLOV_DEPTH, N // b))
+    max_cols = int(np.ceil(_KRYLOV_MAX_COLS * ell))
+    depth = max(1, min(max(max_cols // b, 1), N // b))
+    first = int(np.ceil(_KRYLOV_FIRST_COLS * ell))
+    every = max(1, int(round(_KRYLOV_CHECK_COLS * ell / b)))
     omega = rng.standard_normal((N, b), dtype=np.float32)
     basis = np.empty((M, depth * b), dtype=np.float32)
-    # a^T basis in float64 and its Gram matrix G = basis^T a a^T basis: the Ritz values
-    # are sqrt(eig(G)) and the Rayleigh-Ritz vectors follow from eigh(G), so neither a QR
-    # of the images nor an SVD is needed (float64: the noise floor's eigenvalues are 1e-7
-    # of the largest, far above float64 round-off, not above float32's)
     images = np.empty((N, depth * b))
     gram = np.empty((depth * b, depth * b))
     basis[:, :b] = _orth(a32 @ omega)
@@ -134,7 +155,8 @@ def _range_basis(
     images[:, :b] = w
     gram[:b, :b] = images[:, :b].T @ images[:, :b]
     tiny = 1e-30 * float(np.sqrt(np.max(np.diag(gram[:b, :b]))))
-    used, prev = 1, None
+    used, prev, last_check = 1, None, None
+    exhausted = False
     while used < depth:
         y = a32 @ w
         before = np.linalg.norm(y, axis=0)
@@ -143,9 +165,7 @@ def _range_basis(
             y -= done @ (done.T @ y)
         if used * b >= ell and np.all(
                 np.linalg.norm(y, axis=0) <= _KRYLOV_EXHAUSTED * np.maximum(before, tiny)):
-            # what is left of the new block is float32 round-off (exact data of low rank):
-            # the space holds all float32 can resolve, and normalizing round-off would
-            # add directions that are not orthogonal to it
+            exhausted = True
             break
         new = _orth(y)
         w = a32.T @ new
@@ -155,23 +175,52 @@ def _range_basis(
         gram[:hi, lo:hi] = images[:, :hi].T @ images[:, lo:hi]
         gram[lo:hi, :lo] = gram[:lo, lo:hi].T
         used += 1
-        if used >= _KRYLOV_FIRST_CHECK and used * b >= ell and (
-                (used - _KRYLOV_FIRST_CHECK) % _KRYLOV_CHECK_EVERY == 0):
-            lam = sla.eigvalsh(gram[:hi, :hi], subset_by_index=[max(0, hi - k), hi - 1],
-                               check_finite=False)
-            sv = np.sqrt(np.maximum(lam[::-1], 0.0))
-            kk = min(k, suggest_order(sv) + _STATES_MARGIN) if focus else k
+        if hi >= max(first, ell) and (last_check is None or used - last_check >= every):
+            last_check = used
+            lam = sla.eigvalsh(gram[:hi, :hi], driver="evd", check_finite=False)
+            sv = np.sqrt(np.maximum(lam[::-1][:k], 0.0))
+            kk = min(k, suggest_order(sv) + _FOCUS_MARGIN) if focus else k
             if prev is not None and np.max(
                     np.abs(sv[:kk] - prev[:kk]) / np.maximum(sv[:kk], 1e-300)) < _KRYLOV_TOL:
                 break
             prev = sv
-    # Rayleigh-Ritz: the leading right singular vectors of basis^T a = images^T, i.e. the
-    # leading left ones of images: images v / sqrt(lam) for the eigenpairs of G
     d = used * b
-    lam, vec = sla.eigh(gram[:d, :d], subset_by_index=[d - ell, d - 1], check_finite=False)
-    lam = np.maximum(lam[::-1], lam[-1] * 1e-14 + 1e-300)  # round-off directions: kept
-    z = images[:, :d] @ (vec[:, ::-1] / np.sqrt(lam)[None, :])
+    lam, vec = sla.eigh(gram[:d, :d], driver="evd", check_finite=False)
+    lam, vec = lam[::-1][:ell], vec[:, ::-1][:, :ell]
+    if not exhausted and lam[-1] > _ONE_PASS_FLOOR**2 * lam[0]:
+        return _cholesky_orth((basis[:, :d] @ vec.astype(np.float32)).astype(np.float64)), used
+    lam = np.maximum(lam, lam[0] * 1e-14 + 1e-300)  # round-off directions: kept
+    z = images[:, :d] @ (vec / np.sqrt(lam)[None, :])
     return _orth(a @ z), used
+
+
+def _cholesky_orth(x: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of the columns of a well-conditioned ``x`` by Cholesky QR (one
+    Gram matrix and a triangular solve: a third of Householder QR's cost); orthonormal to
+    float64 round-off when the columns of ``x`` are already orthonormal to float32's."""
+    r = sla.cholesky(x.T @ x, lower=False, check_finite=False)
+    return sla.solve_triangular(r, x.T, trans="T", lower=False, check_finite=False).T
+
+
+def _projected_svd(q: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Triplets ``U, s, Vt`` of the projection ``b = Q^T a`` rotated back, ``U = Q Ub``: so
+    ``U^T a = diag(s) Vt`` holds exactly (to float64 round-off) whatever Q is.
+
+    When every singular value of b is above ``_GRAM_SVD_MIN`` of the largest (a noise
+    floor), they come from ``eigh(b b^T)`` (ell x ell; squaring costs them at most
+    ``eps / _GRAM_SVD_MIN^2`` = 1e-8 relative accuracy) and ``Vt = Ub^T b / s``; else (exact
+    data of low rank: values at round-off) from the QR of ``b^T = Qb Rb`` and an SVD of the
+    small ``Rb^T``, ``Vt = Vr Qb^T``, exact for every value."""
+    b = q.T @ a
+    gram = b @ b.T
+    lam, ub = sla.eigh(gram, driver="evd", check_finite=False)
+    if lam[0] > _GRAM_SVD_MIN**2 * lam[-1]:
+        lam, ub = lam[::-1], ub[:, ::-1]
+        s = np.sqrt(lam)
+        return q @ ub, s, (ub.T @ b) / s[:, None]
+    qb, rb = sla.qr(b.T, mode="economic", overwrite_a=True, check_finite=False)
+    ub, s, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
+    return q @ ub, s, vr @ qb.T
 
 
 def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = False) -> HankelSVD:
@@ -216,12 +265,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = Fal
     wide = N > M
     a = h.T if wide else h
     q, _ = _range_basis(a, ell, rng, k, focus=signal_only)
-    # SVD of the short, wide projection b = Q^T a (ell, N) through the QR of b^T = Qb Rb:
-    # b = Rb^T Qb^T, so b's triplets are those of the small Rb^T with Vt rotated by Qb^T.
-    qb, rb = sla.qr((q.T @ a).T, mode="economic", overwrite_a=True, check_finite=False)
-    ub, s, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
-    u = q @ ub
-    vt = vr @ qb.T
+    u, s, vt = _projected_svd(q, a)
     if wide:
         return HankelSVD(vt.T, s, u.T, "randomized")
     return HankelSVD(u, s, vt, "randomized")

@@ -247,6 +247,29 @@ def _modes_and_emac(r: EraResult, pair_tol: float = 1e-6) -> tuple[ComplexModes,
     return modes, emac_from_eig(r, z, W, Winv, which)
 
 
+def _nested_realizations(fac: HankelFactorization, top: int):
+    """``order -> fac.realization_unchecked(order)`` for orders up to ``top``, equal to it
+    entry for entry, with the observability ``U S^1/2`` and controllability ``S^1/2 V^T``
+    matrices formed once at ``top`` and each order's as a view of their leading columns /
+    rows (Juang & Pappa 1985, Eqs. 20-26: the order-r matrices are the first r columns /
+    rows), instead of two (rows p, r) and (r, cols m) copies per order."""
+    _, p, m = fac.markov.shape
+    sq = np.sqrt(fac.svd.s[:top])
+    obs = fac.svd.U[:, :top] * sq[None, :]
+    ctrl = sq[:, None] * fac.svd.Vt[:top]
+
+    def realize(order: int) -> EraResult:
+        sr = sq[:order]
+        return EraResult(
+            A=fac.g[:order, :order] / sr[:, None] / sr[None, :], B=ctrl[:order, :m].copy(),
+            C=obs[:p, :order].copy(), D=fac.markov[0].copy(), dt=fac.dt,
+            singular_values=fac.svd.s.copy(), suggested_order=fac.suggested_order,
+            rows=fac.rows, cols=fac.cols, svd_method=fac.svd.method,
+            observability=obs[:, :order], controllability=ctrl[:order],
+        )
+    return realize
+
+
 def diagram_from_factorization(
     fac: HankelFactorization,
     orders: Sequence[int],
@@ -269,11 +292,12 @@ def diagram_from_factorization(
     levels: list[StabilizationOrder] = []
     skipped: list[tuple[int, str]] = []
     prev: StabilizationOrder | None = None
+    realize = _nested_realizations(fac, wanted[-1])
     for order in wanted:
         if not s[order - 1] > 0:
             skipped.append((order, f"singular value {order} is zero: H(0) has lower rank"))
             continue
-        r = fac.realization_unchecked(order)
+        r = realize(order)
         try:
             modes, lv_emac = _modes_and_emac(r)
         except IdentificationError as exc:
