@@ -159,31 +159,121 @@ def _symmetric_gauge_closed_form(lam: complex, bj: complex, ck: complex) -> comp
     return complex(best[0])
 
 
-def _symmetric_residuals(lam: complex, b: np.ndarray, c: np.ndarray,
-                         pairs: list[tuple[int, int]], v: complex) -> np.ndarray:
-    b1, phi_u, phi_y, h2 = _mode_shapes(lam, b, c, v)
+def _symmetric_coefficients(lam: np.ndarray, b: np.ndarray, c: np.ndarray,
+                            pairs: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 2 P) complex ``alpha``, ``beta`` with the symmetric conditions of every mode and
+    collocated pair as ``Re(alpha v + beta / v) = 0``.
+
+    Per pair (j, k), from :func:`_mode_shapes` with ``xi = -2 Re lam``:
+    ``B1[j] - H2[k] = Re(2 b_j v + j c_k / (w v))`` and
+    ``xi B1[j] + phi_u[j] - phi_y[k] = Re(2 (xi + lam) b_j v - j c_k conj(lam) / (w v))``.
+    """
+    w = lam.imag
     xi = -2 * lam.real
-    res = []
+    al, be = [], []
     for j, k in pairs:
-        res.append(b1[j] - h2[k])
-        res.append(xi * b1[j] + phi_u[j] - phi_y[k])
-    return np.array(res)
+        al += [2 * b[:, j], 2 * (xi + lam) * b[:, j]]
+        be += [1j * c[k] / w, -1j * c[k] * np.conj(lam) / w]
+    return np.stack(al, axis=1), np.stack(be, axis=1)
 
 
-def _symmetric_gauge(lam: complex, b: np.ndarray, c: np.ndarray,
-                     pairs: list[tuple[int, int]]) -> complex:
-    v0 = _symmetric_gauge_closed_form(lam, b[pairs[0][0]], c[pairs[0][1]])
+#: Gauss-Newton iterations of the over-determined symmetric gauge before a mode is handed
+#: to MINPACK's Levenberg-Marquardt (3-8 reach round-off on the truss).
+_GN_MAX_ITER = 30
+
+
+def _symmetric_gauges(lam: np.ndarray, b: np.ndarray, c: np.ndarray,
+                      pairs: list[tuple[int, int]]) -> np.ndarray:
+    """(n,) symmetric gauges of every mode (``lam`` (n,), ``b`` (n, m), ``c`` (p, n)).
+
+    One collocated pair: the closed form. Several: least squares over all conditions in
+    ``x = (log rho, theta)``, ``v = exp(x_0 + j x_1)``, by MINPACK's Levenberg-Marquardt
+    started from the closed form of the first pair. The residuals
+    ``Re(alpha v + beta / v)`` have the analytic Jacobian
+    ``[Re(alpha v - beta / v), Re(j alpha v - j beta / v)]``, so all modes first take plain
+    Gauss-Newton steps at once. While every full step lowers the cost, Levenberg-Marquardt
+    (its trust region starts at 100 |D x|) takes the same steps, so a mode whose
+    Gauss-Newton path descends to round-off has the minimizer MINPACK reaches, to about
+    1e-8 (MINPACK stops on the cost's relative change, which resolves x to sqrt(eps)). A
+    mode where a full step raises the cost is where the two part: the problem can have two
+    minima (a truss mode at 4 % scatter: LM's damped step kept the start's basin, the
+    Gauss-Newton step jumped to the other), so that mode is solved by ``least_squares``
+    as before, with the analytic Jacobian. The bootstrap solves this 36 modes x 31 times
+    on the truss; the finite-difference LM took about 1 s of it.
+    """
+    v0 = np.array([_symmetric_gauge_closed_form(complex(lam[i]), b[i, pairs[0][0]],
+                                                c[pairs[0][1], i])
+                   for i in range(lam.size)], dtype=complex)
     if len(pairs) == 1:
         return v0
-    # Over-determined: least squares in (log rho, theta); scale-free residuals.
-    scale = max(abs(np.sqrt(abs(lam)) * b[j]) + abs(c[k]) / np.sqrt(abs(lam)) for j, k in pairs)
+    # scale-free residuals (as the MINPACK call has them: the minimizer does not depend
+    # on a per-mode scale, its stopping tests do)
+    sq = np.sqrt(np.abs(lam))
+    scale = np.max([np.abs(sq * b[:, j]) + np.abs(c[k]) / sq for j, k in pairs], axis=0)
+    al, be = _symmetric_coefficients(lam, b, c, pairs)
+    al, be = al / scale[:, None], be / scale[:, None]
+    x = np.stack([np.log(np.abs(v0)), np.angle(v0)], axis=1)
+
+    def parts(xx, rows):
+        v = np.exp(xx[:, 0] + 1j * xx[:, 1])[:, None]
+        return al[rows] * v, be[rows] / v
+
+    av, bv = parts(x, slice(None))
+    r = np.real(av + bv)
+    cost = np.sum(r * r, axis=1)
+    state = np.zeros(lam.size, dtype=int)  # 0 running, 1 converged, 2 to MINPACK
+    for _ in range(_GN_MAX_ITER):
+        idx = np.flatnonzero(state == 0)
+        if idx.size == 0:
+            break
+        d = av[idx] - bv[idx]
+        ja, jb = np.real(d), np.real(1j * d)
+        g11, g12, g22 = np.sum(ja * ja, 1), np.sum(ja * jb, 1), np.sum(jb * jb, 1)
+        ga, gb = np.sum(ja * r[idx], 1), np.sum(jb * r[idx], 1)
+        det = g11 * g22 - g12**2
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            step = -np.stack([(g22 * ga - g12 * gb) / det, (g11 * gb - g12 * ga) / det],
+                             axis=1)
+            xn = x[idx] + step
+            avn, bvn = parts(xn, idx)
+            rn = np.real(avn + bvn)
+            cn = np.sum(rn * rn, axis=1)
+        finite = np.all(np.isfinite(step), axis=1) & np.isfinite(cn)
+        size = np.max(np.abs(step), axis=1) / (1.0 + np.max(np.abs(x[idx]), axis=1))
+        down = finite & (cn <= cost[idx])
+        acc = idx[down]
+        x[acc], av[acc], bv[acc], r[acc], cost[acc] = (xn[down], avn[down], bvn[down],
+                                                       rn[down], cn[down])
+        # converged: a step at round-off (taken or not: at the floor the cost is noise)
+        state[idx[finite & (size <= 1e-12)]] = 1
+        # a full step that raises the cost (beyond round-off): LM would damp it
+        state[idx[~down & ~(finite & (size <= 1e-8))]] = 2
+        state[idx[~down & finite & (size <= 1e-8)]] = 1
+    out = np.exp(x[:, 0] + 1j * x[:, 1])
+    for i in np.flatnonzero(state != 1):
+        out[i] = _symmetric_gauge_lm(complex(lam[i]), b[i], c[:, i], pairs, complex(v0[i]),
+                                     float(scale[i]))
+    return out
+
+
+def _symmetric_gauge_lm(lam: complex, b: np.ndarray, c: np.ndarray,
+                        pairs: list[tuple[int, int]], v0: complex, scale: float) -> complex:
+    """One mode's over-determined symmetric gauge by MINPACK's Levenberg-Marquardt with
+    the analytic Jacobian (the fallback of :func:`_symmetric_gauges`)."""
+    al, be = _symmetric_coefficients(np.array([lam]), b[None, :], c[:, None], pairs)
+    al, be = al[0] / scale, be[0] / scale
 
     def fun(x):
         v = np.exp(x[0] + 1j * x[1])
-        return _symmetric_residuals(lam, b, c, pairs, v) / scale
+        return np.real(al * v + be / v)
 
-    sol = least_squares(fun, [np.log(abs(v0)), np.angle(v0)], method="lm", xtol=1e-15,
-                        ftol=1e-15, gtol=1e-15)
+    def jac(x):
+        v = np.exp(x[0] + 1j * x[1])
+        d = al * v - be / v
+        return np.stack([np.real(d), np.real(1j * d)], axis=1)
+
+    sol = least_squares(fun, [np.log(abs(v0)), np.angle(v0)], jac=jac, method="lm",
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
     return complex(np.exp(sol.x[0] + 1j * sol.x[1]))
 
 
@@ -266,10 +356,12 @@ def cbsi(
     n = modes.n_modes
     out = {k: np.zeros((dim, n)) for k, dim in (("b1", m), ("phi_u", m), ("phi_y", p), ("h2", p))}
     vs = np.zeros(n, dtype=complex)
+    if gauge == "symmetric":
+        v_all = _symmetric_gauges(np.asarray(modes.lam, dtype=complex), modes.b, modes.c, pairs)
     for i in range(n):
         lam, b, c = complex(modes.lam[i]), modes.b[i], modes.c[:, i]
         if gauge == "symmetric":
-            v = _symmetric_gauge(lam, b, c, pairs)
+            v = complex(v_all[i])
         else:
             v = _input_phase_gauge(lam, b, c, *pairs[0])
         b1, phi_u, phi_y, h2 = _mode_shapes(lam, b, c, v)

@@ -58,11 +58,11 @@ from .era import (
     _THIN_SVD_MAX_SIDE,
     HankelSVD,
     _orth,
-    block_hankel,
     era,
     factorization_from_svd,
 )
 from .errors import IdentificationError
+from .hankel_fft import fft_hankel
 from .indicators import mac, mpc
 from .modal import ComplexModes, _eig_modes, complex_modes_discrete
 from .output_quantity import to_displacement
@@ -270,11 +270,13 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
     """
     if start is None:
         return era(noisy, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
-    h = block_hankel(noisy, rows, cols)
+    # The products by FFT (identification.hankel_fft): the Hankel is never formed, and each
+    # product costs about half the dense one on the truss (2826 x 2816, 82 columns).
+    h = fft_hankel(noisy, rows, cols)
     wide = h.shape[1] > h.shape[0]
-    a = h.T if wide else h
-    q = _orth(a @ _orth(a.T @ _orth(a @ start)))  # one power iteration from the start
-    qb, rb = sla.qr((q.T @ a).T, mode="economic", overwrite_a=True, check_finite=False)
+    a_mul, at_mul = (h.rmatmul, h.matmul) if wide else (h.matmul, h.rmatmul)
+    q = _orth(a_mul(_orth(at_mul(_orth(a_mul(start))))))  # one power iteration
+    qb, rb = sla.qr(at_mul(q), mode="economic", overwrite_a=True, check_finite=False)
     ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
     u, vt = q @ ub, vr @ qb.T
     svd = HankelSVD(vt.T, sv, u.T, "warm") if wide else HankelSVD(u, sv, vt, "warm")
