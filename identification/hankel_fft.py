@@ -1,18 +1,22 @@
 """Products with a block Hankel matrix by FFT, without forming it.
 
-The ERA Hankel H(0) of ``rows`` x ``cols`` blocks has block (i, j) = ``markov[1 + i + j]``
-(:func:`identification.era.block_hankel`). Its product with a block vector is a
-correlation of the Markov sequence with that vector, so it is a product of discrete
-Fourier transforms: ``(H X)[i] = sum_j T[i + j] X[j]`` with ``T[k] = markov[1 + k]`` is the
-linear convolution of ``T`` with ``X`` reversed, read at ``i + cols - 1``; a circular
-convolution of length ``L >= rows + cols - 1`` does not wrap there. The cost is
-O((p + m) k L log L) for k columns against O(rows p cols m k) for the dense product, and
-no (rows p) x (cols m) array is written: on the truss's 2826 x 2816 Hankel with 82
-columns, about a fifth of the flops and none of the 64 MB copy.
+The ERA Hankel H(0) of ``rows`` x ``cols`` blocks has block (i, j) = ``T[i + j]`` with
+``T[k] = markov[1 + k]`` (:func:`identification.era.block_hankel`). Its product with a block
+vector is a correlation of the Markov sequence with that vector, so a product of discrete
+Fourier transforms. With R = rows <= C = cols (the other case is the transpose), the
+long index j is cut into chunks of c blocks: chunk q contributes
+``y_q[i] = sum_j' T[q c + i + j'] X[q c + j']``, the linear convolution of the segment
+``T[q c : q c + R + c - 1]`` with the chunk reversed, read at ``i + c - 1``; a circular
+convolution of length ``Lc >= R + c - 1`` does not wrap there. The chunks' spectra are
+summed before one inverse transform (overlap-save in the frequency domain), so a product
+with k columns costs transforms of ``(m k C / c + p k)`` sequences of length ``Lc``
+instead of ``(p + m) k`` of length ``R + C``; ``c = sqrt(m C R / p)`` minimizes it. On the
+truss's 2826 x 2816 Hankel (157 x 1408 blocks of 18 x 2) with 114 columns: about a tenth
+of the dense product's flops and none of the 64 MB copy.
 
 The bootstrap (:mod:`identification.uncertainty`) multiplies each replicate's Hankel by a
 few blocks of ~n columns; this is what it uses. Round-off is that of the FFT, about
-``eps log2(L)`` relative to ``||T||`` per entry, the order of a dense product's.
+``eps log2(Lc)`` relative to ``||T||`` per entry, the order of a dense product's.
 """
 
 from __future__ import annotations
@@ -26,24 +30,77 @@ from .errors import IdentificationError
 
 
 @dataclass(frozen=True)
-class FftHankel:
-    """H(0) of ``rows`` x ``cols`` blocks of a (N, p, m) Markov sequence, as its spectrum.
+class _ShortHankel:
+    """Hankel of R x C blocks (p x m each, R <= C) as its chunks' spectra.
 
-    Attributes
-    ----------
-    spec : (L // 2 + 1, p, m) real FFT of ``markov[1 : rows + cols]`` along time, zero
-        padded to ``L``, frequency first for the batched per-frequency products. The
-        transforms of the vectors run along their last axis (contiguous rows: twice as
-        fast as along the first here).
-    rows, cols, p, m, L : block sizes, output and input counts, FFT length.
+    ``spec`` (F, p, nc m): chunk q's segment spectrum in columns ``q m : (q + 1) m``.
     """
 
     spec: np.ndarray
+    R: int
+    C: int
+    p: int
+    m: int
+    c: int
+    nc: int
+    L: int
+
+    def matmul(self, x: np.ndarray) -> np.ndarray:
+        """``H @ x``, x (C m, k) -> (R p, k)."""
+        k = x.shape[1]
+        xp = np.zeros((self.nc * self.c, self.m, k), dtype=x.dtype)
+        xp[: self.C] = x.reshape(self.C, self.m, k)
+        # (nc, c, m, k), each chunk reversed, time last: (nc, m, k, c)
+        xr = xp.reshape(self.nc, self.c, self.m, k)[:, ::-1].transpose(0, 2, 3, 1)
+        fx = sfft.rfft(xr, n=self.L, axis=-1)  # (nc, m, k, F)
+        fx = fx.reshape(self.nc * self.m, k, -1).transpose(2, 0, 1)  # (F, nc m, k)
+        fy = np.matmul(self.spec, fx).transpose(1, 2, 0)  # (p, k, F)
+        y = sfft.irfft(fy, n=self.L, axis=-1)[..., self.c - 1 : self.c - 1 + self.R]
+        return y.transpose(2, 0, 1).reshape(self.R * self.p, k)
+
+    def rmatmul(self, y: np.ndarray) -> np.ndarray:
+        """``H.T @ y``, y (R p, k) -> (C m, k)."""
+        k = y.shape[1]
+        yr = y.reshape(self.R, self.p, k)[::-1].transpose(1, 2, 0)  # (p, k, R)
+        fy = sfft.rfft(yr, n=self.L, axis=-1).transpose(2, 0, 1)  # (F, p, k)
+        fz = np.matmul(self.spec.transpose(0, 2, 1), fy)  # (F, nc m, k)
+        z = sfft.irfft(fz.transpose(1, 2, 0), n=self.L, axis=-1)  # (nc m, k, L)
+        z = z[..., self.R - 1 : self.R - 1 + self.c].reshape(self.nc, self.m, k, self.c)
+        z = z.transpose(0, 3, 1, 2).reshape(self.nc * self.c, self.m, k)[: self.C]
+        return z.reshape(self.C * self.m, k)
+
+
+def _short_hankel(t: np.ndarray, R: int, C: int) -> _ShortHankel:
+    """The chunked spectra of the Hankel ``[t[i + j]]`` (t (R + C - 1, p, m), R <= C)."""
+    _, p, m = t.shape
+    c = int(min(C, max(1, round(np.sqrt(m * C * R / p)))))
+    nc = -(-C // c)
+    length = sfft.next_fast_len(R + c - 1, real=True)
+    seg = R + c - 1
+    tp = np.zeros((nc * c + R - 1, p, m))
+    tp[: t.shape[0]] = t
+    # segment q: tp[q c : q c + seg], time last for the transform
+    idx = np.arange(nc)[:, None] * c + np.arange(seg)[None, :]
+    segs = tp[idx].transpose(0, 2, 3, 1)  # (nc, p, m, seg)
+    spec = sfft.rfft(segs, n=length, axis=-1)  # (nc, p, m, F)
+    spec = np.ascontiguousarray(spec.transpose(3, 1, 0, 2).reshape(-1, p, nc * m))
+    return _ShortHankel(spec=spec, R=R, C=C, p=p, m=m, c=c, nc=nc, L=length)
+
+
+@dataclass(frozen=True)
+class FftHankel:
+    """H(0) of ``rows`` x ``cols`` blocks of a (N, p, m) Markov sequence, by FFT.
+
+    ``core`` is the chunked Hankel of the orientation with fewer block rows (H itself, or
+    its transpose when ``transposed``).
+    """
+
+    core: _ShortHankel
     rows: int
     cols: int
     p: int
     m: int
-    L: int
+    transposed: bool
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -51,22 +108,13 @@ class FftHankel:
 
     def matmul(self, x: np.ndarray) -> np.ndarray:
         """``H @ x`` for x of shape (cols m, k); returns (rows p, k)."""
-        k = x.shape[1]
-        # the blocks reversed: the correlation becomes a convolution
-        xr = x.reshape(self.cols, self.m, k)[::-1].transpose(1, 2, 0)  # (m, k, cols)
-        fx = sfft.rfft(xr, n=self.L, axis=-1)
-        fy = np.matmul(self.spec, fx.transpose(2, 0, 1)).transpose(1, 2, 0)  # (p, k, F)
-        y = sfft.irfft(fy, n=self.L, axis=-1)[..., self.cols - 1 : self.cols - 1 + self.rows]
-        return y.transpose(2, 0, 1).reshape(self.rows * self.p, k)
+        x = np.asarray(x)
+        return self.core.rmatmul(x) if self.transposed else self.core.matmul(x)
 
     def rmatmul(self, y: np.ndarray) -> np.ndarray:
         """``H.T @ y`` for y of shape (rows p, k); returns (cols m, k)."""
-        k = y.shape[1]
-        yr = y.reshape(self.rows, self.p, k)[::-1].transpose(1, 2, 0)  # (p, k, rows)
-        fy = sfft.rfft(yr, n=self.L, axis=-1)
-        fx = np.matmul(self.spec.transpose(0, 2, 1), fy.transpose(2, 0, 1)).transpose(1, 2, 0)
-        x = sfft.irfft(fx, n=self.L, axis=-1)[..., self.rows - 1 : self.rows - 1 + self.cols]
-        return x.transpose(2, 0, 1).reshape(self.cols * self.m, k)
+        y = np.asarray(y)
+        return self.core.matmul(y) if self.transposed else self.core.rmatmul(y)
 
 
 def fft_hankel(markov: np.ndarray, rows: int, cols: int) -> FftHankel:
@@ -88,7 +136,9 @@ def fft_hankel(markov: np.ndarray, rows: int, cols: int) -> FftHankel:
             f"a {rows} x {cols} block Hankel needs {need} Markov parameters, got {n}: use "
             "fewer block rows/columns or a longer record"
         )
-    length = sfft.next_fast_len(rows + cols - 1, real=True)
-    tail = np.asarray(markov[1:need], dtype=float).transpose(1, 2, 0)
-    spec = np.ascontiguousarray(sfft.rfft(tail, n=length, axis=-1).transpose(2, 0, 1))
-    return FftHankel(spec=spec, rows=rows, cols=cols, p=p, m=m, L=length)
+    t = np.asarray(markov[1:need], dtype=float)
+    if rows <= cols:
+        core = _short_hankel(t, rows, cols)
+    else:
+        core = _short_hankel(t.transpose(0, 2, 1), cols, rows)
+    return FftHankel(core=core, rows=rows, cols=cols, p=p, m=m, transposed=rows > cols)

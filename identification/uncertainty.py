@@ -270,12 +270,20 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
     """
     if start is None:
         return era(noisy, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
-    # The products by FFT (identification.hankel_fft): the Hankel is never formed, and each
-    # product costs about half the dense one on the truss (2826 x 2816, 82 columns).
+    # The products by FFT (identification.hankel_fft): the Hankel is never formed, and a
+    # product costs about a third of the dense one on the truss (2826 x 2816, 114 columns).
     h = fft_hankel(noisy, rows, cols)
     wide = h.shape[1] > h.shape[0]
     a_mul, at_mul = (h.rmatmul, h.matmul) if wide else (h.matmul, h.rmatmul)
-    q = _orth(a_mul(_orth(at_mul(_orth(a_mul(start))))))  # one power iteration
+
+    def lu_basis(x: np.ndarray) -> np.ndarray:
+        # The power iteration's intermediate bases need only span the product's columns
+        # well conditioned, not be orthonormal: the permuted L of an LU (half a QR's
+        # flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the last basis
+        # is QR's, so the triplets equal the all-QR ones to 1e-8 on the truss.
+        return sla.lu(x, permute_l=True, overwrite_a=True, check_finite=False)[0]
+
+    q = _orth(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power iteration
     qb, rb = sla.qr(at_mul(q), mode="economic", overwrite_a=True, check_finite=False)
     ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
     u, vt = q @ ub, vr @ qb.T

@@ -1,0 +1,43 @@
+"""The FFT Hankel products equal the dense ones (identification.hankel_fft)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from identification.era import block_hankel
+from identification.errors import IdentificationError
+from identification.hankel_fft import fft_hankel
+
+
+@settings(max_examples=60, deadline=None)
+@given(rows=st.integers(1, 40), cols=st.integers(1, 40), p=st.integers(1, 5),
+       m=st.integers(1, 4), k=st.integers(1, 6), extra=st.integers(0, 5),
+       seed=st.integers(0, 2**31 - 1))
+def test_products_equal_the_dense_hankel(rows, cols, p, m, k, extra, seed):
+    rng = np.random.default_rng(seed)
+    markov = rng.standard_normal((rows + cols + extra, p, m))
+    h = block_hankel(markov, rows, cols)
+    op = fft_hankel(markov, rows, cols)
+    assert op.shape == h.shape
+    x = rng.standard_normal((cols * m, k))
+    y = rng.standard_normal((rows * p, k))
+    scale = np.abs(h).max() * np.sqrt(h.size)
+    assert np.max(np.abs(op.matmul(x) - h @ x)) <= 1e-13 * scale * np.abs(x).max()
+    assert np.max(np.abs(op.rmatmul(y) - h.T @ y)) <= 1e-13 * scale * np.abs(y).max()
+
+
+def test_truss_sized_hankel_to_round_off():
+    """The bootstrap's shape: 157 x 1408 blocks of 18 x 2, 114 columns."""
+    rng = np.random.default_rng(0)
+    markov = rng.standard_normal((1600, 18, 2))
+    h = block_hankel(markov, 157, 1408)
+    op = fft_hankel(markov, 157, 1408)
+    x = rng.standard_normal((2816, 114))
+    ref = h @ x
+    assert np.max(np.abs(op.matmul(x) - ref)) <= 1e-14 * np.abs(ref).max() * 10
+
+
+def test_short_record_is_refused():
+    with pytest.raises(IdentificationError, match="needs 11 Markov parameters"):
+        fft_hankel(np.ones((10, 2, 1)), 5, 6)
