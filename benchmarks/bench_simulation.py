@@ -11,8 +11,10 @@ all of them alike; the ratios are per round:
 - ``loop``: a Python ``mj_step`` loop, one run after another on one thread.
 
 All three give bit-identical outputs (checked). The scipy exact ZOH recursion is timed once
-for scale. BLAS is pinned to one thread (threadpoolctl). Run: ``python -m
-benchmarks.bench_simulation``.
+for scale. Last, where ``harness.run``'s simulation goes: ``simulate_experiment`` of the
+truss at 1 % noise (the call ``harness.run`` makes) against the time inside MuJoCo's
+``Batch.rollout``, in units (:mod:`benchmarks.units`). BLAS is pinned to one thread
+(threadpoolctl). Run: ``python -m benchmarks.bench_simulation``.
 """
 
 from __future__ import annotations
@@ -95,8 +97,48 @@ def bench_simulation(n_samples: int = 2000, batch: int = 2, runs: int = 5) -> di
             "exact_s": t_exact}
 
 
+def bench_experiment(runs: int = 3) -> dict:
+    """Median s of ``simulate_experiment`` (truss, 1 % noise) and of the ``Batch.rollout``
+    calls inside it, the RK4 steps taken and the unit measured beside them."""
+    import scenes
+    from benchmarks.units import unit_seconds
+    from harness.simulation import mujoco_tests as mt
+
+    sc = scenes.load("planar_truss_36dof")
+    inner: list[float] = []
+    steps: list[int] = []
+    real = mt._rollout
+
+    def timed(models, u, substeps, pf, nthread=None):
+        t0 = time.perf_counter()
+        y = real(models, u, substeps, pf, nthread)
+        inner.append(time.perf_counter() - t0)
+        steps.append(u.shape[0] * u.shape[1] * substeps)
+        return y
+
+    total, units = [], []
+    mt._rollout = timed
+    try:
+        for _ in range(runs):
+            units.append(unit_seconds(3))
+            t0 = time.perf_counter()
+            mt.simulate_experiment(sc, noise=0.01, seed=0)
+            total.append(time.perf_counter() - t0)
+    finally:
+        mt._rollout = real
+    return {"total_s": float(np.median(total)), "rollout_s": float(np.median(inner)),
+            "steps": steps[0], "unit_s": float(np.median(units))}
+
+
 def main() -> None:
     with threadpool_limits(limits=1):
+        e = bench_experiment()
+        u = e["unit_s"]
+        print(f"harness.run's simulation (truss, 1 % noise, {e['steps']} RK4 steps): "
+              f"{e['total_s']:.2f} s = {e['total_s'] / u:.1f} units, of which "
+              f"Batch.rollout {e['rollout_s']:.2f} s ({e['rollout_s'] / e['total_s']:.0%}), "
+              f"{e['steps'] / e['rollout_s']:.0f} steps/s on {min(os.cpu_count() or 1, 2)} "
+              f"threads (unit {u * 1e3:.0f} ms)")
         for n_samples, batch in ((2000, 2), (1000, 8)):
             r = bench_simulation(n_samples, batch)
             steps = r["batch"] * r["n_samples"] * r["substeps"]
