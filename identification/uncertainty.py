@@ -58,6 +58,7 @@ from .era import (
     _THIN_SVD_MAX_SIDE,
     HankelSVD,
     _orth,
+    block_hankel,
     era,
     factorization_from_svd,
 )
@@ -267,23 +268,50 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
     range finder, whose power iterations converge slowly on a flat noise floor (13 on the
     noisy truss). The triplets satisfy the same identity ERA needs (``U^T H = diag(s) Vt``
     on the tall side), so the realization is formed exactly as :func:`era` forms it.
+
+    Without a start (a Hankel small enough for ERA's thin SVD, e.g. 381 x 384 on the
+    3-DOF), the leading ``order + _WARM_EXTRA`` eigenvectors of the short side's Gram
+    matrix give the basis instead of a thin SVD of all ``min(M, N)`` triplets (about half
+    its cost): the Gram squares the condition, so its basis is exact to about
+    ``eps (s_1 / s_order)^2``, and one product with H and the triplets of that basis give
+    ERA's to 1e-11 (measured on the 3-DOF and the chain, ``s_1 / s_order`` 3e2 and 7e2).
+    Where ``s_1 / s_order`` exceeds 1e4 (the squared error would pass 1e-8) or the basis is
+    more than half the side, ERA's thin SVD as before.
     """
+    wide = cols * noisy.shape[2] > rows * noisy.shape[1]
     if start is None:
-        return era(noisy, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
-    # The products by FFT (identification.hankel_fft): the Hankel is never formed, and a
-    # product costs about a third of the dense one on the truss (2826 x 2816, 114 columns).
-    h = fft_hankel(noisy, rows, cols)
-    wide = h.shape[1] > h.shape[0]
-    a_mul, at_mul = (h.rmatmul, h.matmul) if wide else (h.matmul, h.rmatmul)
+        h = block_hankel(noisy, rows, cols)
+        a = h.T if wide else h
+        gram = a.T @ a
+        side = gram.shape[0]
+        kk = min(side, order + _WARM_EXTRA)
+        w, v = (None, None) if 2 * kk > side else sla.eigh(
+            gram, subset_by_index=[side - kk, side - 1], driver="evr", check_finite=False)
+        if w is None or not w[-order] > 1e-8 * w[-1]:
+            return era(noisy, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
 
-    def lu_basis(x: np.ndarray) -> np.ndarray:
-        # The power iteration's intermediate bases need only span the product's columns
-        # well conditioned, not be orthonormal: the permuted L of an LU (half a QR's
-        # flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the last basis
-        # is QR's, so the triplets equal the all-QR ones to 1e-8 on the truss.
-        return sla.lu(x, permute_l=True, overwrite_a=True, check_finite=False)[0]
+        def a_mul(x: np.ndarray) -> np.ndarray:
+            return a @ x
 
-    q = _orth(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power iteration
+        def at_mul(y: np.ndarray) -> np.ndarray:
+            return a.T @ y
+
+        q = _orth(a_mul(v[:, ::-1]))
+    else:
+        # The products by FFT (identification.hankel_fft): the Hankel is never formed, and
+        # a product costs about a third of the dense one on the truss (2826 x 2816, 114
+        # columns).
+        hf = fft_hankel(noisy, rows, cols)
+        a_mul, at_mul = (hf.rmatmul, hf.matmul) if wide else (hf.matmul, hf.rmatmul)
+
+        def lu_basis(x: np.ndarray) -> np.ndarray:
+            # The power iteration's intermediate bases need only span the product's columns
+            # well conditioned, not be orthonormal: the permuted L of an LU (half a QR's
+            # flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the last basis
+            # is QR's, so the triplets equal the all-QR ones to 1e-8 on the truss.
+            return sla.lu(x, permute_l=True, overwrite_a=True, check_finite=False)[0]
+
+        q = _orth(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power iteration
     qb, rb = sla.qr(at_mul(q), mode="economic", overwrite_a=True, check_finite=False)
     ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
     u, vt = q @ ub, vr @ qb.T
