@@ -315,7 +315,8 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
     qb, rb = sla.qr(at_mul(q), mode="economic", overwrite_a=True, check_finite=False)
     ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
     u, vt = q @ ub, vr @ qb.T
-    svd = HankelSVD(vt.T, sv, u.T, "warm") if wide else HankelSVD(u, sv, vt, "warm")
+    how = "gram" if start is None else "warm"
+    svd = HankelSVD(vt.T, sv, u.T, how) if wide else HankelSVD(u, sv, vt, how)
     return factorization_from_svd(noisy, dt, rows, cols, svd, states=order).realization(order)
 
 
