@@ -305,14 +305,80 @@ def _unstable_modes(r: DiscreteRealization, cm: ComplexModes) -> ComplexModes | 
                         c=(r.C @ w[:, idx]).astype(complex), d=cm.d)
 
 
+#: An estimate at another model order further than this many replicate sd from the
+#: nominal one widens the interval to contain it (:func:`replicate_interval`).
+ORDER_SHIFT_SD = 0.5
+
+
+def _values_at(alternative: DiscreteRealization | ComplexModes, nom: Nominal,
+               collocated: dict[int, int], sensors: list[int] | None,
+               groups: list[list[int]] | None, weights: CorrectionWeights | None,
+               output_quantity: str) -> dict[str, np.ndarray]:
+    """The nominal quantities as another realization of the same data gives them (or its
+    complex modes, e.g. one order of a stabilization diagram), paired to the nominal modes;
+    NaN where it does not have the mode, or the correction does not run on it."""
+    cm0, cb0, co0 = nom.modes, nom.cbsi, nom.corrected
+    n, p = cm0.n_modes, cm0.c.shape[0]
+    out = {k: np.full(n, np.nan) for k in ("freq_hz", "zeta", "mpc")}
+    if cb0 is not None:
+        out.update(phi_y=np.full((p, n), np.nan), xi_cbsi=np.full(n, np.nan))
+    if co0 is not None:
+        out.update(xi=np.full((n, n), np.nan), phi_c=np.full((p, n), np.nan),
+                   freq_c=np.full(n, np.nan))
+    try:
+        cm = (alternative if isinstance(alternative, ComplexModes)
+              else complex_modes_discrete(alternative))
+        cm = _displacement(cm, output_quantity)
+    except IdentificationError:
+        return out
+    match = pair_to_nominal(cm.lam, cm.c, cm0.lam, cm0.c)
+    ok = match >= 0
+    if not np.any(ok):
+        return out
+    lam = cm.lam[match[ok]]
+    out["freq_hz"][ok] = np.abs(lam) / (2 * np.pi)
+    out["zeta"][ok] = -lam.real / np.abs(lam)
+    out["mpc"][ok] = np.atleast_1d(mpc(cm.c[:, match[ok]]))
+    if cb0 is None:
+        return out
+    # unpaired modes take the nominal's data so that CBSI runs; their entries stay NaN
+    lam_a, b_a, c_a = cm0.lam.copy(), cm0.b.copy(), cm0.c.copy()
+    lam_a[ok], b_a[ok], c_a[:, ok] = lam, cm.b[match[ok]], cm.c[:, match[ok]]
+    try:
+        cb = cbsi(ComplexModes(lam=lam_a, b=b_a, c=c_a, d=cm.d), collocated=collocated)
+    except IdentificationError:
+        return out
+    out["phi_y"][:, ok] = cb.phi_y[:, ok]
+    out["xi_cbsi"][ok] = cb.xi[ok]
+    if co0 is None or not np.all(ok[[i for g in (groups or []) for i in g]]):
+        return out
+    try:
+        co = correct(cb, sensors=sensors, modes=groups, weights=weights)
+    except IdentificationError:
+        return out
+    pm = pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
+                         np.sqrt(co0.omega2).astype(complex), co0.phi_y)
+    if np.any(pm < 0):
+        return out
+    sg = np.sign(np.sum(co.phi_y[:, pm] * co0.phi_y, axis=0))
+    sg = np.where(sg == 0, 1.0, sg)
+    out.update(xi=co.Xi[np.ix_(pm, pm)] * np.outer(sg, sg), phi_c=co.phi_y[:, pm] * sg,
+               freq_c=np.sqrt(co.omega2[pm]) / (2 * np.pi))
+    return out
+
+
 def replicate_interval(samples: np.ndarray, nominal: np.ndarray, level: float, kind: str,
-                       min_valid: int) -> tuple[np.ndarray, np.ndarray]:
+                       min_valid: int, other_orders: np.ndarray | None = None,
+                       shift_sd: float = ORDER_SHIFT_SD) -> tuple[np.ndarray, np.ndarray]:
     """Bounds over axis 0 of the replicates ``samples`` (NaN = replicate missing).
 
     ``kind="normal"``: ``q0 - bias +- t sd sqrt(1 + 1/B)`` (the module docstring), or, where
     the bias exceeds one sd, the hull of that and ``q0 +- t sd sqrt(1 + 1/B)``: the
-    interval always contains the estimate ``nominal``. Entries with fewer than
-    ``min_valid`` finite replicates are NaN.
+    interval always contains the estimate ``nominal``. ``other_orders`` (K, ...): the
+    estimates at other model orders (NaN: not there); one further than ``shift_sd`` sd
+    from ``nominal`` says the estimate depends on the truncation, which replicates at one
+    order cannot show: the interval then also contains that estimate +- the half-width.
+    Entries with fewer than ``min_valid`` finite replicates are NaN.
     """
     a = (1.0 - level) / 2.0
     valid = np.sum(np.isfinite(samples), axis=0)
@@ -344,6 +410,13 @@ def replicate_interval(samples: np.ndarray, nominal: np.ndarray, level: float, k
         large = np.abs(bias) > sd
         lo = np.where(large, np.minimum(nominal, nominal - bias), nominal - bias) - half
         hi = np.where(large, np.maximum(nominal, nominal - bias), nominal - bias) + half
+        if other_orders is not None and len(other_orders):
+            # A mode lost at the noise floor biases its neighbours, and replicates of a
+            # model without it cannot show that; an estimate that moves when the order
+            # grows does (docs/uncertainty.md, "The model-order term").
+            far = np.abs(other_orders - nominal) > shift_sd * sd
+            lo = np.minimum(lo, np.min(np.where(far, other_orders, np.inf), axis=0) - half)
+            hi = np.maximum(hi, np.max(np.where(far, other_orders, -np.inf), axis=0) + half)
     if kind == "basic":
         lo, hi = 2 * nominal - hi, 2 * nominal - lo
     bad = valid < min_valid
@@ -377,6 +450,7 @@ def modal_intervals(
     min_valid: int | None = None,
     output_quantity: str = "displacement",
     realization: DiscreteRealization | None = None,
+    other_orders: tuple = (),
 ) -> ModalIntervals:
     """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
 
@@ -404,6 +478,10 @@ def modal_intervals(
         nominal and in every replicate, as the identification does.
     realization : the nominal ERA realization of ``markov`` at ``order`` when the caller
         has it (with ``rows``/``cols`` attributes, e.g. an ``EraResult``): spares one SVD.
+    other_orders : realizations of ``markov`` at other model orders, or their complex
+        modes (a stabilization diagram's levels above the nominal order): where one puts a
+        quantity more than ``ORDER_SHIFT_SD`` replicate sd from the nominal estimate, the
+        interval also spans that estimate (:func:`replicate_interval`).
 
     Returns
     -------
@@ -537,19 +615,25 @@ def modal_intervals(
     z0 = -cm0.lam.real / np.abs(cm0.lam)
     m0 = np.atleast_1d(mpc(cm0.c))
     iv = {}
+    alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity)
+           for a in other_orders]
+
+    def at(key: str) -> np.ndarray | None:
+        return np.stack([v[key] for v in alt]) if alt else None
+
     for key, samples, nominal in (("freq_hz", f, f0), ("zeta", z, z0), ("mpc", mp, m0)):
-        iv[key] = replicate_interval(samples, nominal, level, kind, min_valid)
+        iv[key] = replicate_interval(samples, nominal, level, kind, min_valid, at(key))
     if cb0 is not None:
-        iv["phi_y"] = replicate_interval(py, cb0.phi_y, level, kind, min_valid)
-        iv["xi_cbsi"] = replicate_interval(xc, cb0.xi, level, kind, min_valid)
+        iv["phi_y"] = replicate_interval(py, cb0.phi_y, level, kind, min_valid, at("phi_y"))
+        iv["xi_cbsi"] = replicate_interval(xc, cb0.xi, level, kind, min_valid, at("xi_cbsi"))
     else:
         iv["phi_y"] = (np.full((p, n), nan),) * 2
         iv["xi_cbsi"] = (np.full(n, nan),) * 2
     if co0 is not None:
-        iv["xi"] = replicate_interval(xi, co0.Xi, level, kind, min_valid)
-        iv["phi_c"] = replicate_interval(pc, co0.phi_y, level, kind, min_valid)
+        iv["xi"] = replicate_interval(xi, co0.Xi, level, kind, min_valid, at("xi"))
+        iv["phi_c"] = replicate_interval(pc, co0.phi_y, level, kind, min_valid, at("phi_c"))
         iv["freq_c"] = replicate_interval(fc, np.sqrt(co0.omega2) / (2 * np.pi), level, kind,
-                                          min_valid)
+                                          min_valid, at("freq_c"))
     else:
         iv["freq_c"] = (np.full(n, nan),) * 2
         iv["xi"] = (np.full((n, n), nan),) * 2

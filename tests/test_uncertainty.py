@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 from systems import paper_system
 
 import identification as idn
+from identification.era import factorize
 from identification.uncertainty import (
+    ORDER_SHIFT_SD,
     modal_intervals,
     noise_level,
     nominal_identification,
@@ -78,6 +80,31 @@ def test_intervals_scale_with_the_noise_and_contain_the_nominal():
     assert 2.0 < widths[1] / widths[0] < 8.0  # 4x the noise
 
 
+def test_other_orders_widen_every_interval_and_modes_equal_realizations():
+    """Realizations at higher orders (or their complex modes, as the harness passes a
+    stabilization diagram's levels) only widen the intervals, by the same amount; the
+    corrected Xi's bounds keep containing the nominal correction's Xi."""
+    noisy = _noisy(_exact(), 0.02, 1)
+    kw = dict(groups=[[0, 1, 2]], n_boot=12, seed=3, **KW)
+    fac = factorize(noisy, DT, rows=40, cols=120, states=12)
+    reals = tuple(fac.realization(k) for k in (8, 10, 12))
+    base = modal_intervals(noisy, DT, 6, {0: 1}, **kw)
+    wide = modal_intervals(noisy, DT, 6, {0: 1}, other_orders=reals, **kw)
+    same = modal_intervals(noisy, DT, 6, {0: 1}, other_orders=tuple(
+        idn.complex_modes_discrete(r) for r in reals), **kw)
+    nom = nominal_identification(noisy, DT, 6, {0: 1}, groups=[[0, 1, 2]], **KW)
+    widened = 0
+    for key in ("freq_hz", "zeta", "mpc", "phi_y", "xi_cbsi", "xi", "phi_c"):
+        lo0, hi0 = getattr(base, key + "_lo"), getattr(base, key + "_hi")
+        lo, hi = getattr(wide, key + "_lo"), getattr(wide, key + "_hi")
+        assert np.all(np.isfinite(lo)) and np.all(np.isfinite(lo0)), key
+        assert np.all(lo <= lo0 + 1e-15) and np.all(hi >= hi0 - 1e-15), key
+        assert np.allclose(lo, getattr(same, key + "_lo")), key
+        widened += int(np.sum(lo < lo0 - 1e-15) + np.sum(hi > hi0 + 1e-15))
+    assert widened > 0
+    assert np.all((wide.xi_lo <= nom.corrected.Xi) & (nom.corrected.Xi <= wide.xi_hi))
+
+
 def test_intervals_are_reproducible_for_a_seed():
     noisy = _noisy(_exact(), 0.01, 2)
     a = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=10, seed=5, **KW)
@@ -116,6 +143,39 @@ def test_small_bias_is_corrected_and_large_bias_widens():
             assert np.allclose([lo[0], hi[0]], [-bias - half, -bias + half], atol=1e-3)
         else:
             assert np.allclose([lo[0], hi[0]], [-bias - half, half], atol=1e-3)
+
+
+def test_an_estimate_that_moves_with_the_order_widens_only_beyond_half_an_sd():
+    """Other orders' estimates within ORDER_SHIFT_SD sd of q0 leave the interval as it is;
+    one beyond it is contained with the half-width on its side; a missing one (NaN)
+    changes nothing."""
+    z = np.random.default_rng(1).standard_normal(200)
+    z = (z - z.mean()) / z.std(ddof=1)
+    base = replicate_interval(z[:, None], np.zeros(1), 0.9, "normal", 1)
+    half = base[1][0]
+    near = np.array([[0.4], [-0.45], [np.nan]])
+    assert np.allclose(replicate_interval(z[:, None], np.zeros(1), 0.9, "normal", 1, near),
+                       base)
+    far = np.array([[0.4], [-3.0], [np.nan]])
+    lo, hi = replicate_interval(z[:, None], np.zeros(1), 0.9, "normal", 1, far)
+    assert np.isclose(lo[0], -3.0 - half) and np.isclose(hi[0], half)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), k=st.integers(1, 6), spread=st.floats(0.0, 20.0))
+def test_other_orders_only_widen_and_are_contained(seed, k, spread):
+    """The model-order term never narrows an interval, and every other order's estimate
+    beyond ORDER_SHIFT_SD sd lies inside it."""
+    rng = np.random.default_rng(seed)
+    q0 = rng.standard_normal(3)
+    samples = q0 + rng.standard_normal((30, 3))
+    others = q0 + spread * rng.standard_normal((k, 3))
+    lo0, hi0 = replicate_interval(samples, q0, 0.9, "normal", 27)
+    lo, hi = replicate_interval(samples, q0, 0.9, "normal", 27, others)
+    assert np.all(lo <= lo0) and np.all(hi >= hi0)
+    sd = np.std(samples, axis=0, ddof=1)
+    far = np.abs(others - q0) > ORDER_SHIFT_SD * sd
+    assert np.all(~far | ((lo <= others) & (others <= hi)))
 
 
 @pytest.mark.parametrize("kw, word", [({"kind": "bayes"}, "kind"), ({"level": 1.5}, "level"),

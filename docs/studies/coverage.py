@@ -33,6 +33,7 @@ from threadpoolctl import threadpool_limits
 
 import identification as idn
 import scenes
+from identification.era import factorize
 from identification.mode_selection import auto_subset
 from identification.uncertainty import modal_intervals, nominal_identification
 
@@ -91,11 +92,22 @@ def _clustered(per_trial: list[tuple[int, int]]) -> tuple[float, float, int]:
     return float(p), float(1.96 * se), int(m.sum())
 
 
+def _other_orders(noisy: np.ndarray, dt: float, r, spread: int) -> tuple:
+    """Realizations of the data at the orders above the nominal one, up to ``spread`` more
+    states, from one SVD (the harness passes its stabilization diagram's levels)."""
+    if spread <= 0:
+        return ()
+    n0 = r.A.shape[0]
+    fac = factorize(noisy, dt, rows=r.rows, cols=r.cols, states=n0 + spread)
+    return tuple(fac.realization(k) for k in range(n0 + 2, n0 + spread + 1, 2))
+
+
 def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
-        margin: int = 0) -> dict:
+        margin: int = 0, spread: int = 0) -> dict:
     """One cell; ``margin`` extra states in the nominal ERA and the replicates (the
     reported modes are then the n nominal modes nearest the exact poles, as the harness
-    keeps its physical modes out of a stabilized order above 2n)."""
+    keeps its physical modes out of a stabilized order above 2n); ``spread``: the
+    model-order term over the orders order + 2, ..., order + spread (0: none)."""
     scene = scenes.load(name)
     mk, nom0, groups, tr = _exact(scene)
     n = scene.n
@@ -125,7 +137,8 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
             else:
                 groups_t = groups
             iv = modal_intervals(noisy, scene.dt, order, scene.collocated, groups=groups_t,
-                                 n_boot=boot, seed=10_000 + t, realization=r, modes=keep)
+                                 n_boot=boot, seed=10_000 + t, realization=r, modes=keep,
+                                 other_orders=_other_orders(noisy, scene.dt, r, spread))
         except idn.IdentificationError:
             fails += 1
             continue
@@ -174,6 +187,8 @@ def main() -> None:
     ap.add_argument("--noise", nargs="*", type=float, default=[0.01, 0.05])
     ap.add_argument("--margin", type=int, default=0, help="extra ERA states (even)")
     ap.add_argument("--bias", action="store_true", help="print the estimand's bias only")
+    ap.add_argument("--spread", type=int, default=0,
+                    help="model-order term over this many extra states (even; 0: none)")
     a = ap.parse_args()
     warnings.simplefilter("ignore", RuntimeWarning)  # nan-medians of modes without bounds
     with threadpool_limits(limits=1, user_api="blas"):
@@ -186,7 +201,7 @@ def main() -> None:
         print("|---" * (len(KEYS) + 6) + "|")
         for name in a.scenes:
             for noise in a.noise:
-                r = run(name, noise, a.trials, a.boot, margin=a.margin)
+                r = run(name, noise, a.trials, a.boot, margin=a.margin, spread=a.spread)
                 cov = " | ".join(
                     f"{c:.2f} ±{e:.2f} ({m})" if m else "n/a"
                     for c, e, m in (r["coverage"][k] for k in KEYS))

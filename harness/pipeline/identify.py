@@ -31,7 +31,7 @@ import identification as idn
 from harness.config.pipeline import PIPELINE
 from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.markov import Periodic, markov_estimate
-from harness.pipeline.trust import N_BOOT, Trust, assess
+from harness.pipeline.trust import N_BOOT, Trust, assess, higher_orders
 from identification.era import factorize
 from identification.mode_selection import auto_subset
 from identification.stabilization import (
@@ -330,7 +330,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         notes.append("no correction: no complex mode to couple")
     trust = assess(markov, r, keep, cb, mpc_kept, corrected, err,
                    [g.tolist() for g in groups], sens, colloc, exp.output_quantity,
-                   n_boot=n_boot, seed=seed)
+                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order))
     return Identification(
         markov=markov,
         era=r,

@@ -37,6 +37,9 @@ from identification.uncertainty import ModalIntervals, corrected_owner, modal_in
 N_BOOT = 30
 #: Two-sided level of every reported interval.
 LEVEL = 0.9
+#: States above the identification's order whose estimates the intervals also span where
+#: they moved (the model-order term, docs/uncertainty.md; the coverage study's ``--spread``).
+ORDER_SPREAD = 12
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,14 @@ class Trust:
         return xi, np.diag(iv.xi_cbsi_lo), np.diag(iv.xi_cbsi_hi)
 
 
+def higher_orders(diagram, order: int) -> tuple:
+    """The complex modes of a stabilization diagram's levels above ``order``, up to
+    ``ORDER_SPREAD`` more states (empty without a diagram)."""
+    if diagram is None:
+        return ()
+    return tuple(lv.modes for lv in diagram.levels if order < lv.order <= order + ORDER_SPREAD)
+
+
 def assess(
     markov: np.ndarray,
     era: idn.EraResult,
@@ -112,6 +123,7 @@ def assess(
     *,
     n_boot: int = N_BOOT,
     seed: int = 0,
+    other_orders: tuple = (),
 ) -> Trust:
     """Intervals, gates, methods and verdict of one identification.
 
@@ -127,6 +139,9 @@ def assess(
     n_boot : bootstrap replicates (0: no intervals; methods and verdict from the point
         values).
     seed : seed of the bootstrap noise.
+    other_orders : the complex modes (or realizations) of the same data at the orders
+        above ``era.order`` (up to ``ORDER_SPREAD`` more states): the model-order term of
+        the intervals (:func:`identification.uncertainty.modal_intervals`).
     """
     iv = None
     if n_boot:
@@ -135,7 +150,7 @@ def assess(
                                  cols=era.cols, modes=np.asarray(physical), sensors=sensors,
                                  groups=groups or None, n_boot=n_boot, seed=seed,
                                  level=LEVEL, output_quantity=output_quantity,
-                                 realization=era)
+                                 realization=era, other_orders=other_orders)
         except idn.IdentificationError:
             iv = None
     allowance = 0.0
@@ -163,14 +178,17 @@ def assess(
 
 def assess_without_driving_point(markov: np.ndarray, era: idn.EraResult,
                                  physical: np.ndarray, output_quantity: str = "displacement",
-                                 *, n_boot: int = N_BOOT, seed: int = 0) -> Trust:
+                                 *, n_boot: int = N_BOOT, seed: int = 0,
+                                 other_orders: tuple = ()) -> Trust:
     """Intervals of frequency, damping and MPC and the verdict of a record with no
-    collocated pair (no CBSI, no correction: gate "none", every shape the standard one)."""
+    collocated pair (no CBSI, no correction: gate "none", every shape the standard one);
+    ``other_orders`` as in :func:`assess`."""
     iv = None
     if n_boot:
         iv = modal_intervals(markov, era.dt, era.order, {}, rows=era.rows, cols=era.cols,
                              modes=np.asarray(physical), n_boot=n_boot, seed=seed, level=LEVEL,
-                             output_quantity=output_quantity, realization=era)
+                             output_quantity=output_quantity, realization=era,
+                             other_orders=other_orders)
     n = int(np.asarray(physical).size)
     gate = CorrectionGate("none", "no collocated input/output pair: no CBSI and no correction")
     modes = idn.complex_modes_discrete(era).subset(np.asarray(physical))
