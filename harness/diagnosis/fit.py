@@ -206,9 +206,21 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     linear-only fit, and holding them left a cubic spring at 1.6x the noise floor),
     "modal" (frequencies and Xi) or "none".
     """
+    from . import large
+
     structural = any(registry.family(e.kind) == "structural" for e in effects)
     if linear is None:
         linear = "all"
+    if layout(d, mm).size() > large.LARGE_PARAMS:
+        # a large structure (the 36-mode truss: 1350 linear parameters): a finite-difference
+        # Jacobian of the linear parameters is out of reach (one 513-parameter fit had not
+        # finished after 49 min). The linear model alone is fitted by the modal route
+        # (harness.diagnosis.large); with effects the linear model is held
+        if not effects and linear != "none" and large.supported(d):
+            budget = {} if max_nfev is None else {"vp_iter": min(max_nfev, 4),
+                                                  "match_iter": 3 * max_nfev}
+            return evaluate(d, large.fit_linear(d, mm, **budget), (), config=config)
+        linear = "none"
     n0 = config.continuation_samples
     if (structural and linear != "none" and max_nfev is None and d.noise_var is None
             and d.lines is None and d.start == 0 and d.y.shape[1] > 2 * n0):
@@ -256,6 +268,9 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     margin = 1e-9 * np.clip(hi_e - lo_e, 0, 1)
     v_eff = np.clip(v_eff, lo_e + margin, hi_e - margin)
     v0 = np.concatenate([v_lin, v_eff])
+    if v0.size == 0:
+        # nothing to fit (a held linear model with an effect of no fitted parameter)
+        return evaluate(d, mm, effects, config=config)
     lo = np.concatenate([np.full(n_lin, -np.inf), lo_e])
     hi = np.concatenate([np.full(n_lin, np.inf), hi_e])
     if d.noise_var is None:

@@ -26,7 +26,13 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     and physical); where the two differ (:func:`same_modes`: a split pole, a dropped or a
     non-physical mode), the stabilization start, unless its prediction of the record, as
     identified, has a weighted SSE over ``config.start_sse_ratio`` times the other's.
+    Before both: a structure with more modes than that start can hold starts from every
+    mode the identification finds (:func:`every_mode_start`).
     """
+    if order is None and periodic is None:
+        every = every_mode_start(exp, config=config)
+        if every is not None:
+            return every
     strongest = _strongest_modes(exp, order, periodic, config)
     if order is not None or periodic is not None:
         return strongest
@@ -45,6 +51,49 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     if _start_sse(exp, start) <= config.start_sse_ratio * _start_sse(exp, strongest):
         return start
     return strongest
+
+
+def every_mode_start(exp: Experiment, *, config: DiagnosisConfig = DEFAULT
+                     ) -> ModalModel | None:
+    """Every mode of the identification's stabilization route
+    (:func:`harness.pipeline.identify.identify`) as a second-order model (CBSI; the
+    correction when it is a damping matrix), or None where the pulse start
+    (:func:`stable_start`) can hold them all: when the route finds at most ``p +
+    config.start_extra_modes`` modes, or the record is not one of displacement pulse tests
+    (the large linear fit, :mod:`harness.diagnosis.large`, reads those only), or the
+    identification fails.
+
+    Why: the planar truss (36 modes, 18 outputs) keeps at most 24 modes in the pulse start,
+    and the modes it lacks carry NRMSE 0.14-0.26 of a clean pulse response
+    (``docs/studies/truss_missing_modes.py``); the route finds all 36 at 1 % noise. Modes that
+    are not physical after CBSI (omega2 <= 0 or damping ratio >= 1) are dropped, as in
+    :func:`stable_start`. The 3-DOF and the chain never take this start (their route finds
+    no more modes than outputs).
+    """
+    from harness.pipeline.identify import identify
+
+    p = len(exp.outputs)
+    if exp.output_quantity != "displacement" or not all(t.excitation == "pulse"
+                                                        for t in exp.tests):
+        return None
+    try:
+        modes = identify(exp, n_boot=0).modes
+    except (ValueError, idn.IdentificationError, np.linalg.LinAlgError):
+        return None
+    if modes.n_modes <= p + config.start_extra_modes:
+        return None
+    while modes.n_modes > p + config.start_extra_modes:
+        try:
+            mm = second_order(exp, modes, damping_matrix=True)
+        except ValueError:
+            return None
+        zeta = np.diag(mm.Xi) / (2 * np.sqrt(np.abs(mm.omega2)) + 1e-300)
+        bad = np.flatnonzero((mm.omega2 <= 0) | ~((zeta > 0) & (zeta < 1)))
+        if bad.size == 0:
+            return mm
+        # CBSI orders its modes as the complex modes are ordered
+        modes = modes.subset(np.delete(np.arange(modes.n_modes), int(bad[0])))
+    return None
 
 
 def _start_sse(exp: Experiment, mm: ModalModel) -> float:
@@ -359,5 +408,5 @@ def periodic_model(exp: Experiment, periodic: Periodic, order: int | None = None
     return mm, (note,)
 
 
-__all__ = ["StableStart", "initial_model", "periodic_linear_modes", "periodic_model",
+__all__ = ["StableStart", "every_mode_start", "initial_model", "periodic_linear_modes", "periodic_model",
            "same_modes", "second_order", "stable_start"]

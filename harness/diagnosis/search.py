@@ -23,6 +23,7 @@ from harness.effects.lti import HOLDS
 from harness.pipeline.markov import Periodic
 
 from .fit import Fit, evaluate, fit, fit_periodic_linear, layout
+from .large import LARGE_PARAMS
 from .linear import initial_model, periodic_model
 from .records import Data, periodic_data, pulse_data
 from .report import Diagnosis, FoundEffect
@@ -234,7 +235,14 @@ def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: 
            config: DiagnosisConfig):
     """(data, initial model, notes) of a pulse or a periodic record."""
     if periodic is None:
-        return pulse_data(exp, hold), initial_model(exp, order, config=config), ()
+        d, mm0 = pulse_data(exp, hold), initial_model(exp, order, config=config)
+        notes: tuple[str, ...] = ()
+        if layout(d, mm0).size() > LARGE_PARAMS:
+            notes = (f"linear model: every mode of the identification ({mm0.n} modes at "
+                     f"{len(exp.outputs)} outputs), fitted as complex modes by variable "
+                     "projection and matched as a second-order model with a full Xi "
+                     "(harness.diagnosis.large); candidate effects are fitted with it held",)
+        return d, mm0, notes
     if any(t.excitation == "pulse" for t in exp.tests):
         raise ValueError("periodic= (--period) is for periodic excitation, but the file "
                          "holds pulse tests: drop --period to diagnose them as pulses")

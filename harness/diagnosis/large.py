@@ -1,0 +1,394 @@
+"""The linear model of a large structure (more modes than the pulse start can hold, e.g. the
+36-mode planar truss sensed at 18 outputs): every mode the identification finds, as a
+second-order model fitted to the identified complex modes in the modal domain.
+
+Why a separate route: the time-domain output-error fit of :func:`harness.diagnosis.fit.fit`
+differentiates by finite differences, one simulation per linear parameter. With all 36 truss
+modes and a full damping matrix (the truss' damping is strongly non-proportional: with Xi
+held diagonal even the truth's modes misfit a clean 1 % record at NRMSE 0.054) that is 1350
+parameters on 288,000 residuals: a dense Jacobian of 3 GB, and the 513-parameter version had
+not finished one fit in 49 minutes. Here the residual is instead the mismatch of the model's
+complex modes (its poles and its residues ``c b^T``) with the identified ones, each weighted
+by the energy it would carry in the weighted time-domain residual of the record's pulse
+tests: 36 x (2 + 2 x 18 x 2) real residuals, and a Jacobian whose columns come from one
+eigen-decomposition each (:func:`_jacobian`: first-order eigen-perturbation, closed form).
+On a clean truss record the identified complex modes predict the record at the noise (NRMSE
+0.01009 at a floor of 0.01003, 1 % noise, seed 100), so a second-order model matching them
+does too.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.linalg
+
+import identification as idn
+
+from .model import ModalModel, state_matrices
+
+#: a linear model with more parameters than this (:meth:`harness.diagnosis.fit.Layout.size`)
+#: is not fitted in the time domain: a finite-difference Jacobian of it is out of reach
+#: (the 3-DOF: 18, the 6-DOF chain: <= 150; the truss' 18-mode start: 513, all 36: 1350)
+LARGE_PARAMS = 400
+
+
+def mode_weights(lam: np.ndarray, W: np.ndarray, N: int, dt: float) -> tuple[np.ndarray,
+                                                                               np.ndarray]:
+    """(residue weight (n,), pole weight per unit residue (n,)) of complex modes ``lam``
+    (rad/s) observed over ``N`` samples of ``dt`` s: the square roots of the energies of
+    ``z^k`` and of ``k dt z^k`` (z = exp(lam dt)) over the record, so that a residue error
+    dR and a pole error dlam weigh as the pulse-response errors they cause."""
+    k = np.arange(N)[:, None]
+    a2 = np.abs(np.exp(lam * dt))[None, :] ** (2 * k)
+    e0 = np.sum(a2, axis=0)
+    e1 = np.sum((k * dt) ** 2 * a2, axis=0)
+    return np.sqrt(2 * e0), np.sqrt(2 * e1)
+
+
+def complex_modes_of(mm: ModalModel) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray] | None:
+    """(lam (n,), residues (n, p, m), V, Winv) of the oscillatory eigenvalues of ``mm``
+    (Im > 0, sorted by |lam|), or None when the model has not ``n`` such pairs."""
+    A, B = state_matrices(mm)
+    C = np.hstack([mm.phi_y, np.zeros_like(mm.phi_y)])
+    lam, V = np.linalg.eig(A)
+    keep = np.flatnonzero(lam.imag > 0)
+    if keep.size != mm.n:
+        return None
+    keep = keep[np.argsort(np.abs(lam[keep]))]
+    try:
+        Winv = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return None
+    R = (C @ V[:, keep]).T[:, :, None] * (Winv[keep] @ B)[:, None, :]
+    return lam[keep], R, V, Winv
+
+
+def _jacobian(lay, v: np.ndarray, wl: np.ndarray, wR: np.ndarray) -> np.ndarray | None:
+    """Jacobian of :func:`match_modes`' residual at ``v`` in closed form: first-order
+    perturbation of the eigen-decomposition ``A V = V Lam`` (distinct eigenvalues).
+
+    For ``dA``: ``G = V^-1 dA V``, ``dlam_i = G_ii``, ``dV = V F`` and ``d(V^-1) = -F V^-1``
+    with ``F_ki = G_ki / (lam_i - lam_k)`` (``F_ii = 0``: a normalization the residues do
+    not see). The residue ``R_i = (C v_i) (w_i B)`` then changes by
+    ``(C V F)_i (w_i B) - (C v_i) (F V^-1 B)_i`` plus the direct ``dC``, ``dB`` terms. Every
+    ``dA`` of omega2 or Xi is one or two outer products ``a b^T`` (one entry of A's velocity
+    rows), so all columns come from a few matrix products."""
+    mm = lay.unpack(v)
+    n, p, m = lay.n, lay.p, lay.m
+    A, B = state_matrices(mm)
+    C = np.hstack([mm.phi_y, np.zeros_like(mm.phi_y)])
+    lam_all, V = np.linalg.eig(A)
+    keep = np.flatnonzero(lam_all.imag > 0)
+    if keep.size != n:
+        return None
+    keep = keep[np.argsort(np.abs(lam_all[keep]))]
+    Winv = np.linalg.inv(V)
+    CV, WB = C @ V, Winv @ B  # (p, 2n), (2n, m)
+    diff = lam_all[None, :] - lam_all[:, None]  # [k, i] = lam_i - lam_k
+    with np.errstate(divide="ignore"):
+        M = np.where(np.eye(2 * n, dtype=bool), 0.0, 1.0 / np.where(diff == 0, np.inf, diff))
+    # M[k, i] = 1 / (lam_i - lam_k); rows i of F use M[i, k] = 1 / (lam_k - lam_i)
+    iu = lay.xi_index()
+    # the outer products a b^T of each omega2 / Xi parameter: (P, 2, 2n) each
+    k_idx = np.arange(n)
+    a_list = [-Winv[:, n + k_idx].T[:, None, :].repeat(2, axis=1)]
+    b_list = [np.stack([V[k_idx, :], np.zeros((n, 2 * n))], axis=1)]
+    r, c = iu
+    a2 = np.stack([-Winv[:, n + r].T, -Winv[:, n + c].T], axis=1)
+    b2 = np.stack([V[n + c, :], np.where((r != c)[:, None], V[n + r, :], 0.0)], axis=1)
+    a_list.append(a2)
+    b_list.append(b2)
+    a = np.concatenate(a_list)  # (P, 2, 2n)
+    b = np.concatenate(b_list)
+    P1 = a.shape[0]
+    dlam = np.zeros((P1, n), complex)
+    dR = np.zeros((P1, n, p, m), complex)
+    Mk = M[:, keep]  # (2n, n)
+    for t in range(2):
+        at, bt = a[:, t, :], b[:, t, :]  # (P, 2n)
+        dlam += at[:, keep] * bt[:, keep]
+        # (C V F)_i = b_i (C diag(a) M)_i
+        cvf = np.einsum("pk,Pk,ki->Pip", CV, at, Mk) * bt[:, keep][:, :, None]
+        # (F V^-1 B)_i = a_i (M diag(b) V^-1 B)_i
+        fwb = np.einsum("ik,Pk,km->Pim", M[keep], bt, WB) * at[:, keep][:, :, None]
+        dR += cvf[:, :, :, None] * WB[keep][None, :, None, :] \
+            - CV[:, keep].T[None, :, :, None] * fwb[:, :, None, :]
+    # shapes: phi_y[q, k] enters C (row q) and, at a tied input j, B (phi_u[j] = phi_y[q])
+    free_u = [j for j in range(m) if j not in lay.tied]
+    P2 = p * n + len(free_u) * n
+    dR2 = np.zeros((P2, n, p, m), complex)
+    Vk = V[:n][:, keep]  # (n, n): V[k, i]
+    Wk = Winv[keep][:, n:]  # (n, n): Winv[i, n + k]
+    for q in range(p):
+        cols = q * n + np.arange(n)
+        dR2[cols, :, q, :] += Vk[:, :, None] * WB[keep][None, :, :]
+        for j, qq in lay.tied.items():
+            if qq == q:
+                dR2[cols, :, :, j] += (Wk.T[:, :, None] * CV[:, keep].T[None, :, :])
+    for f, j in enumerate(free_u):
+        cols = p * n + f * n + np.arange(n)
+        dR2[cols, :, :, j] += Wk.T[:, :, None] * CV[:, keep].T[None, :, :]
+    dlam = np.concatenate([dlam, np.zeros((P2, n), complex)])
+    dR = np.concatenate([dR, dR2])
+    de = np.concatenate([dlam * wl[None], (dR * wR[None]).reshape(len(dR), -1)], axis=1)
+    return np.concatenate([de.real, de.imag], axis=1).T
+
+
+def match_modes(mm0: ModalModel, lam_t: np.ndarray, R_t: np.ndarray, tied: dict[int, int],
+                channel_weight: np.ndarray, N: int, dt: float, *,
+                max_nfev: int = 60) -> ModalModel:
+    """The second-order model nearest to ``target``'s complex modes, from ``mm0``.
+
+    Parameters
+    ----------
+    mm0 : start (as many modes as ``target``; the CBSI model of them).
+    lam_t, R_t : (n,) target poles (continuous time, rad/s) and (n, p, m) residues
+        ``c b^T`` (displacement outputs per unit input) of the complex modes.
+    tied : collocated input -> output index (the input's shape is that output's row).
+    channel_weight : (p, m) weight of a unit response at output p to input j in the
+        weighted time-domain residual (the root sum of squares over that input's tests of
+        amplitude / channel RMS).
+    N, dt : samples per test and the sample time, s (the energy of each mode's error).
+    max_nfev : solver iterations (each one Jacobian).
+
+    The residual per target mode i: ``(R_model - R_target) * channel_weight * w0_i`` and
+    ``(lam_model - lam_target) * |R_target * channel_weight| * w1_i``
+    (:func:`mode_weights`), real and imaginary parts. Xi is fitted full.
+    """
+    from .fit import Layout
+
+    p, m = mm0.phi_y.shape[0], mm0.phi_u.shape[0]
+    lay = Layout(mm0.n, p, m, dict(tied))
+    lam_t, R_t = np.asarray(lam_t, complex), np.asarray(R_t, complex)
+    w0, w1 = mode_weights(lam_t, channel_weight, N, dt)
+    wR = w0[:, None, None] * channel_weight[None]
+    wl = w1 * np.sqrt(np.sum(np.abs(R_t * channel_weight[None]) ** 2, axis=(1, 2)))
+    n_res = 2 * (lam_t.size + R_t.size)
+    cap = 1e6 * float(np.sqrt(np.sum(np.abs(R_t * wR) ** 2)))
+
+    def fun(v):
+        got = complex_modes_of(lay.unpack(v))
+        if got is None or got[0].size != lam_t.size:
+            return np.full(n_res, cap)
+        lam, R = got[0], got[1]
+        e = np.concatenate([((lam - lam_t) * wl), ((R - R_t) * wR).ravel()])
+        out = np.concatenate([e.real, e.imag])
+        return np.where(np.isfinite(out), out, cap)
+
+    def jac(v):
+        J = _jacobian(lay, v, wl, wR)
+        if J is None or not np.all(np.isfinite(J)):
+            return np.zeros((n_res, v.size))
+        return J
+
+    v = lay.pack(mm0)
+    v, _ = levenberg_marquardt(fun, jac, v, max_iter=max_nfev)
+    return lay.unpack(v)
+
+
+def levenberg_marquardt(fun, jac, v: np.ndarray, *, max_iter: int, ftol: float = 1e-10,
+                        max_tries: int = 12) -> tuple[np.ndarray, int]:
+    """Minimize ``|fun(v)|^2`` by Levenberg-Marquardt steps on the normal equations
+    ``(J^T J + mu diag(J^T J)) dv = -J^T r`` (Marquardt's scaling). Returns (v, iterations).
+
+    Why not ``scipy.optimize.least_squares``: its trust-region step takes an SVD of the
+    Jacobian every iteration; for the truss' 2664 x 1350 one that was 4 s of an iteration's
+    4.7 s. The normal equations cost one product and one Cholesky (the residual is a
+    modal mismatch, well conditioned after the diagonal scaling)."""
+    r = fun(v)
+    cost = float(r @ r)
+    mu = 1e-3
+    it = 0
+    for it in range(1, max_iter + 1):
+        J = jac(v)
+        JtJ, g = J.T @ J, J.T @ r
+        dg = np.diag(JtJ).copy()
+        dg[dg <= 0] = 1.0
+        s = 1 / np.sqrt(dg)
+        Js = JtJ * np.outer(s, s)  # unit diagonal: mu is relative to each column's size
+        accepted = False
+        for _ in range(max_tries):
+            try:
+                with warnings.catch_warnings():
+                    # a gauge direction the residues do not see makes J^T J singular; the
+                    # damping mu I keeps the step finite and small along it
+                    warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+                    step = -s * scipy.linalg.solve(Js + mu * np.eye(len(s)), s * g,
+                                                   assume_a="pos")
+            except (np.linalg.LinAlgError, ValueError):
+                mu *= 10
+                continue
+            r_try = fun(v + step)
+            cost_try = float(r_try @ r_try)
+            if cost_try < cost:
+                done = cost - cost_try <= ftol * cost
+                v, r, cost = v + step, r_try, cost_try
+                mu = max(mu / 3, 1e-9)
+                accepted = True
+                break
+            mu *= 4
+        if not accepted or done:
+            break
+    return v, it
+
+
+def _pole_regressors(lam: np.ndarray, u: np.ndarray, dt: float):
+    """(Z (B, N, n, m) complex, S (B, N, n, m) complex): the ZOH-sampled responses
+    ``z[k+1] = a z[k] + g u[k]`` (a = exp(lam dt), g = (a - 1) / lam) of each pole to each
+    input of each test, and their derivatives d z / d lam (
+    ``s[k+1] = a s[k] + dt a z[k] + g' u[k]``, g' = (dt a - g) / lam)."""
+    import scipy.signal
+
+    a = np.exp(lam * dt)
+    g = (a - 1) / lam
+    gp = (dt * a - g) / lam
+    B, N, m = u.shape
+    n = lam.size
+    Z = np.zeros((B, N, n, m), complex)
+    S = np.zeros((B, N, n, m), complex)
+    for b in range(B):
+        for j in range(m):
+            uj = u[b, :, j]
+            if not np.any(uj):
+                continue
+            for i in range(n):
+                z = scipy.signal.lfilter([0.0, 1.0], [1.0, -a[i]], g[i] * uj)
+                Z[b, :, i, j] = z
+                S[b, :, i, j] = scipy.signal.lfilter([0.0, 1.0], [1.0, -a[i]],
+                                                     dt * a[i] * z + gp[i] * uj)
+    return Z, S
+
+
+def vp_fit(y: np.ndarray, u: np.ndarray, weight: np.ndarray, dt: float, lam0: np.ndarray, *,
+           max_iter: int = 8, rtol: float = 1e-6):
+    """Output-error fit of a complex modal model ``y = sum_i 2 Re(R_i z_i)`` (``z_i`` the
+    ZOH response of pole ``lam_i``, ``R_i`` (p, m) complex residues) to (B, N, p) pulse
+    tests by variable projection: for given poles the residues are the weighted linear
+    least-squares solution, output by output (``weight`` (B, 1, p)); the poles take
+    Levenberg-Marquardt steps on the projected residual with Kaufman's Jacobian
+    ``-P_perp dZ/dlam x`` (Golub & Pereyra 2003), formed from Gram matrices of the
+    regressors per test (the weight is constant over a test's samples), never as a
+    (B N p) x 2n matrix.
+
+    Returns (lam (n,), residues (n, p, m), weighted SSE, iterations).
+    """
+    B, N, p = y.shape
+    m = u.shape[-1]
+    n = lam0.size
+    K = 2 * n * m
+    w2 = weight[:, 0, :] ** 2  # (B, p)
+    yy = np.sum(y**2, axis=1)  # (B, p)
+
+    def grams(lam, want_s):
+        Z, S = _pole_regressors(lam, u, dt)
+        # real regressors: 2 Re(R z) = [2 Re z, -2 Im z] . [Re R, Im R]
+        X = np.concatenate([2 * Z.real, -2 * Z.imag], axis=-1).reshape(B, N, K)
+        Xt = X.transpose(0, 2, 1)
+        gzz, gzy = Xt @ X, Xt @ y
+        out = {"gzz": gzz, "gzy": gzy}
+        if want_s:
+            # d/dsigma = d/dlam, d/domega = j d/dlam: per mode [sigma cols | omega cols]
+            Ss = np.concatenate([2 * S.real, -2 * S.imag], axis=-1)  # (B, N, n, 2m)
+            So = np.concatenate([-2 * S.imag, -2 * S.real], axis=-1)
+            D = np.stack([Ss, So], axis=3).reshape(B, N, 2 * K)  # (i, type, j, ri)
+            Dt = D.transpose(0, 2, 1)
+            out.update(gzs=Xt @ D, gss=Dt @ D, gsy=Dt @ y)
+        return out
+
+    def solve(G):
+        xs, sse = np.zeros((p, K)), 0.0
+        for q in range(p):
+            A = np.einsum("b,bkl->kl", w2[:, q], G["gzz"])
+            rhs = w2[:, q] @ G["gzy"][:, :, q]
+            A = A + 1e-12 * np.trace(A) / K * np.eye(K)
+            x = np.linalg.solve(A, rhs)
+            xs[q] = x
+            sse += float(w2[:, q] @ yy[:, q] - 2 * x @ rhs + x @ A @ x)
+        return xs, sse
+
+    def as_imr(xs):
+        # X's columns are (i, ri, j): mode, real/imaginary part, input
+        return xs.reshape(p, n, 2, m)
+
+    lam = np.asarray(lam0, complex).copy()
+    G = grams(lam, True)
+    xs, sse = solve(G)
+    mu, it = 1e-3, 0
+    for it in range(1, max_iter + 1):
+        c = as_imr(xs)  # (p, n, m, 2)
+        H = np.zeros((2 * n, 2 * n))
+        g = np.zeros(2 * n)
+        for q in range(p):
+            # D's columns are (i, t, ri, j): mode, sigma/omega, part, input
+            Cq = np.zeros((n, 2, 2, m, n, 2))
+            for t in range(2):
+                Cq[np.arange(n), t, :, :, np.arange(n), t] = c[q]
+            Cq = Cq.reshape(2 * K, 2 * n)
+            xq = xs[q]
+            A = np.einsum("b,bkl->kl", w2[:, q], G["gzz"])
+            A = A + 1e-12 * np.trace(A) / K * np.eye(K)
+            ZD = np.einsum("b,bkl->kl", w2[:, q], G["gzs"]) @ Cq  # (K, 2n)
+            DD = Cq.T @ np.einsum("b,bkl->kl", w2[:, q], G["gss"]) @ Cq
+            H += DD - ZD.T @ np.linalg.solve(A, ZD)
+            g += Cq.T @ (w2[:, q] @ G["gsy"][:, :, q]) - ZD.T @ xq
+        improved = False
+        for _ in range(10):
+            step = np.linalg.solve(H + mu * np.diag(np.diag(H)), g)
+            lam_try = lam + step[0::2] + 1j * step[1::2]
+            if np.any(lam_try.real >= 0) or np.any(lam_try.imag <= 0):
+                mu *= 10
+                continue
+            G_try = grams(lam_try, True)
+            xs_try, sse_try = solve(G_try)
+            if sse_try < sse:
+                improved = sse - sse_try > rtol * sse
+                lam, G, xs, sse = lam_try, G_try, xs_try, sse_try
+                mu = max(mu / 10, 1e-9)
+                break
+            mu *= 10
+        if not improved:
+            break
+    c = as_imr(xs)
+    R = np.transpose(c[:, :, 0] + 1j * c[:, :, 1], (1, 0, 2))  # (n, p, m)
+    return lam, R, sse, it
+
+
+def supported(d) -> bool:
+    """Whether :func:`fit_linear` can fit ``d``: pulse-type tests (the whole record scored,
+    no band), the input held over each sample, displacement outputs."""
+    return (d.noise_var is None and d.lines is None and d.start == 0 and d.hold == "zoh"
+            and d.quantity == "displacement")
+
+
+def channel_weights(d) -> np.ndarray:
+    """(p, m) weight of a unit residue at output p for input j in the weighted residual:
+    the root sum of squares over the tests of (peak |u_j|) x (1 / channel RMS)."""
+    peak = np.max(np.abs(d.u), axis=1)  # (B, m)
+    return np.sqrt(np.einsum("bj,bp->pj", peak**2, d.weight[:, 0, :] ** 2))
+
+
+def fit_linear(d, mm: ModalModel, *, vp_iter: int = 4, match_iter: int = 60) -> ModalModel:
+    """The linear model of a large structure fitted to pulse record ``d`` (:func:`supported`)
+    from ``mm``: its complex modes refitted to the record by variable projection
+    (:func:`vp_fit`: the poles from ``mm``'s, the residues the exact weighted least-squares
+    ones), then the second-order model matched to them (:func:`match_modes`, from ``mm``).
+
+    Measured on a clean truss record (36 modes, 18 outputs, 1 % noise, seed 100): the ERA
+    modes predict it at NRMSE 0.01009 with Ljung-Box p 1e-13 (the residues are off); with
+    the residues of the projection 0.00997, p 0.19; the second-order model matched to them
+    0.01001, p 0.085 (floor 0.01003): consistent with noise.
+    """
+    got = complex_modes_of(mm)
+    if got is None:
+        raise ValueError("the linear model has a mode that is not an underdamped "
+                         "oscillation; its complex modes cannot start the fit")
+    lam, R, _, _ = vp_fit(d.y, d.u, d.weight, d.dt, got[0], max_iter=vp_iter)
+    return match_modes(mm, lam, R, d.tied, channel_weights(d), d.y.shape[1], d.dt,
+                       max_nfev=match_iter)
+
+
+__all__ = ["LARGE_PARAMS", "channel_weights", "complex_modes_of", "fit_linear",
+           "levenberg_marquardt", "match_modes", "mode_weights", "supported", "vp_fit"]
