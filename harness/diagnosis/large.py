@@ -24,8 +24,6 @@ import warnings
 import numpy as np
 import scipy.linalg
 
-import identification as idn
-
 from .model import ModalModel, state_matrices
 
 #: a linear model with more parameters than this (:meth:`harness.diagnosis.fit.Layout.size`)
@@ -202,7 +200,8 @@ def levenberg_marquardt(fun, jac, v: np.ndarray, *, max_iter: int, ftol: float =
     cost = float(r @ r)
     mu = 1e-3
     it = 0
-    for it in range(1, max_iter + 1):
+    while it < max_iter:
+        it += 1
         J = jac(v)
         JtJ, g = J.T @ J, J.T @ r
         dg = np.diag(JtJ).copy()
@@ -317,7 +316,8 @@ def vp_fit(y: np.ndarray, u: np.ndarray, weight: np.ndarray, dt: float, lam0: np
     G = grams(lam, True)
     xs, sse = solve(G)
     mu, it = 1e-3, 0
-    for it in range(1, max_iter + 1):
+    while it < max_iter:
+        it += 1
         c = as_imr(xs)  # (p, n, m, 2)
         H = np.zeros((2 * n, 2 * n))
         g = np.zeros(2 * n)

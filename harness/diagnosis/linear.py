@@ -408,5 +408,5 @@ def periodic_model(exp: Experiment, periodic: Periodic, order: int | None = None
     return mm, (note,)
 
 
-__all__ = ["StableStart", "every_mode_start", "initial_model", "periodic_linear_modes", "periodic_model",
-           "same_modes", "second_order", "stable_start"]
+__all__ = ["StableStart", "every_mode_start", "initial_model", "periodic_linear_modes",
+           "periodic_model", "same_modes", "second_order", "stable_start"]
