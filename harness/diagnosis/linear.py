@@ -72,16 +72,25 @@ def every_mode_start(exp: Experiment, *, config: DiagnosisConfig = DEFAULT
     """
     from harness.pipeline.identify import identify
 
+    from .large import vp_fit
+    from .records import pulse_data
+
     p = len(exp.outputs)
     if exp.output_quantity != "displacement" or not all(t.excitation == "pulse"
                                                         for t in exp.tests):
         return None
     try:
-        modes = identify(exp, n_boot=0).modes
+        idf = identify(exp, n_boot=0)
     except (ValueError, idn.IdentificationError, np.linalg.LinAlgError):
         return None
+    modes = idf.modes
     if modes.n_modes <= p + config.start_extra_modes:
         return None
+    try:
+        d = pulse_data(exp)
+    except ValueError:
+        return None
+    modes = _add_weak_modes(exp, d, modes, idf.all_modes, config, vp_fit)
     while modes.n_modes > p + config.start_extra_modes:
         try:
             mm = second_order(exp, modes, damping_matrix=True)
@@ -94,6 +103,50 @@ def every_mode_start(exp: Experiment, *, config: DiagnosisConfig = DEFAULT
         # CBSI orders its modes as the complex modes are ordered
         modes = modes.subset(np.delete(np.arange(modes.n_modes), int(bad[0])))
     return None
+
+
+def _add_weak_modes(exp: Experiment, d, stable: idn.ComplexModes, era: idn.ComplexModes,
+                    config: DiagnosisConfig, vp_fit) -> idn.ComplexModes:
+    """``stable`` with the poles of ``era`` (the identification's ERA at its chosen order)
+    that did not stand over the orders but are physical and needed: underdamped (damping
+    ratio below the route's ``ZETA_MAX``), driven at the driving point (reciprocity:
+    :func:`_driving_point_ratio` >= ``config.start_min_drive``), of pulse amplitude at least
+    ``config.start_min_weight`` of the largest, and lowering the BIC of the record's
+    complex-mode fit (residues by least squares, :func:`harness.diagnosis.large.vp_fit`
+    with the poles held) by more than ``config.bic_margin``; strongest first.
+
+    Why: at 2 % noise the truss' 65.6 Hz mode (damping ratio 0.015) stood at ERA's order
+    104 but not over the orders; without it the clean record's residual kept 6 % of its
+    energy in that mode and failed the whiteness test.
+    """
+    from harness.pipeline.identify import ZETA_MAX
+
+    zeta = era.damping_ratio
+    near = np.array([np.min(np.abs(np.abs(stable.lam) - abs(x)) / abs(x)) for x in era.lam])
+    w = np.linalg.norm(era.c, axis=0) * np.linalg.norm(era.b, axis=1)
+    drive = _driving_point_ratio(exp, era)
+    ok = ((near > config.firm_freq_tol) & (zeta > 0) & (zeta < ZETA_MAX)
+          & (drive >= config.start_min_drive) & (w >= config.start_min_weight * np.max(w)))
+    if not ok.any():
+        return stable
+    n_obs = d.y.size
+    per_mode = 2 + 2 * d.y.shape[-1] * d.u.shape[-1]  # a pole and its complex residues
+    lam = np.asarray(stable.lam)
+    sse = vp_fit(d.y, d.u, d.weight, d.dt, lam, max_iter=0)[2]
+    added = []
+    for i in np.flatnonzero(ok)[np.argsort(-w[ok])]:
+        trial = np.append(lam, era.lam[i])
+        sse_try = vp_fit(d.y, d.u, d.weight, d.dt, trial, max_iter=0)[2]
+        if n_obs * np.log(sse_try / sse) + per_mode * np.log(n_obs) < -config.bic_margin:
+            lam, sse = trial, sse_try
+            added.append(int(i))
+    if not added:
+        return stable
+    both = idn.ComplexModes(lam=np.concatenate([stable.lam, era.lam[added]]),
+                            b=np.vstack([stable.b, era.b[added]]),
+                            c=np.hstack([stable.c, era.c[:, added]]), d=stable.d,
+                            excluded=stable.excluded)
+    return both.subset(np.argsort(np.abs(both.lam)))
 
 
 def _start_sse(exp: Experiment, mm: ModalModel) -> float:
@@ -241,7 +294,7 @@ def _driving_point_ratio(exp: Experiment, modes: idn.ComplexModes) -> np.ndarray
     outputs of |residue for that input| (1 for a mode strongest at its driving point)."""
     from harness.pipeline.identify import collocated_indices
 
-    r = np.abs(modes.c[:, :, None] * modes.b.T[None, :, :])  # (p, n, m)
+    r = np.abs(modes.c[:, :, None] * modes.b[None, :, :])  # (p, n, m)
     out = np.zeros(modes.n_modes)
     for i, j in collocated_indices(exp).items():
         out = np.maximum(out, r[j, :, i] / (np.max(r[:, :, i], axis=0) + 1e-300))

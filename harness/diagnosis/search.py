@@ -238,7 +238,8 @@ def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: 
         d, mm0 = pulse_data(exp, hold), initial_model(exp, order, config=config)
         notes: tuple[str, ...] = ()
         if layout(d, mm0).size() > LARGE_PARAMS:
-            notes = (f"linear model: every mode of the identification ({mm0.n} modes at "
+            notes = (f"linear model: every mode of the identification, weak ones included "
+                     f"({mm0.n} modes at "
                      f"{len(exp.outputs)} outputs), fitted as complex modes by variable "
                      "projection and matched as a second-order model with a full Xi "
                      "(harness.diagnosis.large); candidate effects are fitted with it held",)
