@@ -26,7 +26,13 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     and physical); where the two differ (:func:`same_modes`: a split pole, a dropped or a
     non-physical mode), the stabilization start, unless its prediction of the record, as
     identified, has a weighted SSE over ``config.start_sse_ratio`` times the other's.
+    Before both: a structure with more modes than that start can hold starts from every
+    mode the identification finds (:func:`every_mode_start`).
     """
+    if order is None and periodic is None:
+        every = every_mode_start(exp, config=config)
+        if every is not None:
+            return every
     strongest = _strongest_modes(exp, order, periodic, config)
     if order is not None or periodic is not None:
         return strongest
@@ -45,6 +51,102 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     if _start_sse(exp, start) <= config.start_sse_ratio * _start_sse(exp, strongest):
         return start
     return strongest
+
+
+def every_mode_start(exp: Experiment, *, config: DiagnosisConfig = DEFAULT
+                     ) -> ModalModel | None:
+    """Every mode of the identification's stabilization route
+    (:func:`harness.pipeline.identify.identify`) as a second-order model (CBSI; the
+    correction when it is a damping matrix), or None where the pulse start
+    (:func:`stable_start`) can hold them all: when the route finds at most ``p +
+    config.start_extra_modes`` modes, or the record is not one of displacement pulse tests
+    (the large linear fit, :mod:`harness.diagnosis.large`, reads those only), or the
+    identification fails.
+
+    Why: the planar truss (36 modes, 18 outputs) keeps at most 24 modes in the pulse start,
+    and the modes it lacks carry NRMSE 0.14-0.26 of a clean pulse response
+    (``docs/studies/truss_missing_modes.py``); the route finds all 36 at 1 % noise. Modes that
+    are not physical after CBSI (omega2 <= 0 or damping ratio >= 1) are dropped, as in
+    :func:`stable_start`. The 3-DOF and the chain never take this start (their route finds
+    no more modes than outputs).
+    """
+    from harness.pipeline.identify import identify
+
+    from .large import vp_fit
+    from .records import pulse_data
+
+    p = len(exp.outputs)
+    if exp.output_quantity != "displacement" or not all(t.excitation == "pulse"
+                                                        for t in exp.tests):
+        return None
+    try:
+        idf = identify(exp, n_boot=0)
+    except (ValueError, idn.IdentificationError, np.linalg.LinAlgError):
+        return None
+    modes = idf.modes
+    if modes.n_modes <= p + config.start_extra_modes:
+        return None
+    try:
+        d = pulse_data(exp)
+    except ValueError:
+        return None
+    modes = _add_weak_modes(exp, d, modes, idf.all_modes, config, vp_fit)
+    while modes.n_modes > p + config.start_extra_modes:
+        try:
+            mm = second_order(exp, modes, damping_matrix=True)
+        except ValueError:
+            return None
+        zeta = np.diag(mm.Xi) / (2 * np.sqrt(np.abs(mm.omega2)) + 1e-300)
+        bad = np.flatnonzero((mm.omega2 <= 0) | ~((zeta > 0) & (zeta < 1)))
+        if bad.size == 0:
+            return mm
+        # CBSI orders its modes as the complex modes are ordered
+        modes = modes.subset(np.delete(np.arange(modes.n_modes), int(bad[0])))
+    return None
+
+
+def _add_weak_modes(exp: Experiment, d, stable: idn.ComplexModes, era: idn.ComplexModes,
+                    config: DiagnosisConfig, vp_fit) -> idn.ComplexModes:
+    """``stable`` with the poles of ``era`` (the identification's ERA at its chosen order)
+    that did not stand over the orders but are physical and needed: underdamped (damping
+    ratio below the route's ``ZETA_MAX``), driven at the driving point (reciprocity:
+    :func:`_driving_point_ratio` >= ``config.start_min_drive``), of pulse amplitude at least
+    ``config.start_min_weight`` of the largest, and lowering the BIC of the record's
+    complex-mode fit (residues by least squares, :func:`harness.diagnosis.large.vp_fit`
+    with the poles held) by more than ``config.bic_margin``; strongest first.
+
+    Why: at 2 % noise the truss' 65.6 Hz mode (damping ratio 0.015) stood at ERA's order
+    104 but not over the orders; without it the clean record's residual kept 6 % of its
+    energy in that mode and failed the whiteness test.
+    """
+    from harness.pipeline.identify import ZETA_MAX
+
+    zeta = era.damping_ratio
+    near = np.array([np.min(np.abs(np.abs(stable.lam) - abs(x)) / abs(x)) for x in era.lam])
+    w = np.linalg.norm(era.c, axis=0) * np.linalg.norm(era.b, axis=1)
+    drive = _driving_point_ratio(exp, era)
+    ok = ((near > config.firm_freq_tol) & (zeta > 0) & (zeta < ZETA_MAX)
+          & (drive >= config.start_min_drive) & (w >= config.start_min_weight * np.max(w)))
+    if not ok.any():
+        return stable
+    n_obs = d.y.size
+    per_mode = 2 + 2 * d.y.shape[-1] * d.u.shape[-1]  # a pole and its complex residues
+    lam = np.asarray(stable.lam)
+    sse = vp_fit(d.y, d.u, d.weight, d.dt, lam, max_iter=0)[2]
+    added = []
+    for i in np.flatnonzero(ok)[np.argsort(-w[ok])]:
+        trial = np.append(lam, era.lam[i])
+        sse_try = vp_fit(d.y, d.u, d.weight, d.dt, trial, max_iter=0)[2]
+        if n_obs * np.log(sse_try / sse) + per_mode * np.log(n_obs) < -config.bic_margin:
+            lam, sse = trial, sse_try
+            added.append(int(i))
+    if not added:
+        return stable
+    both = idn.ComplexModes(lam=np.concatenate([stable.lam, era.lam[added]]),
+                            b=np.vstack([stable.b, era.b[added]]),
+                            c=np.hstack([stable.c, era.c[:, added]]), d=stable.d,
+                            excluded=stable.excluded)
+    return both.subset(np.argsort(np.abs(both.lam)))
 
 
 def _start_sse(exp: Experiment, mm: ModalModel) -> float:
@@ -192,7 +294,7 @@ def _driving_point_ratio(exp: Experiment, modes: idn.ComplexModes) -> np.ndarray
     outputs of |residue for that input| (1 for a mode strongest at its driving point)."""
     from harness.pipeline.identify import collocated_indices
 
-    r = np.abs(modes.c[:, :, None] * modes.b.T[None, :, :])  # (p, n, m)
+    r = np.abs(modes.c[:, :, None] * modes.b[None, :, :])  # (p, n, m)
     out = np.zeros(modes.n_modes)
     for i, j in collocated_indices(exp).items():
         out = np.maximum(out, r[j, :, i] / (np.max(r[:, :, i], axis=0) + 1e-300))
@@ -359,5 +461,5 @@ def periodic_model(exp: Experiment, periodic: Periodic, order: int | None = None
     return mm, (note,)
 
 
-__all__ = ["StableStart", "initial_model", "periodic_linear_modes", "periodic_model",
-           "same_modes", "second_order", "stable_start"]
+__all__ = ["StableStart", "every_mode_start", "initial_model", "periodic_linear_modes",
+           "periodic_model", "same_modes", "second_order", "stable_start"]
