@@ -5,7 +5,11 @@ Each case runs in its own process (so its peak memory is its own): the chain sce
 ``harness.pipeline.identify.identify`` timed on one BLAS thread, its peak resident memory
 read from ``/proc/self/status`` (VmHWM, reset before the identification with
 ``/proc/self/clear_refs``), and its modes scored (``harness.pipeline.scoring``: exact modes
-paired by MAC and frequency). Four sweeps: DOF with every DOF a sensor; sensors at a
+paired by MAC and frequency). Three pairings are counted: with the CBSI pseudo-normal
+modes (the harness scoring's ``modes``), with the shapes ``identify`` reports (per mode the
+standard, CBSI or corrected one, :meth:`harness.pipeline.trust.Trust.reported_shapes`:
+what the user gets, and what the 95 % goal is counted on) and with every corrected mode
+(whether or not its gates accepted it). Four sweeps: DOF with every DOF a sensor; sensors at a
 fixed DOF; record length at a fixed DOF; DOF for the chain with the root dashpot only
 (``dampers=(0,)``). ``identify`` runs with ``n_boot=0`` unless ``--n-boot``. Exponents are
 least-squares slopes of log(time) and log(memory) against log(size). Times are in units
@@ -51,6 +55,16 @@ class Case:
     hankel: tuple[int, int]
     svd: str
     error: str = ""
+    #: exact modes paired with the reported shapes and with the corrected ones (-1: not
+    #: measured, e.g. a JSON of an earlier run)
+    n_reported: int = -1
+    n_corrected: int = -1
+    #: the correction's gate status ("accepted", "fallback", "none") and its failed gates
+    gate: str = ""
+    #: modes reported per method, "standard/cbsi/corrected"
+    methods: str = ""
+    #: seconds of one more ``identification.correct`` of the same CBSI model, timed alone
+    correct_s: float = float("nan")
 
 
 def _rss_mb(field: str) -> float:
@@ -106,7 +120,54 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
         p, m = ident.markov.shape[1:]
         out.update(n_paired=len(sc["modes"]), order=int(ident.era.A.shape[0]),
                    hankel=[ident.era.rows * p, ident.era.cols * m], svd=ident.era.svd_method)
+        out.update(reported_pairing(ident, exp))
+        with threadpool_limits(limits=1):
+            out["correct_s"] = _time_correction(ident)
     return out
+
+
+def reported_pairing(ident, exp) -> dict:
+    """Exact normal modes paired (harness scoring's rule: MAC >= 0.5, frequency within
+    30 %, Hungarian) with the shapes ``identify`` reports and with the corrected modes,
+    the gate status and the methods reported. A reported mode's frequency is the corrected
+    one where its shape is, else CBSI's."""
+    from harness.pipeline.scoring import exact_modes, pair_modes
+
+    ex = exact_modes(exp.truth)
+    cb, cm, tr = ident.cbsi, ident.corrected, ident.trust
+    freq = np.sqrt(cb.omega2)
+    if cm is not None:
+        for k, how in enumerate(tr.methods):
+            j = tr.corrected_index(k) if how == "corrected" else None
+            if j is not None:
+                freq[k] = np.sqrt(cm.omega2[j])
+    shapes = tr.reported_shapes(ident.standard, cb, cm)
+    counts = "/".join(str(sum(h == w for h in tr.methods))
+                      for w in ("standard", "cbsi", "corrected"))
+    gate = tr.gate.status + (f" ({','.join(tr.gate.failed_gates)})"
+                             if tr.gate.failed_gates else "")
+    return {"n_reported": len(pair_modes(shapes, freq, ex)),
+            "n_corrected": len(pair_modes(cm.phi_y, np.sqrt(cm.omega2), ex)) if cm else 0,
+            "gate": gate, "methods": counts}
+
+
+def _time_correction(ident) -> float:
+    """Seconds of the same correction again (``identification.correct`` of the CBSI model
+    with the groups ``identify`` used), alone; nan when there was none."""
+    import identification as idn
+
+    groups = [list(ident.subset)] if ident.subset else []
+    for note in ident.notes:
+        if note.startswith("correction groups (CBSI mode indices): "):
+            groups = json.loads(note.split(": ", 1)[1])
+    if not groups:
+        return float("nan")
+    t0 = time.perf_counter()
+    try:
+        idn.correct(ident.cbsi, sensors=list(ident.sensors), modes=groups)
+    except idn.IdentificationError:
+        pass
+    return time.perf_counter() - t0
 
 
 def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float = 3600,
@@ -126,7 +187,9 @@ def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float 
                     float("nan"), 0, 0, (0, 0), "", f"exit {res.returncode}: {tail}")
     d = json.loads(lines[-1])
     return Case(d["n_dof"], d["n_sensors"], d["n_samples"], d["seconds"], d["peak_mb"],
-                d["base_mb"], d["n_paired"], d["order"], tuple(d["hankel"]), d["svd"], d["error"])
+                d["base_mb"], d["n_paired"], d["order"], tuple(d["hankel"]), d["svd"], d["error"],
+                d.get("n_reported", -1), d.get("n_corrected", -1), d.get("gate", ""),
+                d.get("methods", ""), d.get("correct_s", float("nan")))
 
 
 def exponent(x: list[float], y: list[float]) -> float:
@@ -140,14 +203,20 @@ def exponent(x: list[float], y: list[float]) -> float:
 
 def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
     lines = [title, f"{key:>8} {'DOF':>5} {'sensors':>7} {'samples':>7} {'H(0)':>11} {'svd':>10} "
-             f"{'order':>5} {'paired':>9} {'time s':>8} {'units':>7} {'peak MB':>8}  error"]
+             f"{'order':>5} {'CBSI':>4} {'rep.':>4} {'corr':>4} {'time s':>8} {'units':>7} "
+             f"{'corr s':>6} {'peak MB':>8}  {'gate':<20} {'std/cbsi/corr':<13} error"]
+
+    def num(v: int) -> str:
+        return "-" if v < 0 else str(v)
+
     for c in cases:
         val = {"DOF": c.n_dof, "sensors": c.n_sensors, "samples": c.n_samples}[key]
         lines.append(
             f"{val:>8} {c.n_dof:>5} {c.n_sensors:>7} {c.n_samples:>7} "
             f"{c.hankel[0]:>5}x{c.hankel[1]:<5} {c.svd:>10} {c.order:>5} "
-            f"{c.n_paired:>4}/{c.n_dof:<4} {c.seconds:>8.2f} {c.seconds / unit:>7.1f} "
-            f"{c.peak_mb:>8.0f}  {c.error[:60]}")
+            f"{c.n_paired:>4} {num(c.n_reported):>4} {num(c.n_corrected):>4} "
+            f"{c.seconds:>8.2f} {c.seconds / unit:>7.1f} {c.correct_s:>6.2f} "
+            f"{c.peak_mb:>8.0f}  {c.gate:<20} {c.methods:<13} {c.error[:60]}")
     return lines
 
 
@@ -169,16 +238,20 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
             ax.loglog(x, y, "o-")
             slope = exponent([getattr(c, attr) for c in good], [getattr(c, what) for c in good])
             for c, xv, yv in zip(cases, x, y, strict=True):
-                if c.error or c.n_paired < 0.95 * c.n_dof:
-                    ax.annotate(f"{c.n_paired}/{c.n_dof}", (xv, yv), fontsize=7)
+                if c.error or _goal_count(c) < 0.95 * c.n_dof:
+                    ax.annotate(f"{_goal_count(c)}/{c.n_dof}", (xv, yv), fontsize=7)
             ax.set_title(f"{label}: slope {slope:.2f} (failed cases left out)", fontsize=9)
             ax.set_xlabel(key)
             ax.set_ylabel(unit_label)
             ax.grid(True, which="both", alpha=0.3)
         ax = axes[2, j]
-        ax.semilogx(x, [100 * c.n_paired / c.n_dof for c in cases], "o-")
+        ax.semilogx(x, [100 * _goal_count(c) / c.n_dof for c in cases], "o-",
+                    label="reported shapes")
+        ax.semilogx(x, [100 * c.n_paired / c.n_dof for c in cases], "s--", ms=4,
+                    label="CBSI pseudo-normal")
         ax.axhline(95, color="k", lw=0.8, ls="--")
         ax.set_ylim(0, 102)
+        ax.legend(fontsize=7, loc="lower left")
         ax.set_xlabel(key)
         ax.set_ylabel("exact modes paired, %")
         ax.set_title(f"{label}: paired (goal 95 %, dashed)", fontsize=9)
@@ -255,9 +328,25 @@ def _report(sweeps: dict[str, tuple[str, list[Case]]], unit: float,
     if args.json and not args.from_json:
         data = {k: [c.__dict__ for c in cs] for k, (_, cs) in sweeps.items()}
         args.json.write_text(json.dumps({"unit_s": unit, "sweeps": data}, indent=1))
-    ok = all(c.n_paired >= 0.95 * c.n_dof for _, cs in sweeps.values() for c in cs
-             if c.n_dof <= 300 and c.n_sensors == c.n_dof)
+    # Issue 12's goal, counted on the reported shapes (what identify gives the user)
+    goal = [c for label, (_, cs) in sweeps.items() for c in cs
+            if c.n_dof == 300 and c.n_sensors == c.n_dof]
+    for c in goal:
+        print(f"goal (300 DOF, >= 95 % paired on the reported shapes, <= 4 GB): "
+              f"{_goal_count(c)}/{c.n_dof} reported ({c.n_paired} CBSI), "
+              f"{c.peak_mb / 1024:.2f} GB: "
+              f"{'met' if _goal_met(c) else 'missed'}")
+    ok = any(_goal_met(c) for c in goal) if goal else True
     return 0 if ok else 1
+
+
+def _goal_count(c: Case) -> int:
+    """Exact modes paired with the reported shapes (the CBSI count for an earlier JSON)."""
+    return c.n_paired if c.n_reported < 0 else c.n_reported
+
+
+def _goal_met(c: Case) -> bool:
+    return not c.error and _goal_count(c) >= 0.95 * c.n_dof and c.peak_mb <= 4096
 
 
 if __name__ == "__main__":

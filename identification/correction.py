@@ -327,7 +327,8 @@ def _normal_modes_from_state_matrix(
         )
     order = np.argsort(w.real)
     omega2, T = w.real[order], T.real[:, order]
-    T = T / np.sqrt(np.abs(np.einsum("ij,jk,ki->i", T.T, Mh, T)))[None, :]
+    # diag(T^T Mh T) without the n^3 loop of a three-operand einsum (0.22 s at 298 modes)
+    T = T / np.sqrt(np.abs(np.sum(T * (Mh @ T), axis=0)))[None, :]
     xi = np.linalg.solve(T, md @ T)  # Eq. 25
     asym = float(np.linalg.norm(xi - xi.T) / max(np.linalg.norm(xi), 1e-300))
     return omega2, T, symmetrize(xi), asym

@@ -229,10 +229,18 @@ _WARM_EXTRA = 10
 
 def corrected_owner(corrected: CorrectedModel | None) -> np.ndarray:
     """(n_corrected,) the CBSI mode each corrected mode comes from: T mixes modes only
-    within a group, so its largest entry per column names it (empty without a model)."""
+    within a group, so its largest entries name them, one corrected mode per CBSI mode
+    (an assignment maximizing the sum of ``|T|``; the largest entry per column wherever
+    those are distinct). Two close modes mixed half and half (the 100-DOF chain's pairs
+    near its cut-off frequency) can have their largest entries in the same row, and the
+    per-column maximum then gave one CBSI mode two corrected modes and another none.
+    Empty without a model."""
     if corrected is None:
         return np.zeros(0, dtype=int)
-    return np.argmax(np.abs(corrected.T), axis=0).astype(int)
+    rows, cols = linear_sum_assignment(-np.abs(corrected.T))
+    owner = np.empty(corrected.T.shape[1], dtype=int)
+    owner[cols] = rows
+    return owner
 
 
 def _warm_start(r0: DiscreteRealization, rows: int, cols: int, seed: int) -> np.ndarray | None:

@@ -241,3 +241,41 @@ def test_default_chain_pairing_is_capped_by_cbsi_not_by_era():
     exp = simulate_experiment(default, method="exact")
     got = len(score_experiment(identify(exp, n_boot=0), exp, 0.0)["modes"])
     assert ceiling - 1 <= got <= ceiling
+
+
+def test_corrected_owner_is_one_to_one_for_half_mixed_pairs():
+    """Two CBSI modes mixed half and half by T (the default chain's close pairs): the
+    largest entries of both corrected columns sit in one row, and the owner must still
+    give each CBSI mode its own corrected mode (the reported shapes read it)."""
+    from dataclasses import replace
+
+    from identification.uncertainty import corrected_owner
+
+    cb = _paper_like_cbsi()
+    cm = idn.correct(cb)
+    t = np.eye(cb.n_modes)
+    t[:2, :2] = [[0.72, 0.71], [0.69, -0.70]]  # both columns largest in row 0
+    owner = corrected_owner(replace(cm, T=t))
+    assert sorted(owner.tolist()) == list(range(cb.n_modes))
+    assert owner[2:].tolist() == list(range(2, cb.n_modes))
+    # where the per-column maxima are distinct, the owner is exactly them
+    assert corrected_owner(cm).tolist() == np.argmax(np.abs(cm.T), axis=0).tolist()
+
+
+def _paper_like_cbsi() -> idn.CbsiModel:
+    s = random_system(11, 4, m=1)
+    r = idn.era(s.markov(DT, 400), DT, 8)
+    return idn.cbsi(idn.complex_modes_discrete(r), collocated={0: 0})
+
+
+def test_default_chain_100_dof_corrected_shapes_pair_every_mode():
+    """With a sensor at every mass and every mode identified, the well-determined
+    correction (Eq. 38) recovers the normal modes that CBSI's pseudo-normal modes miss:
+    all 100 of the default 100-DOF chain pair (CBSI: fewer than 95, above)."""
+    from harness.pipeline.scoring import exact_modes, pair_modes
+
+    exp = simulate_experiment(scenes.load("chain", n=100), method="exact")
+    ident = identify(exp, n_boot=0)
+    cm = ident.corrected
+    assert cm is not None and cm.case == "well-determined"
+    assert len(pair_modes(cm.phi_y, np.sqrt(cm.omega2), exact_modes(exp.truth))) == 100
