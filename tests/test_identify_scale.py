@@ -279,3 +279,44 @@ def test_default_chain_100_dof_corrected_shapes_pair_every_mode():
     cm = ident.corrected
     assert cm is not None and cm.case == "well-determined"
     assert len(pair_modes(cm.phi_y, np.sqrt(cm.omega2), exact_modes(exp.truth))) == 100
+
+
+def _exact_cbsi(scene) -> tuple[idn.CbsiModel, object, np.ndarray]:
+    """CBSI of the scene's exact complex modes (no data, no ERA), the exact modes for the
+    scorer, and each complex mode's amplitude at the driven mass over its largest."""
+    from harness.pipeline.scoring import ExactModes
+    from identification.modal import complex_modes_continuous
+    from identification.realization import ContinuousRealization
+    from scenes.truth import compute_truth
+
+    n, drive = scene.M.shape[0], scene.inputs[0]
+    mi = np.linalg.inv(scene.M)
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [-mi @ scene.K, -mi @ scene.D]])
+    b = np.zeros((2 * n, 1))
+    b[n:, 0] = mi[:, drive]
+    c = np.hstack([np.eye(n), np.zeros((n, n))])
+    modes = complex_modes_continuous(ContinuousRealization(a, b, c, np.zeros((n, 1))))
+    t = compute_truth(scene.M, scene.D, scene.K, tuple(range(n)))
+    amp = np.abs(modes.c[drive]) / np.abs(modes.c).max(axis=0)
+    return (idn.cbsi(modes, collocated={0: drive}),
+            ExactModes(t.omega2, t.phi, t.Xi, np.zeros(n), np.zeros(n)), amp)
+
+
+@pytest.mark.slow
+def test_default_300_dof_chain_has_a_mode_the_end_force_cannot_excite():
+    """Why the reported shapes of the default 300-DOF chain cannot reach 95 %: the
+    mid-span dashpot localizes one complex mode (30.28 Hz) around itself, its amplitude at
+    the driven end mass 1e-14 of its peak, so no input-output data show it, while the
+    correction (Eq. 38) needs every mode: driven at mass 151 instead, where every mode
+    has amplitude, the correction of the exact complex modes pairs all 300 normal modes
+    (CBSI's pseudo-normal modes 283)."""
+    from harness.pipeline.scoring import pair_modes
+
+    _, _, amp = _exact_cbsi(scenes.load("chain", n=300))
+    hidden = np.flatnonzero(amp < 1e-12)
+    assert hidden.size == 1 and amp[np.argsort(amp)[1]] > 1e-6
+    cb, exact, amp = _exact_cbsi(scenes.load("chain", n=300, inputs=(151,)))
+    assert amp.min() > 1e-6
+    assert len(pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact)) < 285
+    cm = idn.correct(cb)
+    assert len(pair_modes(cm.phi_y, np.sqrt(cm.omega2), exact)) == 300
