@@ -41,11 +41,12 @@ _OVERSAMPLE_FRAC = 0.25
 #: when the wanted ones moved by less than ``_KRYLOV_TOL`` (relative). Smaller blocks reach
 #: a higher polynomial degree for the same products (the float32 product costs about the
 #: same per column at 32 columns as at 63 on one thread): on the truss's noisy 2826 x 2816
-#: Hankel (1 % noise, 250 triplets, against an exact SVD) 512 columns in blocks of 32 leave
-#: the leading 120 singular values within 1.2e-5 and 1 - cos of the largest principal angle
-#: of the leading 104 left vectors at 6e-6; blocks of 63 needed 756 columns for 6e-8 and
-#: 1.5e-7, with no difference in the modes identified (seeds 0..4: the same 36 modes,
-#: mean MAC equal to 4 digits).
+#: Hankel (1 % noise, 250 triplets, against an exact SVD) 512 columns in blocks of 32 and
+#: the half step of the last step leave the leading 120 singular values within 4e-6 and
+#: 1 - cos of the largest principal angle of the leading 104 left vectors at 7e-7 (blocks
+#: of 63: 756 columns for 6e-8 and 1.5e-7); the modes identified are the exact SVD's
+#: (seeds 0..4: the same 36, mean MAC 0.99535 as the exact SVD's, the weakest mode's
+#: 0.7625 against 0.7627).
 _KRYLOV_BLOCK_MIN = 16
 _KRYLOV_BLOCK_FRAC = 0.125
 _KRYLOV_MAX_COLS = 4.0
@@ -57,12 +58,15 @@ _KRYLOV_TOL = 1e-3
 #: only show where the spectrum ends and are not waited for.
 _FOCUS_MARGIN = 48
 #: The last step of the range finder (see :func:`_range_basis`) is one float64 pass over
-#: the matrix, not two, when the Krylov space did not run out and its smallest wanted
-#: Ritz value is above this fraction of the largest (a noise floor): the float32 rounding
-#: of the Krylov basis (6e-8 of the largest singular value) is then below 1e-3 of the
-#: noise the data carry in every direction kept. Below it (exact or nearly exact data)
-#: the float64 step ``orth(a Z)`` keeps the triplets exact to float64 round-off.
+#: the matrix, not two (its half step ``a Z`` in float32), when the Krylov space did not
+#: run out and its smallest wanted Ritz value is above this fraction of the largest (a
+#: noise floor): float32 rounding (6e-8 of the largest singular value) is then below 1e-3
+#: of the noise the data carry in every direction kept. Below it (exact or nearly exact
+#: data) the float64 step ``orth(a Z)`` keeps the triplets exact to float64 round-off.
 _ONE_PASS_FLOOR = 1e-4
+#: ... and when the normalized half step is orthonormal within this (see
+#: :func:`_cholesky_orth`).
+_ONE_PASS_ORTH = 0.5
 #: :func:`_projected_svd` takes the singular values from the Gram matrix of the
 #: projection when all are above this fraction of the largest (accurate to 1e-8 then).
 _GRAM_SVD_MIN = 1e-4
@@ -119,9 +123,13 @@ def _range_basis(
     The last step depends on the data:
 
     * a noise floor (the ``ell``-th Ritz value above ``_ONE_PASS_FLOOR`` of the first):
-      Q is the ``ell`` leading left Ritz vectors, orthonormalized in float64; the float32
-      rounding they carry is far below the noise in every direction, and
-      :func:`_projected_svd` then makes one float64 pass ``Q^T a``;
+      the ``ell`` leading right Ritz vectors Z and ``Q = orth(a Z)`` with the product in
+      float32 (the float32 rounding is far below the noise in every direction kept) and
+      the orthonormalization in float64; :func:`_projected_svd` then makes the one float64
+      pass ``Q^T a``. This half step matters: on the truss at 1 % noise the left Ritz
+      vectors alone left the leading 104 directions 5.7e-6 (1 - cos) off an exact SVD and
+      the weakest mode's MAC 0.7599 instead of the exact SVD's 0.7627; ``a Z`` leaves
+      6.6e-7 and 0.7625;
     * exact or nearly exact data: the ``ell`` leading right Ritz vectors Z and
       ``Q = orth(a Z)``, a float64 product with the float64 matrix, so range(Q) lies in
       range(a) to float64 round-off: on exact data of rank <= ell the triplets are exact
@@ -188,17 +196,31 @@ def _range_basis(
     lam, vec = sla.eigh(gram[:d, :d], driver="evd", check_finite=False)
     lam, vec = lam[::-1][:ell], vec[:, ::-1][:, :ell]
     if not exhausted and lam[-1] > _ONE_PASS_FLOOR**2 * lam[0]:
-        return _cholesky_orth((basis[:, :d] @ vec.astype(np.float32)).astype(np.float64)), used
+        # a noise floor: the half step a Z in float32 (normalized, Z's columns are the
+        # right Ritz vectors scaled by 1 / Ritz value, so a Z is orthonormal to float32
+        # rounding and Cholesky QR finishes it in float64)
+        z32 = (images[:, :d] @ (vec / np.sqrt(lam)[None, :])).astype(np.float32)
+        x = (a32 @ z32).astype(np.float64)
+        x /= np.linalg.norm(x, axis=0)[None, :]
+        q = _cholesky_orth(x)
+        if q is not None:
+            return q, used
     lam = np.maximum(lam, lam[0] * 1e-14 + 1e-300)  # round-off directions: kept
     z = images[:, :d] @ (vec / np.sqrt(lam)[None, :])
     return _orth(a @ z), used
 
 
-def _cholesky_orth(x: np.ndarray) -> np.ndarray:
-    """Orthonormal basis of the columns of a well-conditioned ``x`` by Cholesky QR (one
-    Gram matrix and a triangular solve: a third of Householder QR's cost); orthonormal to
-    float64 round-off when the columns of ``x`` are already orthonormal to float32's."""
-    r = sla.cholesky(x.T @ x, lower=False, check_finite=False)
+def _cholesky_orth(x: np.ndarray) -> np.ndarray | None:
+    """Orthonormal basis of the columns of ``x`` by Cholesky QR (one Gram matrix and a
+    triangular solve: a third of Householder QR's cost), orthonormal to float64 round-off
+    when the columns of ``x`` are already orthonormal to float32's; None when
+    ``||x^T x - I||_F`` exceeds ``_ONE_PASS_ORTH`` (below 0.5, cond(x) <= sqrt(3) and one
+    Cholesky QR is orthonormal to float64 round-off; above it: a Krylov basis that lost
+    its orthogonality, as on nearly exact data, where it measured 6.5)."""
+    g = x.T @ x
+    if np.linalg.norm(g - np.eye(g.shape[0])) > _ONE_PASS_ORTH:
+        return None
+    r = sla.cholesky(g, lower=False, check_finite=False)
     return sla.solve_triangular(r, x.T, trans="T", lower=False, check_finite=False).T
 
 
