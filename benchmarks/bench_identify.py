@@ -120,10 +120,17 @@ def bench_identify(repeats: int, unit: float, run: bool = True) -> list[str]:
     p, m = ident.markov.shape[1:]
     ok = "ok" if r <= IDENTIFY_GOAL_UNITS else "MISS"
     td, rd = float(np.median(secs["default"])), float(np.median(ratios["default"]))
+    from harness.pipeline.scoring import score_typed_experiment
+
+    sc = score_typed_experiment(ident, exp)
+    macs = np.array([md.mac_cbsi for md in sc.modes])
     lines = [f"identify(truss, 1 % noise, n_boot=0): {t:.3f} s = {r:.1f} units "
              f"(goal <= {IDENTIFY_GOAL_UNITS:g}: {ok}); H(0) {era.rows * p} x {era.cols * m} "
              f"{era.svd_method}, {era.singular_values.size} triplets, order {era.A.shape[0]}, "
              f"{ident.physical.size} physical modes",
+             f"  accuracy against the truth: {len(sc.modes)} of {sc.n_exact} modes paired, "
+             f"CBSI MAC mean {macs.mean():.5f}, weakest {macs.min():.4f} (an exact SVD: 36, "
+             "0.99061, 0.7627 on this record)",
              f"identify(truss, 1 % noise) with the default 30 bootstrap replicates: "
              f"{td:.3f} s = {rd:.1f} units"]
     if run:
