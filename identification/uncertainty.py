@@ -36,6 +36,12 @@ Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
 5. A mode is resolved, and has bounds, when it paired in at least ``level`` of the
    replicates: the replicates that lose a mode are its worst ones, and more than the
    interval's tail mass ``1 - level`` of them missing could hide a whole tail.
+6. The model-order term (``other_orders``): the same quantities from realizations of the
+   data at higher orders; where one is further than ``ORDER_SHIFT_SD`` replicate sd from
+   the estimate, the interval also spans it. A mode at the noise floor that the nominal
+   loses biases its neighbours, and replicates of a model without it cannot show that;
+   an estimate that moves with the order does (the chain at 5 %: frequency coverage 0.84
+   -> 0.88, MPC 0.84 -> 0.87; 1 % unchanged).
 
 Everything is a pure function of its arguments and the seed. (Above 500 lines: the
 replicate loop, its pairing and the interval rules are one procedure whose parts must
