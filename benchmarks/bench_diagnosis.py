@@ -23,6 +23,7 @@ Jacobian over 46 parameters); the Python loop's cost from its time per simulatio
 
 Run: ``python -m benchmarks.bench_diagnosis [--quick]`` (quick: fewer repeats, the joint
 fits with the Python loop capped at 40 iterations on (a), 3 on (c)).
+``--truss``: the large route's steps on a clean truss record (:func:`bench_truss`).
 ``--diagnose [--f16 F16.mcap]``: whole ``diagnose`` runs of (a) (kernel and Python loop),
 (b) as a random-force experiment (kernel; the Python loop's time estimated from its
 measured cost per nonlinear simulation and the run's count) and the F-16 record.
@@ -315,6 +316,51 @@ def bench_diagnoses(quick: bool, f16_mcap: str | None) -> None:
         _print({"engine": "kernel", **time_diagnosis(exp_c, periodic=per)})
 
 
+def bench_truss(noise: float = 0.01, seed: int = 100) -> None:
+    """The linear fit of a clean truss record (36 modes, 18 outputs, 4 pulse tests of 4000
+    samples): each step of the large route (:mod:`harness.diagnosis.large`) in CPU seconds
+    and in units of :func:`benchmarks.units.unit_seconds`, against the cost of one
+    finite-difference Jacobian of the time-domain fit (one linear simulation per linear
+    parameter, 1350 of them: estimated from one simulation timed here; the fit before took
+    several such Jacobians and did not finish in 49 min)."""
+    import harness
+    import scenes
+    from benchmarks.units import unit_seconds
+    from harness.diagnosis import diagnose, large
+    from harness.diagnosis.linear import every_mode_start
+
+    exp = harness.simulate_experiment(scenes.load("planar_truss_36dof"), noise=noise,
+                                      seed=seed, amplitudes=(1.0, 3.0))
+    d = pulse_data(exp)
+    unit = unit_seconds()
+
+    def cpu(fn):
+        t0 = time.process_time()
+        out = fn()
+        return out, time.process_time() - t0
+
+    mm0, t_start = cpu(lambda: every_mode_start(exp))
+    lam0 = large.complex_modes_of(mm0)[0]
+    (lam, R, _, it), t_vp = cpu(lambda: large.vp_fit(d.y, d.u, d.weight, d.dt, lam0,
+                                                     max_iter=4))
+    _, t_match = cpu(lambda: large.match_modes(mm0, lam, R, d.tied, large.channel_weights(d),
+                                               d.y.shape[1], d.dt))
+    _, t_sim = cpu(lambda: dg.evaluate(d, mm0, ()))
+    n_par = layout(d, mm0).size()
+    res, t_diag = cpu(lambda: diagnose(exp))
+    unit2 = unit_seconds()
+    u = 0.5 * (unit + unit2)
+    print(f"truss, {noise:g} noise, seed {seed}: {mm0.n} modes, {n_par} linear parameters; "
+          f"unit {unit:.3g} s before, {unit2:.3g} s after")
+    for name, t in (("every-mode start (identify + weak modes)", t_start),
+                    (f"variable projection ({it} iterations)", t_vp),
+                    ("modal-domain match", t_match), ("one linear simulation", t_sim),
+                    ("one finite-difference Jacobian (estimate)", n_par * t_sim),
+                    (f"whole diagnose (consistent {res.consistent_with_noise}, "
+                     f"{len(res.effects)} effects)", t_diag)):
+        _print({"step": name, "cpu_s": t, "units": t / u})
+
+
 def _print(row: dict) -> None:
     print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
@@ -326,7 +372,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--diagnose", action="store_true",
                     help="time whole diagnoses of (a), (b) and, with --f16, the F-16")
     ap.add_argument("--f16", help="the F-16 MCAP (python -m harness.cli measured f16 --out D)")
+    ap.add_argument("--truss", action="store_true",
+                    help="time the linear fit of a clean 36-mode truss record, step by step")
     args = ap.parse_args(argv)
+    if args.truss:
+        with threadpool_limits(limits=1, user_api="blas"):
+            bench_truss()
+        return
     rp, rk = (1, 3) if args.quick else (2, 7)
     if not nk.numba_available():
         print("numba is not importable: nothing to compare")

@@ -391,9 +391,10 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 if passes and (best is None or change < best[2]):
                     best = (c, trial, change, consistent(d, trial, config=config)[0])
                 if (linear == "none" and not passes
-                        and registry.family(c.effect.kind) == "structural"):
+                        and registry.family(c.effect.kind) == "structural"
+                        and layout(d, f.model).size() <= LARGE_PARAMS):
                     # inconclusive held: frequencies and damping free, from the held fit's
-                    # effect parameters
+                    # effect parameters (not for a large model: fit() holds its linear part)
                     attempts.append(("modal", trial.effects, config.joint_nfev))
         if best is None:
             break
