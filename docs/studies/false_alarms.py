@@ -2,7 +2,8 @@
 the search keeps any effect although the record has none.
 
 Each record: the scene's pulse tests at amplitudes 1 and 3 (as tests/test_diagnose.py),
-measurement noise at the given level, seeds 100..100+N-1, no effect injected. A record is a
+measurement noise at the given level, seeds 100..100+N-1 (``--first-seed``), no effect
+injected. A record is a
 false alarm when ``diagnose(record).effects`` is not empty.
 
 Run: ``PYTHONPATH=. python docs/studies/false_alarms.py --scenes spring_mass_3dof,chain
@@ -30,6 +31,9 @@ def main() -> None:
     ap.add_argument("--scenes", default="spring_mass_3dof,chain,planar_truss_36dof")
     ap.add_argument("--noise", default="0.01,0.02")
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=100,
+                    help="seeds first-seed .. first-seed + seeds - 1 (default 100; a long row "
+                         "can be split over processes)")
     ap.add_argument("--time-limit", type=float, default=None,
                     help="seconds of wall time per row (default none)")
     args = ap.parse_args()
@@ -39,7 +43,7 @@ def main() -> None:
             sc = scenes.load(name)
             for noise in (float(x) for x in args.noise.split(",")):
                 alarms, kept, done, t0 = 0, [], 0, time.perf_counter()
-                for seed in range(100, 100 + args.seeds):
+                for seed in range(args.first_seed, args.first_seed + args.seeds):
                     if args.time_limit is not None and time.perf_counter() - t0 > args.time_limit:
                         break
                     t1 = time.perf_counter()
