@@ -218,7 +218,7 @@ def _cholesky_orth(x: np.ndarray) -> np.ndarray | None:
     Cholesky QR is orthonormal to float64 round-off; above it: a Krylov basis that lost
     its orthogonality, as on nearly exact data, where it measured 6.5)."""
     g = x.T @ x
-    if np.linalg.norm(g - np.eye(g.shape[0])) > _ONE_PASS_ORTH:
+    if not np.linalg.norm(g - np.eye(g.shape[0])) <= _ONE_PASS_ORTH:  # NaN refused too
         return None
     r = sla.cholesky(g, lower=False, check_finite=False)
     return sla.solve_triangular(r, x.T, trans="T", lower=False, check_finite=False).T
