@@ -70,14 +70,34 @@ def estimand_bias(name: str) -> dict:
     return out
 
 
-def _pair(lam: np.ndarray, lam_t: np.ndarray, tol: float = 0.1) -> np.ndarray:
-    """For each identified mode the exact one (Hungarian on relative distance), or -1."""
+def _pair(lam: np.ndarray, lam_t: np.ndarray, tol: float = 0.1, c: np.ndarray | None = None,
+          c_t: np.ndarray | None = None, mac_min: float = 0.5) -> np.ndarray:
+    """For each identified mode the exact one, or -1: Hungarian on relative eigenvalue
+    distance, plus (1 - MAC) of the complex shapes and MAC >= ``mac_min`` when the shapes
+    are given (the harness's scoring rule, ``scoring.pair_modes``). Without the shapes a
+    noise pole in a lost mode's place is scored as that mode: on the truss at 5 % that
+    made most of the "misses" (frequency errors of 20-165 half-widths at 60-79 Hz)."""
     rel = np.abs(lam[:, None] - lam_t[None, :]) / np.abs(lam_t)[None, :]
+    ok = rel <= tol
+    cost = rel.copy()
+    if c is not None and c_t is not None:
+        m = np.atleast_2d(idn.mac(c, c_t))
+        ok &= m >= mac_min
+        cost = cost + (1.0 - m)
     out = np.full(lam.size, -1)
-    for i, j in zip(*linear_sum_assignment(rel), strict=True):
-        if rel[i, j] <= tol:
+    for i, j in zip(*linear_sum_assignment(np.where(ok, cost, 1e6)), strict=True):
+        if ok[i, j]:
             out[i] = j
     return out
+
+
+def _exact_shapes(nom0, lam_t: np.ndarray) -> np.ndarray:
+    """(p, n) complex shapes at the sensors of the exact modes, in ``lam_t`` order (the
+    noise-free identification's)."""
+    k0 = _pair(nom0.modes.lam, lam_t)
+    c_t = np.zeros((nom0.modes.c.shape[0], lam_t.size), complex)
+    c_t[:, k0[k0 >= 0]] = nom0.modes.c[:, k0 >= 0]
+    return c_t
 
 
 def _clustered(per_trial: list[tuple[int, int]]) -> tuple[float, float, int]:
@@ -112,6 +132,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
     mk, nom0, groups, tr = _exact(scene)
     n = scene.n
     lam_t = tr.eigenvalues
+    c_t = _exact_shapes(nom0, lam_t)
     rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
     per: dict[str, list[tuple[int, int]]] = {k: [] for k in KEYS}
     lost = unresolved = fails = corr_failed = 0
@@ -126,7 +147,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
             keep = None
             if margin:
                 cm = idn.complex_modes_discrete(r)
-                hit = _pair(cm.lam, lam_t)
+                hit = _pair(cm.lam, lam_t, c=cm.c, c_t=c_t)
                 keep = np.flatnonzero(hit >= 0)
             nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
                                          groups=groups, realization=r, modes=keep)
@@ -142,7 +163,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
         except idn.IdentificationError:
             fails += 1
             continue
-        k = _pair(nom.modes.lam, lam_t)
+        k = _pair(nom.modes.lam, lam_t, c=nom.modes.c, c_t=c_t)
         have = k >= 0
         lost += n - int(np.sum(have))
         res = have & np.isfinite(iv.freq_hz_lo)
