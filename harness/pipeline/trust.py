@@ -30,6 +30,7 @@ from identification.mode_selection import (
     mode_methods,
     shape_uncertainty,
 )
+from identification.stabilization import StabilizationDiagram
 from identification.uncertainty import ModalIntervals, corrected_owner, modal_intervals
 
 #: Bootstrap replicates of an identification (50-100 give the 5 % / 95 % bounds to a few
@@ -100,7 +101,7 @@ class Trust:
         return xi, np.diag(iv.xi_cbsi_lo), np.diag(iv.xi_cbsi_hi)
 
 
-def higher_orders(diagram, order: int) -> tuple:
+def higher_orders(diagram: StabilizationDiagram | None, order: int) -> tuple[idn.ComplexModes, ...]:
     """The complex modes of a stabilization diagram's levels above ``order``, up to
     ``ORDER_SPREAD`` more states (empty without a diagram)."""
     if diagram is None:
