@@ -329,14 +329,14 @@ def _report(sweeps: dict[str, tuple[str, list[Case]]], unit: float,
         data = {k: [c.__dict__ for c in cs] for k, (_, cs) in sweeps.items()}
         args.json.write_text(json.dumps({"unit_s": unit, "sweeps": data}, indent=1))
     # Issue 12's goal, counted on the reported shapes (what identify gives the user)
-    goal = [c for label, (_, cs) in sweeps.items() for c in cs
+    goal = [(label, c) for label, (_, cs) in sweeps.items() for c in cs
             if c.n_dof == 300 and c.n_sensors == c.n_dof]
-    for c in goal:
-        print(f"goal (300 DOF, >= 95 % paired on the reported shapes, <= 4 GB): "
+    for label, c in goal:
+        print(f"goal (300 DOF, >= 95 % paired on the reported shapes, <= 4 GB), {label}: "
               f"{_goal_count(c)}/{c.n_dof} reported ({c.n_paired} CBSI), "
               f"{c.peak_mb / 1024:.2f} GB: "
               f"{'met' if _goal_met(c) else 'missed'}")
-    ok = any(_goal_met(c) for c in goal) if goal else True
+    ok = any(_goal_met(c) for _, c in goal) if goal else True
     return 0 if ok else 1
 
 
