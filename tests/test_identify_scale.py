@@ -307,7 +307,7 @@ def test_default_300_dof_chain_has_a_mode_the_end_force_cannot_excite():
     """Why the reported shapes of the default 300-DOF chain cannot reach 95 %: the
     mid-span dashpot localizes one complex mode (30.28 Hz) around itself, its amplitude at
     the driven end mass 1e-14 of its peak, so no input-output data show it, while the
-    correction (Eq. 38) needs every mode: driven at mass 151 instead, where every mode
+    correction (Eq. 38) needs every mode: driven at DOF 151 instead, where every mode
     has amplitude, the correction of the exact complex modes pairs all 300 normal modes
     (CBSI's pseudo-normal modes 283)."""
     from harness.pipeline.scoring import pair_modes
