@@ -52,6 +52,10 @@ _KRYLOV_BLOCK_FRAC = 0.125
 _KRYLOV_MAX_COLS = 4.0
 _KRYLOV_FIRST_COLS = 1.5
 _KRYLOV_CHECK_COLS = 0.25
+#: ... and at least this many blocks apart: checks one block of 16 apart stopped early on
+#: the 2700 x 1800 benchmark Hankel at 2 % noise (order 72: the 72nd value 4e-5 off an
+#: exact SVD; two blocks apart: 5e-6)
+_KRYLOV_CHECK_MIN_BLOCKS = 2
 _KRYLOV_TOL = 1e-3
 #: With ``focus``, the Ritz values judged are the suggested order plus this margin: the
 #: states a stabilization diagram realizes (identify's margin is 48); the values past them
@@ -153,7 +157,7 @@ def _range_basis(
     max_cols = int(np.ceil(_KRYLOV_MAX_COLS * ell))
     depth = max(1, min(max(max_cols // b, 1), N // b))
     first = int(np.ceil(_KRYLOV_FIRST_COLS * ell))
-    every = max(1, int(round(_KRYLOV_CHECK_COLS * ell / b)))
+    every = max(_KRYLOV_CHECK_MIN_BLOCKS, int(round(_KRYLOV_CHECK_COLS * ell / b)))
     omega = rng.standard_normal((N, b), dtype=np.float32)
     basis = np.empty((M, depth * b), dtype=np.float32)
     images = np.empty((N, depth * b))
