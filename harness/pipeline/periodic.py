@@ -38,7 +38,7 @@ import numpy as np
 import identification as idn
 from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.markov import Periodic
-from harness.pipeline.trust import N_BOOT, Trust, assess
+from harness.pipeline.trust import N_BOOT, Trust, assess, higher_orders
 from identification.frf import FrfMarkov, markov_from_periodic
 from identification.stabilization import (
     PhysicalModes,
@@ -248,7 +248,7 @@ def identify_periodic(
         f"modes {list(s)}: {e}" for s, e in attempts) or None
     trust = assess(markov, r, pm.indices, cb, pm.mpc, corrected, err,
                    [list(sub)] if sub else [], list(sens), colloc, exp.output_quantity,
-                   n_boot=n_boot, seed=seed)
+                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order))
     return PeriodicIdentification(
         frf=fm, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
         damping_range=chain_damping_range(diagram, pm), modes=modes, cbsi=cb,

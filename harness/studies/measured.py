@@ -47,7 +47,7 @@ from harness.pipeline.periodic import (
     physical_from_markov,
 )
 from harness.pipeline.periodic import correct_with_fallback as correct_with_fallback
-from harness.pipeline.trust import N_BOOT, Trust, assess_without_driving_point
+from harness.pipeline.trust import N_BOOT, Trust, assess_without_driving_point, higher_orders
 from identification.frf import markov_from_frf
 from identification.stabilization import PhysicalModes, StabilizationDiagram
 
@@ -275,7 +275,8 @@ def beam_study(
                          freq_tol=freq_tol, damp_tol=damp_tol)
     diagram, pm = physical_from_markov(markov, fm.dt, rule)
     r = idn.era(markov, dt=fm.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)
-    trust = assess_without_driving_point(markov, r, pm.indices, "acceleration")
+    trust = assess_without_driving_point(markov, r, pm.indices, "acceleration",
+                                         other_orders=higher_orders(diagram, r.order))
     notes = (
         f"inverse FFT of {freqs_hz.size} lines (df {freqs_hz[1] - freqs_hz[0]:g} Hz) at dt "
         f"{fm.dt * 1e3:g} ms: P = {fm.period} samples = {fm.period * fm.dt:g} s record",
