@@ -1,9 +1,9 @@
 """Study throughput: wall time per trial of a truss noise sweep, dataset files per second.
 
 Every time is quoted in units of one thin LAPACK SVD of a random 2700 x 300 matrix on one
-BLAS thread (``benchmarks.units``: median of 5), measured in the same run: the machines are shared, so only ratios
-to a reference measured alongside are repeatable (engineering facts). The sweep's workers
-pin BLAS to one thread themselves.
+BLAS thread (``benchmarks.units``: median of 5), measured in the same run: the machines are
+shared, so only ratios to a reference measured alongside are repeatable (engineering facts).
+The sweep's workers pin BLAS to one thread themselves.
 
 ``python -m benchmarks.bench_sweep [--trials 10] [--noise 0,0.01] [--workers 2,...]
 [--scheduler local|processes] [--dataset-seeds 8]``
