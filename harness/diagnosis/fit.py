@@ -175,25 +175,84 @@ def parameter_std(jac: np.ndarray, sse: float, n_obs: int, *,
     with a weight above 1e-3 in it gets NaN, never the zero variance a truncated inverse
     gives.
     """
+    cov = parameter_covariance(jac, sse, n_obs, rcond=rcond)
+    with np.errstate(invalid="ignore"):
+        return np.sqrt(np.diag(cov))
+
+
+def parameter_covariance(jac: np.ndarray, sse: float, n_obs: int, *,
+                         rcond: float = 1e-10) -> np.ndarray:
+    """The Gauss-Newton covariance ``s^2 (J^T J)^-1`` behind :func:`parameter_std` (same
+    column scaling, SVD and ``rcond``); rows and columns of undetermined parameters NaN."""
     jac = np.asarray(jac, float)
     k = jac.shape[1]
-    std = np.full(k, np.nan)
+    cov = np.full((k, k), np.nan)
     if k == 0 or not np.all(np.isfinite(jac)):
-        return std
+        return cov
     s2 = sse / max(n_obs - k, 1)
     norms = np.linalg.norm(jac, axis=0)
     live = norms > 0
     if not live.any():
-        return std
+        return cov
     try:
         _, S, Vt = np.linalg.svd(jac[:, live] / norms[live], full_matrices=False)
     except np.linalg.LinAlgError:
-        return std
+        return cov
     keep = S > rcond * S[0]
-    var = np.sum((Vt[keep] / S[keep, None]) ** 2, axis=0) * s2
+    w = Vt[keep] / S[keep, None]
+    c = (w.T @ w) * s2 / np.outer(norms[live], norms[live])
     lost = np.any(np.abs(Vt[~keep]) > 1e-3, axis=0)
-    std[live] = np.where(lost, np.nan, np.sqrt(var) / norms[live])
-    return std
+    c[lost, :] = np.nan
+    c[:, lost] = np.nan
+    idx = np.flatnonzero(live)
+    cov[np.ix_(idx, idx)] = c
+    return cov
+
+
+def modal_intervals(d: Data, f: Fit, level: float = 0.90) -> dict | None:
+    """``level`` intervals of the linear model's frequencies (Hz) and damping ratios from
+    the fit's Gauss-Newton covariance of omega2 and the Xi diagonal (first-order, normal
+    quantile), or None when the fit kept no Jacobian (a held linear part, the large-model
+    route). The covariance is of the linear parameters with the fitted effects held at
+    their values (the fit's linear Jacobian columns), so it is a local interval given the
+    model, like ``parameters_std``.
+
+    Returns {"frequency_hz_ci90": [[lo, hi], ...], "damping_ratio_ci90": [[lo, hi], ...]}
+    (None entries where a parameter is not determined).
+    """
+    from scipy.stats import norm
+
+    if f.jac is None or f.jac.shape[1] == 0:
+        return None
+    lay = layout(d, f.model)
+    if f.jac.shape[1] != lay.size():
+        return None
+    cov = parameter_covariance(f.jac, f.sse, d.n_obs)
+    n = lay.n
+    iu = lay.xi_index()
+    diag_pos = {int(i): n + k for k, (i, j) in enumerate(zip(*iu, strict=True)) if i == j}
+    z = float(norm.ppf(0.5 + level / 2.0))
+    key = f"{int(round(100 * level))}"
+    freq, zeta = [], []
+    for k in range(n):
+        w2 = float(f.model.omega2[k])
+        w = np.sqrt(abs(w2))
+        xk = float(f.model.Xi[k, k])
+        fk, zk = w / (2 * np.pi), xk / (2 * w)
+        # gradients of f = sqrt(omega2) / 2 pi and zeta = Xi_kk / (2 sqrt(omega2))
+        iw, ix = k, diag_pos[k]
+        g_f = {iw: 1.0 / (4 * np.pi * w)}
+        g_z = {iw: -xk / (4 * w ** 3), ix: 1.0 / (2 * w)}
+        out = []
+        for val, g in ((fk, g_f), (zk, g_z)):
+            ids = np.array(list(g))
+            gv = np.array(list(g.values()))
+            var = float(gv @ cov[np.ix_(ids, ids)] @ gv)
+            out.append(None if not np.isfinite(var) or var < 0 else
+                       [val - z * np.sqrt(var), val + z * np.sqrt(var)])
+        freq.append(out[0])
+        zeta.append(out[1])
+    return {f"frequency_hz_ci{key}": freq, f"damping_ratio_ci{key}": zeta}
 
 
 def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
@@ -342,4 +401,5 @@ def fit_periodic_linear(d: Data, mm: ModalModel, *,
 
 
 __all__ = ["Fit", "Layout", "effect_bounds", "effect_names", "effect_vector", "effects_from",
-           "evaluate", "fit", "fit_periodic_linear", "layout", "parameter_std"]
+           "evaluate", "fit", "fit_periodic_linear", "layout", "modal_intervals",
+           "parameter_covariance", "parameter_std"]

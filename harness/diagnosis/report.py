@@ -78,11 +78,18 @@ class Diagnosis:
     #: NRMSE before/after on data the fit did not see
     #: (:func:`harness.diagnosis.search.heldout_nrmse`)
     heldout: dict | None = None
+    #: 90 % intervals of the linear model's frequencies and damping ratios before / after
+    #: (:func:`harness.diagnosis.fit.modal_intervals`; None where the fit kept no Jacobian)
+    modal_ci_before: dict | None = None
+    modal_ci_after: dict | None = None
 
     def modal(self) -> dict:
         """The linear model's frequencies (Hz), damping ratios and Xi before and after the
-        effects were added, and on a simulated record their errors against the truth."""
-        out = {"before": model_dict(self.model_before), "after": model_dict(self.model_after)}
+        effects were added, with 90 % intervals of the frequencies and damping ratios where
+        the fit has them (``frequency_hz_ci90``, ``damping_ratio_ci90``), and on a simulated
+        record their errors against the truth."""
+        out = {"before": {**model_dict(self.model_before), **(self.modal_ci_before or {})},
+               "after": {**model_dict(self.model_after), **(self.modal_ci_after or {})}}
         if self.truth_error_before is not None:
             out["truth_error_before"] = self.truth_error_before
             out["truth_error_after"] = self.truth_error_after
