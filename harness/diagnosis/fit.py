@@ -234,25 +234,32 @@ def modal_intervals(d: Data, f: Fit, level: float = 0.90) -> dict | None:
     z = float(norm.ppf(0.5 + level / 2.0))
     key = f"{int(round(100 * level))}"
     freq, zeta = [], []
-    for k in range(n):
-        w2 = float(f.model.omega2[k])
-        w = np.sqrt(abs(w2))
-        xk = float(f.model.Xi[k, k])
-        fk, zk = w / (2 * np.pi), xk / (2 * w)
-        # gradients of f = sqrt(omega2) / 2 pi and zeta = Xi_kk / (2 sqrt(omega2))
-        iw, ix = k, diag_pos[k]
-        g_f = {iw: 1.0 / (4 * np.pi * w)}
-        g_z = {iw: -xk / (4 * w ** 3), ix: 1.0 / (2 * w)}
-        out = []
-        for val, g in ((fk, g_f), (zk, g_z)):
-            ids = np.array(list(g))
-            gv = np.array(list(g.values()))
-            var = float(gv @ cov[np.ix_(ids, ids)] @ gv)
-            out.append(None if not np.isfinite(var) or var < 0 else
-                       [val - z * np.sqrt(var), val + z * np.sqrt(var)])
-        freq.append(out[0])
-        zeta.append(out[1])
+    with np.errstate(all="ignore"):  # a zero or negative omega2 gives None, not a warning
+        for k in range(n):
+            iv_f, iv_z = _mode_intervals(f.model, k, cov, diag_pos[k], z)
+            freq.append(iv_f)
+            zeta.append(iv_z)
     return {f"frequency_hz_ci{key}": freq, f"damping_ratio_ci{key}": zeta}
+
+
+def _mode_intervals(mm: ModalModel, k: int, cov: np.ndarray, ix: int, z: float
+                    ) -> tuple[list[float] | None, list[float] | None]:
+    """First-order [lo, hi] of mode k's frequency (Hz) and damping ratio from ``cov`` of
+    the packed parameters (omega2 of mode k at index k, its Xi diagonal at ``ix``)."""
+    w = np.sqrt(abs(float(mm.omega2[k])))
+    xk = float(mm.Xi[k, k])
+    fk, zk = w / (2 * np.pi), xk / (2 * w)
+    # gradients of f = sqrt(omega2) / 2 pi and zeta = Xi_kk / (2 sqrt(omega2))
+    g_f = {k: 1.0 / (4 * np.pi * w)}
+    g_z = {k: -xk / (4 * w ** 3), ix: 1.0 / (2 * w)}
+    out = []
+    for val, g in ((fk, g_f), (zk, g_z)):
+        ids = np.array(list(g))
+        gv = np.array(list(g.values()))
+        var = float(gv @ cov[np.ix_(ids, ids)] @ gv)
+        ok = np.isfinite(var) and var >= 0 and np.isfinite(val)
+        out.append([val - z * np.sqrt(var), val + z * np.sqrt(var)] if ok else None)
+    return out[0], out[1]
 
 
 def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
