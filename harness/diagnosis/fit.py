@@ -209,8 +209,8 @@ def parameter_covariance(jac: np.ndarray, sse: float, n_obs: int, *,
     return cov
 
 
-def modal_intervals(d: Data, f: Fit, level: float = 0.90) -> dict | None:
-    """``level`` intervals of the linear model's frequencies (Hz) and damping ratios from
+def fit_modal_intervals(d: Data, f: Fit) -> dict | None:
+    """90 % intervals of the linear model's frequencies (Hz) and damping ratios from
     the fit's Gauss-Newton covariance of omega2 and the Xi diagonal (first-order, normal
     quantile), or None when the fit kept no Jacobian (a held linear part, the large-model
     route). The covariance is of the linear parameters with the fitted effects held at
@@ -231,15 +231,14 @@ def modal_intervals(d: Data, f: Fit, level: float = 0.90) -> dict | None:
     n = lay.n
     iu = lay.xi_index()
     diag_pos = {int(i): n + k for k, (i, j) in enumerate(zip(*iu, strict=True)) if i == j}
-    z = float(norm.ppf(0.5 + level / 2.0))
-    key = f"{int(round(100 * level))}"
+    z = float(norm.ppf(0.95))  # two-sided 90 %
     freq, zeta = [], []
     with np.errstate(all="ignore"):  # a zero or negative omega2 gives None, not a warning
         for k in range(n):
             iv_f, iv_z = _mode_intervals(f.model, k, cov, diag_pos[k], z)
             freq.append(iv_f)
             zeta.append(iv_z)
-    return {f"frequency_hz_ci{key}": freq, f"damping_ratio_ci{key}": zeta}
+    return {"frequency_hz_ci90": freq, "damping_ratio_ci90": zeta}
 
 
 def _mode_intervals(mm: ModalModel, k: int, cov: np.ndarray, ix: int, z: float
@@ -408,5 +407,5 @@ def fit_periodic_linear(d: Data, mm: ModalModel, *,
 
 
 __all__ = ["Fit", "Layout", "effect_bounds", "effect_names", "effect_vector", "effects_from",
-           "evaluate", "fit", "fit_periodic_linear", "layout", "modal_intervals",
+           "evaluate", "fit", "fit_modal_intervals", "fit_periodic_linear", "layout",
            "parameter_covariance", "parameter_std"]

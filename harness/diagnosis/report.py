@@ -79,7 +79,7 @@ class Diagnosis:
     #: (:func:`harness.diagnosis.search.heldout_nrmse`)
     heldout: dict | None = None
     #: 90 % intervals of the linear model's frequencies and damping ratios before / after
-    #: (:func:`harness.diagnosis.fit.modal_intervals`; None where the fit kept no Jacobian)
+    #: (:func:`harness.diagnosis.fit.fit_modal_intervals`; None where the fit kept no Jacobian)
     modal_ci_before: dict | None = None
     modal_ci_after: dict | None = None
 

@@ -22,7 +22,7 @@ from harness.effects.base import Candidate, Effect, FittedEffect
 from harness.effects.lti import HOLDS
 from harness.pipeline.markov import Periodic
 
-from .fit import Fit, evaluate, fit, fit_periodic_linear, layout, modal_intervals
+from .fit import Fit, evaluate, fit, fit_modal_intervals, fit_periodic_linear, layout
 from .large import LARGE_PARAMS
 from .linear import initial_model, periodic_model
 from .records import Data, periodic_data, pulse_data
@@ -431,7 +431,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         noise_test="ljung-box" if d.noise_var is None else "F vs the spread over periods",
         noise_test_p=p_lb, notes=notes, noise_spectrum=d.noise_spectrum, lines=d.lines,
         trials=tuple(tried), heldout=held_out,
-        modal_ci_before=modal_intervals(d, first), modal_ci_after=modal_intervals(d, f))
+        modal_ci_before=fit_modal_intervals(d, first), modal_ci_after=fit_modal_intervals(d, f))
 
 
 def _tests(d: Data, sl: slice) -> Data:
