@@ -250,7 +250,13 @@ def open_runner(backend: Backend) -> Iterator[Runner]:
             cluster = LocalCluster(n_workers=backend.workers, threads_per_worker=1,
                                    processes=True,
                                    # a random port: 8787 may be taken by another cluster
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
+                                   dashboard_address=":0",
+                                   # CRITICAL, not ERROR: on Ctrl-C a worker whose heartbeat
+                                   # finds the scheduler gone logs "Failed to communicate
+                                   # with scheduler during heartbeat" at ERROR with a
+                                   # traceback (seen in a fresh-clone make test); a task's
+                                   # own failure still reaches the client as its exception
+                                   silence_logs=logging.CRITICAL)
         try:
             with Client(cluster) as client:
                 yield Runner(backend, client=client)
