@@ -278,10 +278,11 @@ def time_diagnosis(exp, python_per_simulation: float | None = None, engine: str 
             calls["n"] += 1
             calls["s"] += time.perf_counter() - t0
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with mock.patch.object(sim, "_nonlinear_states", counted):
         dg = diagnose(exp, **kw)
-    out = {"wall_s": time.perf_counter() - t0, "nonlinear_simulations": calls["n"],
+    out = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+           "nonlinear_simulations": calls["n"],
            "nonlinear_s": calls["s"],
            "found": ";".join(f"{e.kind}@{e.location}" for e in dg.effects) or "none"}
     if python_per_simulation is not None:
@@ -296,6 +297,11 @@ def bench_diagnoses(quick: bool, f16_mcap: str | None) -> None:
     import scenes
     from harness.pipeline.markov import Periodic
 
+    # The kernel is compiled (or loaded from numba's disk cache) before any timing, so the
+    # whole-diagnosis times below hold no compile; the compile is stated apart.
+    warm = compile_times()
+    print(f"compile: first call {warm['first_call_cached_s']:.3g} s, without cache "
+          f"{warm['compile_no_cache_s']:.3g} s (not in the times below)")
     s = scenes.load("chain", n=4)
     exp_a = harness.simulate_experiment(s, noise=0.01, seed=1, amplitudes=(1.0, 3.0),
                                         effects=["cubic_stiffness:q2:k3=6e9"])
