@@ -435,15 +435,18 @@ def replicate_interval(samples: np.ndarray, nominal: np.ndarray, level: float, k
     """
     a = (1.0 - level) / 2.0
     valid = np.sum(np.isfinite(samples), axis=0)
-    with np.errstate(all="ignore"):
-        if samples.shape[0] == 0:
-            q = np.full((2,) + samples.shape[1:], np.nan)
-        else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                q = np.nanquantile(samples, [a, 1.0 - a], axis=0)
-    lo, hi = q[0], q[1]
-    if kind == "normal":
+    if kind != "normal":
+        # quantiles only where they are the bounds: per entry, nanquantile was 0.5 s of the
+        # truss's 30-replicate bootstrap (8 %), for bounds "normal" then replaced
+        with np.errstate(all="ignore"):
+            if samples.shape[0] == 0:
+                q = np.full((2,) + samples.shape[1:], np.nan)
+            else:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    q = np.nanquantile(samples, [a, 1.0 - a], axis=0)
+        lo, hi = q[0], q[1]
+    else:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             med = np.nanmedian(samples, axis=0)
