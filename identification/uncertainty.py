@@ -150,15 +150,18 @@ class Nominal:
     correction_error: str | None
 
 
-def noise_level(markov: np.ndarray, realization: DiscreteRealization) -> np.ndarray:
+def noise_level(markov: np.ndarray, realization: DiscreteRealization,
+                fit: np.ndarray | None = None) -> np.ndarray:
     """(p, m) standard deviation of the Markov-parameter noise, from the ERA residual.
 
     The residual ``markov[1:] - C A^(k-1) B`` is the noise minus the part of it the
     realization of order n absorbed (n (p + m) parameters of N p m numbers); the variance is
-    scaled back by that ratio of degrees of freedom.
+    scaled back by that ratio of degrees of freedom. ``fit``: the realization's Markov
+    parameters ``markov_parameters(realization, N)`` when the caller has them.
     """
     n_mk, p, m = markov.shape
-    fit = markov_parameters(realization, n_mk)
+    if fit is None:
+        fit = markov_parameters(realization, n_mk)
     res = markov[1:] - fit[1:]
     dof = (n_mk - 1) * p * m
     used = realization.A.shape[0] * (p + m)
@@ -565,8 +568,8 @@ def modal_intervals(
                                  modes=modes, sensors=sensors, groups=groups, weights=weights,
                                  output_quantity=output_quantity, realization=realization)
     r0 = nom.realization
-    sigma = noise_level(markov, r0)
     clean = markov_parameters(r0, markov.shape[0])
+    sigma = noise_level(markov, r0, clean)
     cb0, cm0, co0 = nom.cbsi, nom.modes, nom.corrected
     n = cm0.n_modes
     p = cm0.c.shape[0]

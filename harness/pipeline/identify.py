@@ -191,8 +191,8 @@ def _refuse_noise_dominated(markov: np.ndarray, r: idn.EraResult) -> None:
     # to 1.00023) grows there into a residual that noise-free data do not have.
     span = r.rows + r.cols + 1 if r.rows and r.cols else markov.shape[0]
     markov = markov[: min(span, markov.shape[0])]
-    sigma = noise_level(markov, r)
     fit = markov_parameters(r, markov.shape[0])
+    sigma = noise_level(markov, r, fit)
     rms = np.sqrt(np.mean(fit[1:] ** 2, axis=0))
     with np.errstate(divide="ignore", invalid="ignore"):
         snr = float(np.median(np.where(sigma > 0, rms / sigma, np.inf)))
