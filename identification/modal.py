@@ -165,35 +165,38 @@ def _select_modes(
 ) -> ComplexModes:
     excluded: list[ExcludedEigenvalue] = []
     keep: list[int] = []
-    used: set[int] = set()
     scale = max(float(np.max(np.abs(lam[np.isfinite(lam)]), initial=0.0)), 1e-300)
+    # every |lam_j - conj(lam_i)| at once (row i: the partner search of eigenvalue i)
+    with np.errstate(invalid="ignore"):  # rows of non-finite eigenvalues are never read
+        partner_dist = np.abs(lam[None, :] - np.conj(lam)[:, None])
+    used = np.zeros(lam.size, dtype=bool)
     for i in np.argsort(np.abs(lam)):
-        if i in used:
+        if used[i]:
             continue
         zi, li = complex(z[i]), complex(lam[i])
         if abs(zi) == 0 or not np.isfinite(li):
             excluded.append(ExcludedEigenvalue(zi, li, "discrete eigenvalue 0: not a mode"))
-            used.add(i)
+            used[i] = True
             continue
         if abs(li.imag) <= pair_tol * max(abs(li), 1e-300):
             excluded.append(ExcludedEigenvalue(zi, li, "real eigenvalue: overdamped or noise"))
-            used.add(i)
+            used[i] = True
             continue
         if abs(zi.imag) <= pair_tol * abs(zi) and zi.real < 0:
             excluded.append(
                 ExcludedEigenvalue(zi, li, "negative real discrete eigenvalue: at Nyquist")
             )
-            used.add(i)
+            used[i] = True
             continue
         # The partner is the eigenvalue closest to conj(lam_i).
-        dist = np.abs(lam - np.conj(li))
-        dist[list(used) + [i]] = np.inf
+        dist = np.where(used, np.inf, partner_dist[i])
+        dist[i] = np.inf
         j = int(np.argmin(dist))
         if not np.isfinite(dist[j]) or dist[j] > pair_tol * max(abs(li), scale * 1e-12):
             excluded.append(ExcludedEigenvalue(zi, li, "no complex-conjugate partner"))
-            used.add(i)
+            used[i] = True
             continue
-        used.update((i, j))
+        used[[i, j]] = True
         upper = i if li.imag > 0 else j
         if lam[upper].real > 0:
             excluded.append(

@@ -148,10 +148,13 @@ def _match(
     dist = np.abs(f[:, None] - prev.frequency[None, :]) / f[:, None]
     j = np.argmin(dist, axis=1)
     d = dist[np.arange(n), j]
-    keep = np.ones(n, dtype=bool)
-    for jj in np.unique(j):
-        rivals = np.flatnonzero(j == jj)
-        keep[rivals[rivals != rivals[np.argmin(d[rivals])]]] = False
+    # per previous pole, the nearest of its rivals (the lowest index among equals) keeps
+    # it: sorted by (previous pole, distance, index), the first of each run wins
+    by = np.lexsort((np.arange(n), d, j))
+    first = np.ones(n, dtype=bool)
+    first[1:] = j[by[1:]] != j[by[:-1]]
+    keep = np.zeros(n, dtype=bool)
+    keep[by[first]] = True
     previous = np.where(keep, j, -1)
     ok_f = keep & (d <= freq_tol)
     zp = prev.damping[j]
