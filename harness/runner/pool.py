@@ -152,6 +152,13 @@ class Runner:
             return self._pool.submit(fn, *args, **kwargs).result()
         return fn(*args, **kwargs)
 
+    def preload(self, modules: Sequence[str]) -> None:
+        """Import ``modules`` on every Dask worker now (no-op on other backends), so that
+        the first tasks do not each pay for it; the caller can overlap it with its own
+        work (a sweep's shared simulation runs in a thread meanwhile)."""
+        if self._client is not None:
+            self._client.run(_import_modules, tuple(modules))
+
     def share(self, obj):
         """A handle for ``obj`` to pass in ``map``'s ``shared``: on Dask, one copy per
         worker (scattered, kept alive by the caller's reference); elsewhere ``obj``."""
@@ -276,6 +283,13 @@ def open_runner(backend: Backend) -> Iterator[Runner]:
                 raise HarnessError(f"the Dask scheduler at {backend.address!r} has no "
                                    "workers (none joined within 60 s)") from exc
         yield Runner(backend, client=client)
+
+
+def _import_modules(modules: tuple[str, ...]) -> None:
+    import importlib
+
+    for name in modules:
+        importlib.import_module(name)
 
 
 def _quiet_close(cluster) -> None:

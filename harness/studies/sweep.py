@@ -29,6 +29,7 @@ import hashlib
 import json
 import math
 import os
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -355,6 +356,40 @@ def _fmt_s(seconds: float) -> str:
 
 # --------------------------------------------------------------------------- entry point
 
+#: What a trial imports (:func:`run_chunk`), preloaded on local workers.
+_TRIAL_MODULES = ("harness.pipeline.identify", "harness.pipeline.scoring",
+                  "harness.simulation.mujoco_tests", "harness.studies.sweep")
+#: Backends whose workers start on this machine (:func:`harness.runner.choose_backend`).
+_LOCAL_KINDS = ("dask-local", "processes")
+
+
+class _Background:
+    """``fn(*args)`` in a daemon thread of this process, started at once; ``result()``
+    waits for it and returns its value or raises its exception. MuJoCo's rollout
+    releases the GIL, so a local cluster starts meanwhile. A daemon thread: a Ctrl-C
+    does not wait for it."""
+
+    def __init__(self, fn: Callable, *args) -> None:
+        self._out: dict[str, object] = {}
+        self.seconds = 0.0
+        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
+        self._thread.start()
+
+    def _run(self, fn: Callable, args: tuple) -> None:
+        t0 = time.perf_counter()
+        try:
+            self._out["value"] = fn(*args)
+        except BaseException as exc:  # noqa: BLE001 - re-raised by result()
+            self._out["error"] = exc
+        self.seconds = time.perf_counter() - t0
+
+    def result(self):
+        self._thread.join()
+        if "error" in self._out:
+            raise self._out["error"]
+        return self._out["value"]
+
+
 def parse_noise_levels(text: str) -> tuple[float, ...]:
     """'0,0.005,0.01' -> (0.0, 0.005, 0.01); ValueError with a clear message otherwise."""
     out = []
@@ -455,6 +490,12 @@ def run_sweep(
         timing = {"simulate_s": 0.0, "identify_s": 0.0, "task_s": 0.0, "cpu_s": 0.0, "n": 0,
                   "identified": 0}
         if n_todo:
+            # On local workers the client simulates the shared run while they start (the
+            # cluster's start and the simulation each took about as long as 10 truss trials
+            # on 2 workers, one after the other); a remote cluster simulates on a worker.
+            early = (_Background(clean_run, sc, simulate_kw)
+                     if shares_simulation(simulate_kw) and backend.kind in _LOCAL_KINDS
+                     else None)
             # no cluster is contacted when everything is on disk
             with runner.open_runner(backend) as r:
                 size = int(chunk) if chunk is not None else task_size(n_todo, r.workers)
@@ -463,7 +504,8 @@ def run_sweep(
                     f"{resumed} already in {out}, {n_todo} to run in {len(chunks)} task(s) on "
                     f"{backend.description}")
                 _execute(r, sc, chunks, identify_kw, simulate_kw, found, config, out, timing,
-                         say, shared_run=shares_simulation(simulate_kw) and clean_run)
+                         say, shared_run=shares_simulation(simulate_kw) and clean_run,
+                         early=early)
         trial_list = tuple(found[(nz, s)] for nz in levels for s in seeds if (nz, s) in found)
         summary = summarize(trial_list, levels, len(seeds))
         vs = verdicts(summary)
@@ -478,15 +520,25 @@ def run_sweep(
 
 def _execute(r: runner.Runner, sc: Scene, chunks: Sequence[Chunk], identify_kw: Mapping,
              simulate_kw: Mapping, found: dict, config: Mapping, out: Path, timing: dict,
-             say: Progress, shared_run) -> None:
+             say: Progress, shared_run, early: _Background | None = None) -> None:
     """Run the chunks on ``r``; the client stores each finished record at once (resume).
 
+    ``early``: the shared run already started in this process (:class:`_Background`).
     A lost task (worker died, or a bug) is reported and its trials stay missing: a rerun
     resumes them.
     """
     store = _store(out, config)
     clean = None
-    if shared_run:
+    if early is not None:
+        # the workers import what a trial runs while the client simulates
+        with contextlib.suppress(Exception):
+            r.preload(_TRIAL_MODULES)
+        try:
+            clean = early.result()
+        except Exception:  # noqa: BLE001 - the chunks simulate and record the error per trial
+            clean = None
+        timing["simulate_s"] += early.seconds
+    elif shared_run:
         t_sim = time.perf_counter()
         try:
             clean = r.call(shared_run, sc, simulate_kw)
