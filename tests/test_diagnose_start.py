@@ -101,3 +101,47 @@ def test_more_modes_than_sensors_start_the_diagnosis():
     assert dg.effects == (), dg.trials
     assert dg.consistent_with_noise
     assert dg.model_before.n == 4
+
+
+def test_the_other_start_is_offered_where_the_two_differ():
+    """Dry friction at q2 of the 3-DOF (force 0.005): the strongest-p start, kept because
+    the stabilization start predicts the record 14x worse as identified, lacks the weak
+    0.75 Hz mode (a 0.42 Hz pole of the friction outranks it); the other start, which
+    :func:`diagnose` fits from when the first fit bends a mode, has it. Where the two
+    starts agree (the clean record) there is no other start."""
+    from harness.diagnosis import initial_model
+    from harness.diagnosis.linear import alternative_start
+
+    exp = harness.simulate_experiment(scenes.load("spring_mass_3dof"), noise=0.01, seed=2,
+                                      amplitudes=(1.0, 3.0),
+                                      effects=["coulomb_friction:q2:force=0.005"])
+    chosen = initial_model(exp, None)
+    other = alternative_start(exp, chosen)
+    assert other is not None
+    assert np.max(_hz(chosen)) < 0.5 and abs(np.max(_hz(other)) / 0.7503 - 1) < 0.01
+    assert alternative_start(exp, other) is not None  # and back: the strongest-p start
+    clean = _record("spring_mass_3dof", None)
+    assert alternative_start(clean, initial_model(clean, None)) is None
+
+
+@pytest.mark.slow
+def test_dry_friction_at_q2_is_found_where_the_first_linear_fit_bends():
+    """Seed 2 of the 3-DOF with dry friction at q2 (force 0.005, 1 % noise, pulses of 1
+    and 3): the linear fit from the strongest-p start made a 0.07 Hz mode with damping
+    ratio 8.3 (SSE 62.9), the search started from that identified model (NRMSE 0.50) and
+    kept an implicit integrator and two biases instead of the friction. Fitted from the
+    stabilization start it reaches the minimum seeds 1, 3-8 reach from either start (SSE
+    24.6); the friction is found at q2 (measured: force 0.004921, NRMSE 0.0895 -> 0.0105
+    at a floor of 0.0100)."""
+    from harness.diagnosis import diagnose
+
+    exp = harness.simulate_experiment(scenes.load("spring_mass_3dof"), noise=0.01, seed=2,
+                                      amplitudes=(1.0, 3.0),
+                                      effects=["coulomb_friction:q2:force=0.005"])
+    dg = diagnose(exp)
+    assert any("other linear start" in n for n in dg.notes), dg.notes
+    first = dg.effects[0]
+    assert (first.kind, first.location) == ("coulomb_friction", "q2"), dg.trials
+    assert first.parameters["force"] == pytest.approx(0.005, rel=0.05)
+    assert dg.nrmse_after <= 1.25 * dg.noise_floor
+    assert dg.truth_error_after["frequency_rel_max"] < 0.01

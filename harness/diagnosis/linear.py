@@ -53,6 +53,42 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     return strongest
 
 
+def alternative_start(exp: Experiment, chosen: ModalModel, *,
+                      config: DiagnosisConfig = DEFAULT) -> ModalModel | None:
+    """The pulse start :func:`initial_model` did not choose (the strongest-p or the
+    stabilization start), or None where the two have the same modes
+    (:func:`same_modes`), the other is not physical, or the record is not one
+    :func:`initial_model` checks both starts on (pulse tests, no ``order``; a structure
+    that takes :func:`every_mode_start`).
+
+    Why: where the starts differ, neither their predictions as identified nor their fits'
+    SSEs say which start the output-error fit converges from. Dry friction at q2 of the
+    3-DOF (force 0.005, 1 % noise, pulses of 1 and 3): the stabilization start predicts the
+    record 2.4-14x worse (its poles are those of the friction-distorted amplitude-1 test,
+    0.285 and 0.370 Hz for 0.252 and 0.336), so the strongest-p start is kept, though it
+    lacks the weak 0.75 Hz mode (a 0.42 Hz pole the friction makes outranks it); its fit
+    must move a mode from 0.42 to 0.75 Hz, and on one seed of eight it bent a mode instead
+    (0.07 Hz, damping ratio 8.3; SSE 62.9), where the stabilization start's fit reached
+    the minimum every other seed reached (SSE 24.6). The diagnosis fits from this start
+    when the first fit bends a mode (:func:`harness.diagnosis.search.diagnose`).
+    """
+    if any(t.excitation != "pulse" for t in exp.tests):
+        return None
+    if every_mode_start(exp, config=config) is not None:
+        return None
+    strongest = _strongest_modes(exp, None, None, config)
+    try:
+        start = stable_start(exp, config=config).model
+    except ValueError:
+        return None
+    if same_modes(strongest, start, config.start_freq_tol):
+        return None
+    same = (chosen.n == strongest.n and np.array_equal(chosen.omega2, strongest.omega2)
+            and np.array_equal(chosen.Xi, strongest.Xi))
+    other = start if same else strongest
+    return None if _unstable(other) else other
+
+
 def every_mode_start(exp: Experiment, *, config: DiagnosisConfig = DEFAULT
                      ) -> ModalModel | None:
     """Every mode of the identification's stabilization route
@@ -461,5 +497,5 @@ def periodic_model(exp: Experiment, periodic: Periodic, order: int | None = None
     return mm, (note,)
 
 
-__all__ = ["StableStart", "every_mode_start", "initial_model", "periodic_linear_modes",
-           "periodic_model", "same_modes", "second_order", "stable_start"]
+__all__ = ["StableStart", "alternative_start", "every_mode_start", "initial_model",
+           "periodic_linear_modes", "periodic_model", "same_modes", "second_order", "stable_start"]

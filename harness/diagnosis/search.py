@@ -24,7 +24,7 @@ from harness.pipeline.markov import Periodic
 
 from .fit import Fit, evaluate, fit, fit_modal_intervals, fit_periodic_linear, layout
 from .large import LARGE_PARAMS
-from .linear import initial_model, periodic_model
+from .linear import alternative_start, initial_model, periodic_model
 from .records import Data, periodic_data, pulse_data
 from .report import Diagnosis, FoundEffect
 from .simulate import simulate_model
@@ -272,6 +272,11 @@ def _unphysical(mm) -> str | None:
     return ", ".join(bad) or None
 
 
+def _hz(mm) -> str:
+    """The natural frequencies sqrt(omega2) / 2 pi of ``mm``, sorted, as text (Hz)."""
+    return ", ".join(f"{f:.3g}" for f in np.sort(np.sqrt(np.abs(mm.omega2))) / (2 * np.pi))
+
+
 def _public(e: FittedEffect, outputs: Sequence[str], d: Data, std: dict,
             config: DiagnosisConfig) -> tuple[Effect, dict]:
     k = registry.get(e.kind)
@@ -291,6 +296,17 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                  f"{d.y_scored.size} residuals")
     f = fit(d, mm0, config=config)
     bent = _unphysical(f.model)
+    alt = (alternative_start(exp, mm0, config=config)
+           if bent and periodic is None and order is None else None)
+    if alt is not None:
+        # the other pulse start, where the two differ: dry friction at q2 of the 3-DOF
+        # (seed 2) bent a mode from the strongest-p start; from the stabilization start
+        # the fit reaches the minimum the other seeds reach
+        f_alt = fit(d, alt, config=config)
+        if not _unphysical(f_alt.model):
+            notes += (f"the linear fit made {bent}; it starts from the other linear "
+                      f"start ({_hz(alt)} Hz) instead",)
+            f, mm0, bent = f_alt, alt, None
     if bent and not _unphysical(mm0):
         # the linear fit bent a mode to absorb an effect (one test with a sensor bias: the
         # 0.75 Hz mode became a 0.11 Hz one with damping ratio 1275, and the mode came back
