@@ -87,14 +87,27 @@ def test_a_sensor_bias_in_a_lab_impulse_csv_is_found_in_si_units(tmp_path):
     assert len(doc["effects"]) == 1
     assert doc["consistent_with_noise"]
     assert doc["nrmse_after"] <= 1.25 * doc["noise_floor"]
+    # one test: refitted on its first 60 %, scored on the rest with the test's own
+    # weights; the bias is there too (measured: 0.53 -> 0.0088 at a floor of 0.0082;
+    # relative to the RMS of that part alone it read 1.0 -> 0.82)
+    ho = doc["heldout"]
+    assert "of the one test" in ho["held_out"]
+    assert ho["nrmse_after"] <= 1.25 * doc["noise_floor"]
+    assert ho["nrmse_before"] > 10 * ho["nrmse_after"]
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-def test_a_clean_lab_impulse_csv_is_consistent_with_noise(tmp_path, seed):
+def test_a_clean_lab_impulse_csv_is_consistent_with_noise(tmp_path, seed, capsys):
     doc = _diagnose(_write_csv(tmp_path / "hammer.csv", *_record(seed=seed)), tmp_path)
     assert doc["effects"] == []
     assert doc["consistent_with_noise"]
     assert doc["noise_floor"] == pytest.approx(0.01, rel=0.15)
+    # the later 40 % of the one test is predicted at the noise floor, as the fitted part is
+    # (scored relative to the RMS of that decayed part alone, it read 1.0: noise only)
+    ho = doc["heldout"]
+    assert ho["nrmse_after"] == ho["nrmse_before"]
+    assert ho["nrmse_before"] == pytest.approx(doc["noise_floor"], rel=0.25)
+    assert "NRMSE on held-out data (samples" in capsys.readouterr().out
 
 
 def test_a_three_sample_hit_is_a_pulse_at_its_centre_not_a_delay(tmp_path):

@@ -476,10 +476,11 @@ def heldout_nrmse(d: Data, first: Fit, final: Fit, *, fraction: float = 0.6,
     else:
         cut = int(fraction * N)
         train = replace(d, u=d.u[:, :cut], y=d.y[:, :cut])
+        # scored with the test's own weights (1 / RMS over the whole test), as the
+        # in-sample NRMSE and the noise floor are: relative to the RMS of the later part,
+        # a decayed pulse response (noise alone there) scored 1.0 before and after on
+        # every clean 3-DOF record, whatever the model
         test = replace(d, start=cut)
-        # the NRMSE of that part: relative to its own RMS
-        test = replace(test, weight=1.0 / np.sqrt(np.mean(test.y_scored**2, axis=1,
-                                                          keepdims=True) + 1e-300))
         what = f"samples {cut}-{N} of the one test (fitted on the first {cut})"
     out = {"held_out": what}
     for key, fitted in (("nrmse_before", first), ("nrmse_after", final)):
