@@ -207,10 +207,11 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
                            groups: list[list[int]] | None = None,
                            weights: CorrectionWeights | None = None,
                            seed: int = 0, output_quantity: str = "displacement",
-                           realization: DiscreteRealization | None = None) -> Nominal:
+                           realization: DiscreteRealization | None = None,
+                           mass: str = "raise") -> Nominal:
     """ERA at ``order`` (or the given ``realization`` of the same data) -> the complex
     modes ``modes`` (indices, default all) -> CBSI -> the correction of ``groups`` (CBSI
-    mode indices; None: no correction)."""
+    mode indices; None: no correction; ``mass`` as in :func:`identification.correct`)."""
     r = realization if realization is not None else era(markov, dt=dt, order=order,
                                                         rows=rows, cols=cols, seed=seed)
     cm = complex_modes_discrete(r)
@@ -224,7 +225,8 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
     corrected, err = None, None
     if groups:
         try:
-            corrected = correct(cb, sensors=sensors, modes=groups, weights=weights)
+            corrected = correct(cb, sensors=sensors, modes=groups, weights=weights,
+                                mass=mass)
         except IdentificationError as exc:
             err = str(exc)
     return Nominal(r, cm, cb, corrected, err)
@@ -366,7 +368,7 @@ ORDER_SHIFT_SD = 0.5
 def _values_at(alternative: DiscreteRealization | ComplexModes, nom: Nominal,
                collocated: dict[int, int], sensors: list[int] | None,
                groups: list[list[int]] | None, weights: CorrectionWeights | None,
-               output_quantity: str) -> dict[str, np.ndarray]:
+               output_quantity: str, mass: str = "raise") -> dict[str, np.ndarray]:
     """The nominal quantities as another realization of the same data gives them (or its
     complex modes, e.g. one order of a stabilization diagram), paired to the nominal modes;
     NaN where it does not have the mode, or the correction does not run on it."""
@@ -406,7 +408,7 @@ def _values_at(alternative: DiscreteRealization | ComplexModes, nom: Nominal,
     if co0 is None or not np.all(ok[[i for g in (groups or []) for i in g]]):
         return out
     try:
-        co = correct(cb, sensors=sensors, modes=groups, weights=weights)
+        co = correct(cb, sensors=sensors, modes=groups, weights=weights, mass=mass)
     except IdentificationError:
         return out
     pm = pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
@@ -504,6 +506,7 @@ def modal_intervals(
     output_quantity: str = "displacement",
     realization: DiscreteRealization | None = None,
     other_orders: tuple = (),
+    mass: str = "raise",
 ) -> ModalIntervals:
     """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
 
@@ -520,6 +523,8 @@ def modal_intervals(
     sensors, groups : the correction's sensors and mode groups (CBSI indices); groups None
         or empty: no correction, the corrected bounds are NaN.
     weights : correction weights used in the nominal and in every replicate.
+    mass : the generalized-mass rule of the correction, nominal and replicates alike
+        (:func:`identification.correct`: "raise", the paper, or "shrink").
     n_boot : bootstrap replicates (50-100 give the 5 % / 95 % quantiles to a few percent).
     seed : seed of the replicate noise.
     level : two-sided coverage of the intervals, in (0, 1).
@@ -560,7 +565,8 @@ def modal_intervals(
     markov = np.asarray(markov, dtype=float)
     nom = nominal_identification(markov, dt, order, collocated, rows=rows, cols=cols,
                                  modes=modes, sensors=sensors, groups=groups, weights=weights,
-                                 output_quantity=output_quantity, realization=realization)
+                                 output_quantity=output_quantity, realization=realization,
+                                 mass=mass)
     r0 = nom.realization
     sigma = noise_level(markov, r0)
     clean = markov_parameters(r0, markov.shape[0])
@@ -645,7 +651,7 @@ def modal_intervals(
         if co0 is None or not np.all(cb_ok[coupled]):
             continue
         try:
-            co = correct(cb, sensors=sensors, modes=groups, weights=weights)
+            co = correct(cb, sensors=sensors, modes=groups, weights=weights, mass=mass)
         except IdentificationError:
             continue
         pm = pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
@@ -668,7 +674,7 @@ def modal_intervals(
     z0 = -cm0.lam.real / np.abs(cm0.lam)
     m0 = np.atleast_1d(mpc(cm0.c))
     iv = {}
-    alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity)
+    alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity, mass)
            for a in other_orders]
 
     def at(key: str) -> np.ndarray | None:

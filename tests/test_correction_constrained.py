@@ -164,7 +164,62 @@ def test_sweep_counts_the_alternatives_against_cbsi_on_their_own_modes():
     (lv,) = summarize(trials, [0.05], 2)
     assert lv.wins["mac_low"] == 1 and lv.correction_failed == 1
     assert lv.alt_wins["mac_low_constrained"] == 1 and lv.alt_wins["mac_low_weighted"] == 0
-    assert lv.alt_failed == {"weighted": 1, "constrained": 0}
+    assert lv.alt_failed == {"weighted": 1, "constrained": 0, "paper": 0}
     assert lv.stats["xi_error_subset_constrained"].median == pytest.approx(0.03)
     table = "\n".join(alternatives_table((lv,)))
-    assert "| 0.05 | 0.02 (0.3) | - (-) | 0.03 (0.34) | 1 / 0 / 1 of 2 | 1 / 1 / 0 |" in table
+    assert ("| 0.05 | 0.02 (0.3) | - (-) | 0.03 (0.34) | - (-) | 1 / 0 / 1 / 0 of 2 | "
+            "1 / 1 / 0 / 0 |") in table
+
+
+# ------------------------------------------------------------------ the pipeline's default
+
+@pytest.fixture(scope="module")
+def three_dof_clean():
+    import scenes
+    from harness.studies.trials import clean_run
+
+    return clean_run(scenes.load("spring_mass_3dof"), {})
+
+
+def test_pipeline_default_is_the_paper_solution_on_exact_data(three_dof_clean):
+    """Noise-free 3-DOF (the paper's well-determined case, Eq. 38): the constrained default
+    and ``correction="paper"`` give the same corrected model to the last bit, exact."""
+    from harness.pipeline.identify import identify
+
+    a = identify(three_dof_clean, n_boot=0)
+    b = identify(three_dof_clean, n_boot=0, correction="paper")
+    assert a.subset == b.subset == (0, 1, 2)
+    np.testing.assert_array_equal(a.corrected.Xi, b.corrected.Xi)
+    np.testing.assert_array_equal(a.corrected.phi_y, b.corrected.phi_y)
+    assert a.corrected.vd_scale == (1.0,) and a.trust.gate.accepted
+
+
+def test_pipeline_default_shrinks_where_the_paper_solve_raises(three_dof_clean):
+    """3-DOF at 5 % noise, seed 18 (one of the 50 trials of docs/uncertainty.md section 3):
+    the paper's Vd makes the generalized mass indefinite and the correction raises; the
+    default scales it to a positive definite mass, says so in the notes, and the
+    intervals' replicates use the same rule (``modal_intervals(..., mass=...)``), so the
+    corrected quantities have bounds. ``recorrect`` redoes either from one CBSI model."""
+    from harness.pipeline.identify import identify, recorrect
+    from harness.studies.trials import with_noise
+
+    exp = with_noise(three_dof_clean, 0.05, 18)
+    paper = identify(exp, n_boot=0, correction="paper")
+    assert paper.corrected is None and "generalized mass" in paper.correction_error
+    con = recorrect(paper, "constrained", n_boot=10)
+    assert con.corrected is not None and 0.0 < con.corrected.vd_scale[0] < 1.0
+    assert con.corrected.definiteness.m_positive_definite
+    assert np.all(np.isfinite(con.trust.intervals.xi_lo[np.ix_(con.subset, con.subset)]))
+    again = recorrect(con, "paper")
+    assert again.corrected is None and again.subset == paper.subset
+    default = identify(exp, n_boot=0)
+    np.testing.assert_array_equal(default.corrected.Xi, con.corrected.Xi)
+    assert any("mass='shrink'" in n for n in default.notes)
+
+
+def test_pipeline_correction_names_are_checked(three_dof_clean):
+    from harness.data.experiment import ExperimentError
+    from harness.pipeline.identify import identify
+
+    with pytest.raises(ExperimentError, match="constrained, paper"):
+        identify(three_dof_clean, n_boot=0, correction="weighted")

@@ -104,10 +104,12 @@ def test_too_noisy_data_get_a_verdict_and_a_nonzero_exit(tmp_path, capsys):
 
 
 def test_truss_at_5_percent_falls_back_when_the_correction_raises():
-    """Truss at 5 %, seed 4: the generalized mass is not positive definite, so there is no
-    corrected model; the result falls back (CBSI / standard per mode) instead of having
-    none, and says why."""
-    s = harness.run("planar_truss_36dof", noise=0.05, seed=4).scores
+    """Truss at 5 %, seed 4, the paper's solve (``correction="paper"``): the generalized
+    mass is not positive definite, so there is no corrected model; the result falls back
+    (CBSI / standard per mode) instead of having none, and says why. (The default, the
+    constrained correction, scales that Vd to a positive definite mass; its Eq. 29
+    residual then fails the gate, docs/uncertainty.md section 3: a fallback too.)"""
+    s = harness.run("planar_truss_36dof", noise=0.05, seed=4, correction="paper").scores
     gate = s["correction"]
     assert gate["status"] == "fallback" and "generalized mass" in gate["reason"]
     assert all(m["method"] in ("standard", "cbsi") for m in s["modes"])

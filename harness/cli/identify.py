@@ -36,6 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default all)")
     p.add_argument("--subset", default="auto",
                    help="modes the correction couples: auto, all or a count")
+    p.add_argument("--correction", choices=("constrained", "paper"), default="constrained",
+                   help="how Eq. 22 is solved: constrained (default: close low-EMAC modes "
+                        "joined, generalized mass kept positive definite) or paper (the "
+                        "paper's unweighted least squares)")
 
 
 def _f(x: float | None, spec: str) -> str:
@@ -176,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     print("identifying: ERA -> complex modes -> CBSI -> correction", file=sys.stderr,
           flush=True)
     ident = identify(exp, order=args.order, sensors=parse_sensors(args.sensors, exp.outputs),
-                     subset=parse_subset(args.subset))
+                     subset=parse_subset(args.subset), correction=args.correction)
     s = summary(ident)
     scores = None
     if exp.truth is not None:

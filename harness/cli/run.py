@@ -25,6 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--subset", default="auto",
                    help="modes the correction couples: auto (the modes with MPC < 0.85, at "
                         "most two thirds of the sensor count), all, or a count (default auto)")
+    p.add_argument("--correction", choices=("constrained", "paper"), default="constrained",
+                   help="how Eq. 22 is solved: constrained (default: close low-EMAC modes "
+                        "joined, generalized mass kept positive definite) or paper (the "
+                        "paper's unweighted least squares)")
     p.add_argument("--out", type=Path, default=Path("runs/latest"),
                    help="output folder (default runs/latest)")
 
@@ -60,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     sc = scenes.load_spec(args.scene)
     result = run_job(sc, noise=args.noise, seed=args.seed,
                      sensors=parse_sensors(args.sensors, sc.output_names), out=args.out,
-                     order=args.order, subset=parse_subset(args.subset), progress=True)
+                     order=args.order, subset=parse_subset(args.subset), progress=True,
+                     correction=args.correction)
     print(modal_table(result.scores, result.experiment))
     print()
     print(f"report: {result.files['report']}")

@@ -205,6 +205,71 @@ def _refuse_noise_dominated(markov: np.ndarray, r: idn.EraResult) -> None:
         )
 
 
+#: The corrections ``identify(..., correction=...)`` knows (docs/uncertainty.md section 3).
+CORRECTIONS = ("constrained", "paper")
+
+
+def _check_correction(correction: str) -> None:
+    if correction not in CORRECTIONS:
+        raise ExperimentError(f"correction must be one of {', '.join(CORRECTIONS)}, got "
+                              f"{correction!r} ('paper': the paper's unweighted Eq. 22 on the "
+                              "auto subset; 'constrained': the default)")
+
+
+def _auto_groups(cb: idn.CbsiModel, mpc: np.ndarray, emac: np.ndarray, n_sensors: int,
+                 correction: str) -> list[list[int]]:
+    """The auto rule's groups: the well-determined case when every mode has a sensor
+    (Eq. 38), else clusters of complex modes; never a lone or a real mode
+    (:func:`identification.mode_selection.auto_subset`). ``correction="constrained"`` also
+    joins the close low-EMAC complex modes of a group's cluster (``join_close=True``)."""
+    w = np.sqrt(cb.omega2)
+    return auto_subset(mpc, emac, w, cb.xi / (2 * w), n_sensors,
+                       join_close=correction == "constrained")
+
+
+def _mass(correction: str) -> str:
+    """The ``mass`` rule of :func:`identification.correct` for a ``correction``."""
+    return "shrink" if correction == "constrained" else "raise"
+
+
+def _run_correction(cb: idn.CbsiModel, sensors: list[int], groups: list[list[int]],
+                    correction: str) -> tuple[idn.CorrectedModel | None, str | None]:
+    """The correction of ``groups`` and its error: the paper's least squares of Eq. 22
+    (``"paper"``, a generalized mass that is not positive definite raises), or the same
+    with each group's Vd scaled toward CBSI until the mass is positive definite
+    (``"constrained"``: ``correct(..., mass="shrink")``; the least-squares Vd itself
+    wherever its mass is positive definite, so exact data give the paper's result)."""
+    if not groups:
+        return None, None
+    try:
+        return idn.correct(cb, sensors=sensors, modes=groups, mass=_mass(correction)), None
+    except idn.IdentificationError as exc:
+        return None, str(exc)
+
+
+def recorrect(ident: Identification, correction: str,
+              output_quantity: str = "displacement", *, n_boot: int = 0,
+              seed: int = 0) -> Identification:
+    """``ident`` with its correction redone the other way (``"paper"`` or
+    ``"constrained"``), from the same CBSI model: the auto groups, the correction and the
+    trust (``n_boot`` replicates, default none; the model-order term is not included). For
+    studies that compare the two on one identification (docs/uncertainty.md section 3);
+    ``ident`` must come from the pulse/OKID route with ``subset="auto"``."""
+    from dataclasses import replace
+
+    _check_correction(correction)
+    cb, sens = ident.cbsi, list(ident.sensors)
+    keep = np.asarray(ident.physical)
+    mpc_kept = ident.mpc[keep]
+    groups = _auto_groups(cb, mpc_kept, ident.emac[keep], len(sens), correction)
+    corrected, err = _run_correction(cb, sens, groups, correction)
+    trust = assess(ident.markov, ident.era, keep, cb, mpc_kept, corrected, err, groups, sens,
+                   cb.collocated, output_quantity, n_boot=n_boot, seed=seed,
+                   mass=_mass(correction))
+    sub = tuple(sorted(int(i) for g in groups for i in g))
+    return replace(ident, corrected=corrected, correction_error=err, subset=sub, trust=trust)
+
+
 def identify(
     exp: Experiment,
     order: int | None = None,
@@ -217,6 +282,7 @@ def identify(
     periodic: Periodic | None = None,
     n_boot: int = N_BOOT,
     seed: int = 0,
+    correction: str = "constrained",
 ) -> Identification:
     """Identify normal modes and the full modal damping matrix from an experiment.
 
@@ -244,6 +310,14 @@ def identify(
     n_boot : bootstrap replicates of the 90 % intervals (0: none; the gates, methods and
         verdict then use the point values).
     seed : seed of the bootstrap noise.
+    correction : "constrained" (default): with ``subset="auto"`` the close low-EMAC complex
+        modes of a group's frequency cluster are joined to it (``auto_subset(...,
+        join_close=True)``), and every group's least-squares Vd (Eq. 22) is scaled toward
+        CBSI where it would make the generalized mass indefinite (``correct(...,
+        mass="shrink")``). On noise-free data neither acts (the paper's example and the
+        noise-free truss are unchanged); measured against "paper" in docs/uncertainty.md
+        section 3. "paper": the paper's unweighted least squares of Eq. 22 on the auto
+        subset, an indefinite mass an error. The periodic route does not read it.
 
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
@@ -255,15 +329,16 @@ def identify(
     """
     from threadpoolctl import threadpool_limits
 
+    _check_correction(correction)
     with threadpool_limits(limits=1, user_api="blas"):
         return _identify(exp, order, sensors, subset, rows, cols, n_markov, emac_min,
-                         periodic, n_boot, seed)
+                         periodic, n_boot, seed, correction)
 
 
 def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
               subset: str | int | list[int], rows: int | None, cols: int | None,
               n_markov: int | None, emac_min: float, periodic: Periodic | None,
-              n_boot: int, seed: int) -> Identification:
+              n_boot: int, seed: int, correction: str) -> Identification:
     colloc = collocated_indices(exp)
     if periodic is not None and order is None:
         return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed)
@@ -311,26 +386,23 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
     if isinstance(subset, (list, tuple, np.ndarray)):
         groups = [np.asarray(subset, dtype=int)]
     elif subset == "auto":
-        w = np.sqrt(cb.omega2)
-        # the well-determined case when every mode has a sensor (Eq. 38), else clusters of
-        # complex modes; never a lone or a real mode (identification.mode_selection)
         groups = [np.asarray(g, dtype=int) for g in
-                  auto_subset(mpc_kept, emac[keep], w, cb.xi / (2 * w), len(sens))]
+                  _auto_groups(cb, mpc_kept, emac[keep], len(sens), correction)]
     else:
         groups = [subset_modes(mpc_kept, emac[keep], len(sens), subset)]
     sub = np.sort(np.concatenate(groups)) if groups else np.zeros(0, dtype=int)
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
-    corrected, err = None, None
-    if groups:
-        try:
-            corrected = idn.correct(cb, sensors=sens, modes=[g.tolist() for g in groups])
-        except idn.IdentificationError as exc:
-            err = str(exc)
-    else:
+    corrected, err = _run_correction(cb, sens, [g.tolist() for g in groups], correction)
+    if not groups:
         notes.append("no correction: no complex mode to couple")
+    elif corrected is not None and any(a < 1.0 for a in corrected.vd_scale):
+        notes.append("correction: Vd scaled by "
+                     f"{[round(a, 4) for a in corrected.vd_scale]} per group to keep the "
+                     "generalized mass positive definite (mass='shrink')")
     trust = assess(markov, r, keep, cb, mpc_kept, corrected, err,
                    [g.tolist() for g in groups], sens, colloc, exp.output_quantity,
-                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order))
+                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
+                   mass=_mass(correction))
     return Identification(
         markov=markov,
         era=r,

@@ -57,6 +57,7 @@ def run(
     subset: str | int | list[int] = "auto",
     progress: Progress | bool = False,
     figures: bool = True,
+    correction: str = "constrained",
 ) -> RunResult:
     """Run one end-to-end test of the identification on a scene.
 
@@ -69,7 +70,8 @@ def run(
     out : folder for ``data.mcap``, ``scores.json``, ``scores.csv``, ``report.md`` and
         ``figures/*.png``; None keeps everything in memory (the MCAP round trip is skipped).
         It is replaced as a whole when the run succeeds and left as it was when it fails.
-    order, subset : see :func:`harness.pipeline.identify.identify`.
+    order, subset, correction : see :func:`harness.pipeline.identify.identify`
+        (``correction="paper"``: the paper's unweighted solve of Eq. 22).
     progress : a callback taking one line per step (:data:`harness.runner.Progress`), or
         True to print the steps on stderr.
     figures : draw ``figures/*.png`` (about 0.8 s of a truss run); the report lists those
@@ -77,12 +79,14 @@ def run(
     """
     sc = scenes.load(scene) if isinstance(scene, str) else scene
     if out is None:
-        return _run(sc, noise, seed, sensors, None, order, subset, progress, figures)
+        return _run(sc, noise, seed, sensors, None, order, subset, progress, figures,
+                    correction)
     out = Path(out)
     # built in a hidden sibling and renamed onto ``out`` at the end: a failing run leaves
     # the previous one whole, never new data beside an old report
     with replaced_folder(out) as tmp:
-        res = _run(sc, noise, seed, sensors, tmp, order, subset, progress, figures)
+        res = _run(sc, noise, seed, sensors, tmp, order, subset, progress, figures,
+                   correction)
     files = {k: out / v.relative_to(tmp) for k, v in res.files.items()}
     return dataclasses.replace(res, files=files)
 
@@ -124,7 +128,7 @@ def replaced_folder(out: Path):
 
 def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Path | None,
          order: int | None, subset: str | int | list[int], progress: Progress | bool,
-         figures: bool) -> RunResult:
+         figures: bool, correction: str = "constrained") -> RunResult:
     t0 = time.perf_counter()
     _log(progress, f"[1/4] simulating {sc.name} ({sc.n} DOF, {sc.n_samples} samples, "
                    f"noise {noise:g}, seed {seed})")
@@ -135,7 +139,8 @@ def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Pat
         exp = read_experiment(out / "data.mcap")
         _log(progress, "[2/4] wrote and read back data.mcap")
     _log(progress, "[3/4] identifying: ERA -> complex modes -> CBSI -> correction")
-    ident = identify(exp, order=order, sensors=sensors, subset=subset, seed=seed)
+    ident = identify(exp, order=order, sensors=sensors, subset=subset, seed=seed,
+                     correction=correction)
     scores = score_experiment(ident, exp, noise)
     scores["seed"] = int(seed)
     scores["wall_time_s"] = round(time.perf_counter() - t0, 3)

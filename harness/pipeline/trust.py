@@ -125,6 +125,7 @@ def assess(
     n_boot: int = N_BOOT,
     seed: int = 0,
     other_orders: tuple = (),
+    mass: str = "raise",
 ) -> Trust:
     """Intervals, gates, methods and verdict of one identification.
 
@@ -143,6 +144,8 @@ def assess(
     other_orders : the complex modes (or realizations) of the same data at the orders
         above ``era.order`` (up to ``ORDER_SPREAD`` more states): the model-order term of
         the intervals (:func:`identification.uncertainty.modal_intervals`).
+    mass : the generalized-mass rule ``corrected`` was made with ("raise" or "shrink",
+        :func:`identification.correct`); the replicates' corrections use the same.
     """
     iv = None
     if n_boot:
@@ -151,7 +154,7 @@ def assess(
                                  cols=era.cols, modes=np.asarray(physical), sensors=sensors,
                                  groups=groups or None, n_boot=n_boot, seed=seed,
                                  level=LEVEL, output_quantity=output_quantity,
-                                 realization=era, other_orders=other_orders)
+                                 realization=era, other_orders=other_orders, mass=mass)
         except idn.IdentificationError:
             iv = None
     allowance = 0.0

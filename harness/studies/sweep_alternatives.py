@@ -1,11 +1,14 @@
 """The side-by-side columns of a sweep: each trial's correction made two other ways.
 
-A sweep scores the identification's own correction (the paper's unweighted least squares
-of Eq. 22, on the auto subset). For the same identification this module also makes
+A sweep scores the identification's own correction (``identify``'s default, the
+constrained one below, unless ``correction="paper"`` was asked for). For the same
+identification this module also makes
 
 * ``weighted``: Eq. 22 weighted by the first-order inverse variance of each CBSI entry;
 * ``constrained``: close low-EMAC modes joined to their cluster and the generalized mass
-  kept positive definite,
+  kept positive definite (the pipeline's default: the same as the sweep's own then);
+* ``paper``: the paper's unweighted least squares of Eq. 22 on the auto subset, a
+  generalized mass that is not positive definite an error,
 
 and scores them with the sweep's own metrics, so the report shows them next to each other
 (docs/uncertainty.md section 3 says why these two and what they measured). Milliseconds
@@ -24,21 +27,23 @@ from harness.studies.sweep_results import ALT_METRICS
 
 def correction_groups(ident) -> list[list[int]]:
     """The mode groups the identification's correction coupled (CBSI indices): the auto
-    rule's groups when they give ``ident.subset``, else the subset as one group."""
+    rule's groups (with or without the close modes joined) when they give
+    ``ident.subset``, else the subset as one group."""
     from identification.mode_selection import auto_subset
 
     cb = ident.cbsi
     w = np.sqrt(cb.omega2)
     keep = np.asarray(ident.physical)
-    groups = auto_subset(ident.mpc[keep], ident.emac[keep], w, cb.xi / (2 * w),
-                         len(ident.sensors))
-    if tuple(sorted(i for g in groups for i in g)) == tuple(ident.subset):
-        return groups
+    for join in (False, True):
+        groups = auto_subset(ident.mpc[keep], ident.emac[keep], w, cb.xi / (2 * w),
+                             len(ident.sensors), join_close=join)
+        if tuple(sorted(i for g in groups for i in g)) == tuple(ident.subset):
+            return groups
     return [list(ident.subset)] if ident.subset else []
 
 
 def alternative_corrections(ident) -> dict[str, tuple]:
-    """The correction of the same identification two other ways, for the side-by-side
+    """The correction of the same identification three other ways, for the side-by-side
     columns (docs/uncertainty.md section 3): {name: (model or None, CBSI subset)}.
 
     * ``weighted``: the same groups, Eq. 22 weighted by the first-order inverse variance
@@ -46,7 +51,8 @@ def alternative_corrections(ident) -> dict[str, tuple]:
       from the noise the ERA residual shows);
     * ``constrained``: the auto groups with close low-EMAC modes joined
       (``auto_subset(..., join_close=True)``) and the generalized mass kept positive
-      definite (``correct(..., mass="shrink")``).
+      definite (``correct(..., mass="shrink")``);
+    * ``paper``: the auto groups without the join, the paper's solve (``mass="raise"``).
     """
     import identification as idn
     from identification.correction import first_order_weights
@@ -72,6 +78,12 @@ def alternative_corrections(ident) -> dict[str, tuple]:
     except idn.IdentificationError:
         model = None
     out["constrained"] = (model, tuple(sorted(i for g in joined for i in g)))
+    plain = auto_subset(ident.mpc[keep], ident.emac[keep], om, cb.xi / (2 * om), len(sens))
+    try:
+        model = idn.correct(cb, sensors=sens, modes=plain) if plain else None
+    except idn.IdentificationError:
+        model = None
+    out["paper"] = (model, tuple(sorted(i for g in plain for i in g)))
     return out
 
 

@@ -40,9 +40,11 @@ METRICS: tuple[str, ...] = (
     "era_order", "correction_failed",
 )
 
-#: The corrections the report puts next to the sweep's own ("corrected", unweighted):
-#: :func:`harness.studies.sweep_alternatives.alternative_corrections`.
-ALTERNATIVES = ("weighted", "constrained")
+#: The corrections the report puts next to the sweep's own ("corrected": the pipeline's,
+#: by default the constrained one): :func:`harness.studies.sweep_alternatives.
+#: alternative_corrections`. "paper" (the paper's unweighted solve, the pipeline default
+#: until the decision of docs/uncertainty.md section 3) was added after the other two.
+ALTERNATIVES = ("weighted", "constrained", "paper")
 
 #: Per-trial metrics of each alternative correction, after :data:`METRICS` in
 #: ``trials.csv``: the same quantities with the alternative's suffix; ``*_cbsi_<name>``
@@ -414,18 +416,22 @@ def _plot(summary: Sequence[LevelSummary], scene: str, n_trials: int, path: Path
 
 
 def alternatives_table(summary: Sequence[LevelSummary]) -> list[str]:
-    """Markdown lines: the unweighted correction, the weighted and the constrained one side
-    by side (medians; wins = trials better than CBSI on the same coupled modes)."""
+    """Markdown lines: the pipeline's correction, the weighted, the constrained and the
+    paper's one side by side (medians; wins = trials better than CBSI on the same coupled
+    modes)."""
     lines = ["## Unweighted, weighted and constrained corrections", "",
-             "Same identification per trial, three ways to solve Eq. 22: *unweighted* (the "
-             "paper, the sweep's own correction), *weighted* (first-order inverse-variance "
-             "weights from the noise level), *constrained* (close low-EMAC modes joined to "
-             "their cluster, generalized mass kept positive definite). Xi blk: median "
-             "coupled-block Xi error (CBSI on the same block in brackets); wins: trials whose "
-             "coupled shapes (mean MAC) beat CBSI's; failed: corrections that raised.", "",
-             "| noise | Xi blk unweighted | Xi blk weighted | Xi blk constrained | "
-             "wins unweighted / weighted / constrained | failed unweighted / weighted / "
-             "constrained |", "|---|---|---|---|---|---|"]
+             "Same identification per trial, four ways to solve Eq. 22: *pipeline* (the "
+             "sweep's own correction: `identify`'s default, the constrained one unless "
+             "`correction=\"paper\"` was asked for), *weighted* (the pipeline's groups, "
+             "first-order inverse-variance weights from the noise level), *constrained* "
+             "(close low-EMAC modes joined to their cluster, generalized mass kept positive "
+             "definite), *paper* (the paper's unweighted least squares on the auto subset, "
+             "an indefinite mass an error). Xi blk: median coupled-block Xi error (CBSI on "
+             "the same block in brackets); wins: trials whose coupled shapes (mean MAC) "
+             "beat CBSI's; failed: corrections that raised.", "",
+             "| noise | Xi blk pipeline | Xi blk weighted | Xi blk constrained | Xi blk paper | "
+             "wins pipeline / weighted / constrained / paper | failed pipeline / weighted / "
+             "constrained / paper |", "|---|---|---|---|---|---|---|"]
     for lv in summary:
         s, n = lv.stats, lv.trials - lv.failed
 
@@ -438,8 +444,10 @@ def alternatives_table(summary: Sequence[LevelSummary]) -> list[str]:
             f"| {lv.noise:g} | {blk('xi_error_subset_corrected', 'xi_error_subset_cbsi')} | "
             f"{blk('xi_error_subset_weighted', 'xi_error_subset_cbsi_weighted')} | "
             f"{blk('xi_error_subset_constrained', 'xi_error_subset_cbsi_constrained')} | "
+            f"{blk('xi_error_subset_paper', 'xi_error_subset_cbsi_paper')} | "
             f"{lv.wins.get('mac_low', 0)} / {lv.alt_wins.get('mac_low_weighted', 0)} / "
-            f"{lv.alt_wins.get('mac_low_constrained', 0)} of {n} | "
+            f"{lv.alt_wins.get('mac_low_constrained', 0)} / "
+            f"{lv.alt_wins.get('mac_low_paper', 0)} of {n} | "
             + " / ".join(str(c) for c in counts) + " |")
     return lines + [""]
 
