@@ -13,8 +13,9 @@ identification); the corrected Xi of the noise-free correction (on the 3-DOF and
 chain, sensors = modes, that is the physical Phi^T D Phi to round-off). ``--bias`` prints
 how far that estimand is from the physical normal-mode truth.
 
-A mode is scored when the trial's nominal identification has it (Hungarian pairing on
-the eigenvalue, within 10 %) and the bootstrap resolves it (paired in at least 90 % of the
+A mode is scored when the trial's nominal identification has it (the library's pairing,
+``identification.uncertainty.pair_to_nominal``: eigenvalue within 10 % and MAC >= 0.5)
+and the bootstrap resolves it (paired in at least 90 % of the
 replicates): the table counts the modes lost and the modes unresolved. The +- is 1.96
 standard errors of the coverage, clustered by trial (entries of one trial are correlated).
 
@@ -28,14 +29,17 @@ import time
 import warnings
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from threadpoolctl import threadpool_limits
 
 import identification as idn
 import scenes
 from identification.era import factorize
 from identification.mode_selection import auto_subset
-from identification.uncertainty import modal_intervals, nominal_identification
+from identification.uncertainty import (
+    modal_intervals,
+    nominal_identification,
+    pair_to_nominal,
+)
 
 KEYS = ("freq", "zeta", "mpc", "xi_cbsi", "phi_cbsi", "xi_corrected")
 
@@ -70,31 +74,26 @@ def estimand_bias(name: str) -> dict:
     return out
 
 
-def _pair(lam: np.ndarray, lam_t: np.ndarray, tol: float = 0.1, c: np.ndarray | None = None,
-          c_t: np.ndarray | None = None, mac_min: float = 0.5) -> np.ndarray:
-    """For each identified mode the exact one, or -1: Hungarian on relative eigenvalue
-    distance, plus (1 - MAC) of the complex shapes and MAC >= ``mac_min`` when the shapes
-    are given (the harness's scoring rule, ``scoring.pair_modes``). Without the shapes a
-    noise pole in a lost mode's place is scored as that mode: on the truss at 5 % that
-    made most of the "misses" (frequency errors of 20-165 half-widths at 60-79 Hz)."""
-    rel = np.abs(lam[:, None] - lam_t[None, :]) / np.abs(lam_t)[None, :]
-    ok = rel <= tol
-    cost = rel.copy()
-    if c is not None and c_t is not None:
-        m = np.atleast_2d(idn.mac(c, c_t))
-        ok &= m >= mac_min
-        cost = cost + (1.0 - m)
+def _exact_index(lam: np.ndarray, c: np.ndarray, lam_t: np.ndarray, c_t: np.ndarray,
+                 tol: float = 0.1) -> np.ndarray:
+    """For each identified mode (``lam``, shapes ``c``) the exact one, or -1: the library's
+    pairing (:func:`identification.uncertainty.pair_to_nominal`, Hungarian on relative
+    eigenvalue distance plus 1 - MAC, MAC >= 0.5, the harness's scoring rule) with the
+    exact modes in the nominal's place, so the distance is relative to the exact |lam|.
+    Without the shapes a noise pole in a lost mode's place is scored as that mode: on the
+    truss at 5 % that made most of the "misses" (frequency errors of 20-165 half-widths
+    at 60-79 Hz)."""
+    hit = pair_to_nominal(lam, c, lam_t, c_t, freq_tol=tol)
     out = np.full(lam.size, -1)
-    for i, j in zip(*linear_sum_assignment(np.where(ok, cost, 1e6)), strict=True):
-        if ok[i, j]:
-            out[i] = j
+    out[hit[hit >= 0]] = np.flatnonzero(hit >= 0)
     return out
 
 
-def _exact_shapes(nom0, lam_t: np.ndarray) -> np.ndarray:
-    """(p, n) complex shapes at the sensors of the exact modes, in ``lam_t`` order (the
-    noise-free identification's)."""
-    k0 = _pair(nom0.modes.lam, lam_t)
+def _exact_shapes(nom0, tr) -> np.ndarray:
+    """(p, n) complex shapes at the sensors of the exact modes, in ``tr.eigenvalues``
+    order: the noise-free identification's (paired to the exact complex modes)."""
+    lam_t = tr.eigenvalues
+    k0 = _exact_index(nom0.modes.lam, nom0.modes.c, lam_t, tr.psi[list(tr.sensors)])
     c_t = np.zeros((nom0.modes.c.shape[0], lam_t.size), complex)
     c_t[:, k0[k0 >= 0]] = nom0.modes.c[:, k0 >= 0]
     return c_t
@@ -132,7 +131,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
     mk, nom0, groups, tr = _exact(scene)
     n = scene.n
     lam_t = tr.eigenvalues
-    c_t = _exact_shapes(nom0, lam_t)
+    c_t = _exact_shapes(nom0, tr)
     rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
     per: dict[str, list[tuple[int, int]]] = {k: [] for k in KEYS}
     lost = unresolved = fails = corr_failed = 0
@@ -147,7 +146,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
             keep = None
             if margin:
                 cm = idn.complex_modes_discrete(r)
-                hit = _pair(cm.lam, lam_t, c=cm.c, c_t=c_t)
+                hit = _exact_index(cm.lam, cm.c, lam_t, c_t)
                 keep = np.flatnonzero(hit >= 0)
             nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
                                          groups=groups, realization=r, modes=keep)
@@ -163,7 +162,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
         except idn.IdentificationError:
             fails += 1
             continue
-        k = _pair(nom.modes.lam, lam_t, c=nom.modes.c, c_t=c_t)
+        k = _exact_index(nom.modes.lam, nom.modes.c, lam_t, c_t)
         have = k >= 0
         lost += n - int(np.sum(have))
         res = have & np.isfinite(iv.freq_hz_lo)
