@@ -31,7 +31,7 @@ were unified: 2 modes (3.963, 9.168 Hz), against the 5 of this rule (3.474, 3.96
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -147,41 +147,61 @@ def correct_with_fallback(
     return None, (), tuple(failed)
 
 
-@dataclass(frozen=True)
-class PeriodicIdentification:
-    """What :func:`identify_periodic` found.
+@dataclass(frozen=True, kw_only=True)
+class MarkovModes:
+    """What the stabilization route found from Markov parameters: the fields a periodic
+    identification (:class:`PeriodicIdentification`) and a measured-data study
+    (:class:`harness.studies.measured.MeasuredResult`) share, once.
 
     Attributes
     ----------
-    frf : the FRF route's result (H1 estimate, lines, the whole periodic pulse response).
     markov : (N, p, m) the Markov parameters ERA saw (measured quantity); ``dt`` their
         interval, s; ``period`` the IFFT length (wrap-around), samples.
     diagram : the stabilization diagram; ``physical`` its physical modes (measured quantity).
     damping_range : (n, 2) smallest and largest damping ratio along each mode's stable chain.
-    modes : the physical modes with displacement output shapes; ``cbsi`` their CBSI model.
-    corrected : the corrected model, or None when every subset was refused.
+    cbsi : the CBSI model of the physical modes in displacement (None if not computed).
+    corrected : the corrected model, or None when not computed or every subset was refused.
     subset : modes coupled by the correction; ``attempts`` (subset, error) of those refused.
-    sensors : the outputs used by the correction.
     notes : what was done, in words.
     trust : intervals, the correction's gates, the method per mode and the verdict
-        (:mod:`harness.pipeline.trust`).
+        (:mod:`harness.pipeline.trust`; None where it was not assessed).
     """
 
-    frf: FrfMarkov
     markov: np.ndarray
     dt: float
     period: int
     diagram: StabilizationDiagram
     physical: PhysicalModes
     damping_range: np.ndarray
-    modes: idn.ComplexModes
-    cbsi: idn.CbsiModel
-    corrected: idn.CorrectedModel | None
-    subset: tuple[int, ...]
-    attempts: tuple[tuple[tuple[int, ...], str], ...]
-    sensors: tuple[int, ...]
+    cbsi: idn.CbsiModel | None = None
+    corrected: idn.CorrectedModel | None = None
+    subset: tuple[int, ...] = ()
+    attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
     notes: tuple[str, ...] = field(default_factory=tuple)
     trust: Trust | None = None
+
+    def markov_modes(self) -> dict:
+        """The :class:`MarkovModes` fields of this result by name (to build another
+        result that shares them)."""
+        return {f.name: getattr(self, f.name) for f in fields(MarkovModes)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class PeriodicIdentification(MarkovModes):
+    """What :func:`identify_periodic` found: the :class:`MarkovModes` fields (``cbsi`` always
+    set) and
+
+    Attributes
+    ----------
+    frf : the FRF route's result (H1 estimate, lines, the whole periodic pulse response).
+    modes : the physical modes with displacement output shapes; ``cbsi`` their CBSI model.
+    sensors : the outputs used by the correction.
+    """
+
+    frf: FrfMarkov
+    modes: idn.ComplexModes
+    cbsi: idn.CbsiModel
+    sensors: tuple[int, ...]
 
 
 def identify_periodic(

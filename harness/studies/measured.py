@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,15 +41,15 @@ from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.markov import Periodic
 from harness.pipeline.periodic import (
     PERIODIC_RULE,
+    MarkovModes,
     StabilityRule,
     chain_damping_range,
     identify_periodic,
     physical_from_markov,
 )
 from harness.pipeline.periodic import correct_with_fallback as correct_with_fallback
-from harness.pipeline.trust import N_BOOT, Trust, assess_without_driving_point, higher_orders
+from harness.pipeline.trust import N_BOOT, assess_without_driving_point, higher_orders
 from identification.frf import markov_from_frf
-from identification.stabilization import PhysicalModes, StabilizationDiagram
 
 #: Frequencies of the F-16 GVT modes in the benchmark's FRF (its README), Hz.
 F16_PUBLISHED_HZ = (3.47, 3.96, 5.18, 6.59, 7.32, 9.18)
@@ -78,43 +78,24 @@ def data_path(name: str) -> Path:
     return paths[name]
 
 
-@dataclass(frozen=True)
-class MeasuredResult:
-    """What a measured-data study found.
+@dataclass(frozen=True, kw_only=True)
+class MeasuredResult(MarkovModes):
+    """What a measured-data study found: the :class:`harness.pipeline.periodic.MarkovModes`
+    fields (``markov`` in the measured quantity, acceleration per force; ``cbsi`` and
+    ``corrected`` in displacement, None if not computed; ``trust`` None where no CBSI is
+    possible, e.g. no driving point) and
 
     Attributes
     ----------
     name : "f16" or "beam".
-    markov : (N, p, m) Markov parameters (measured quantity: acceleration per force).
-    dt : their sampling interval, s; ``period`` the FRF's IFFT length (wrap-around), samples.
-    diagram : the stabilization diagram; ``physical`` its physical modes (measured quantity).
-    damping_range : (n, 2) smallest and largest damping ratio along each mode's stable chain.
-    cbsi, corrected : CBSI and corrected models in displacement (None if not computed).
-    subset : modes coupled by the correction; ``attempts`` (subset, error) of the subsets the
-        correction refused before.
     published_hz : reference frequencies to compare with.
     outputs, inputs : channel names.
-    notes : what was done, in words.
-    trust : 90 % intervals, the correction's gates, the method per mode and the verdict
-        (None where no CBSI is possible, e.g. no driving point).
     """
 
     name: str
-    markov: np.ndarray
-    dt: float
-    period: int
-    diagram: StabilizationDiagram
-    physical: PhysicalModes
-    damping_range: np.ndarray
     published_hz: tuple[float, ...]
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
-    cbsi: idn.CbsiModel | None = None
-    corrected: idn.CorrectedModel | None = None
-    subset: tuple[int, ...] = ()
-    attempts: tuple[tuple[tuple[int, ...], str], ...] = ()
-    notes: tuple[str, ...] = field(default_factory=tuple)
-    trust: Trust | None = None
 
     @property
     def correction_accepted(self) -> bool:
@@ -197,12 +178,8 @@ def periodic_study(
                         markov_dt=markov_dt, n_periods=n_periods)
     rule = StabilityRule(orders=tuple(orders), min_count=min_count, emac_min=emac_min)
     res = identify_periodic(exp, periodic, rule=rule, first_period=first_period, n_boot=n_boot)
-    return MeasuredResult(
-        name=name, markov=res.markov, dt=res.dt, period=res.period, diagram=res.diagram,
-        physical=res.physical, damping_range=res.damping_range,
-        published_hz=tuple(published_hz), inputs=exp.inputs, outputs=exp.outputs,
-        cbsi=res.cbsi, corrected=res.corrected, subset=res.subset, attempts=res.attempts,
-        notes=res.notes, trust=res.trust)
+    return MeasuredResult(name=name, published_hz=tuple(published_hz), inputs=exp.inputs,
+                          outputs=exp.outputs, **res.markov_modes())
 
 
 def f16_study(exp: Experiment, **kw) -> MeasuredResult:
