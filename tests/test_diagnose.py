@@ -271,6 +271,18 @@ def test_false_alarm_rate_over_20_seeds(scene):
     assert len(alarms) <= 1, alarms
 
 
+def test_one_test_is_held_out_on_its_later_part(scene):
+    """One clean pulse test: refitted on its first 60 %, the rest is predicted at the noise
+    floor, as the fitted part is (measured 0.0104 at a floor of 0.0098, in-sample 0.0101),
+    scored with the test's own weights. Relative to the RMS of the later part alone (noise
+    only there: the response has decayed) it read 1.0 whatever the model."""
+    dg = diagnose(harness.simulate_experiment(scene, noise=NOISE, seed=1, amplitudes=(1.0,)))
+    ho = dg.heldout
+    assert ho["held_out"].startswith("samples 307-512 of the one test")
+    assert ho["nrmse_before"] == pytest.approx(dg.noise_floor, rel=0.25)
+    assert ho["nrmse_after"] == ho["nrmse_before"]  # nothing was added
+
+
 def test_unmodeled_mode_is_found_at_its_frequency(scene):
     """A 2 Hz mode (zeta 1 %) seen only at q1, 10 % of its peak: the weakest in amplitude."""
     dg = diagnose(_experiment(scene, ["unmodeled_mode:q1:frequency_hz=2,damping_ratio=0.01,"
