@@ -16,7 +16,8 @@ the modes at all: pure functions of what the data gave (MPC, EMAC, intervals, ga
     modes is ever formed, so a lone real mode is never coupled (issue 11, the chain);
   - ``join_close=True`` also joins to a group the complex modes of its frequency cluster
     whose EMAC is low (one of two close modes: the truss's 24.26 / 24.39 Hz pair at 5 %
-    noise, docs/uncertainty.md section 3). Off by default.
+    noise, docs/uncertainty.md section 3). Off by default here; the harness pipeline turns it
+    on (``identify(..., correction="constrained")``, its default).
 
 * :func:`mode_methods`: "standard" for a real mode (its MPC interval reaches
   ``real_mpc``) or one whose CBSI shape is too uncertain, "corrected" for a mode the

@@ -223,3 +223,19 @@ def test_pipeline_correction_names_are_checked(three_dof_clean):
 
     with pytest.raises(ExperimentError, match="constrained, paper"):
         identify(three_dof_clean, n_boot=0, correction="weighted")
+
+
+def test_cli_run_takes_the_paper_correction(tmp_path):
+    """``modal-harness run --correction paper``: the paper's solve through the CLI (noise-free
+    3-DOF: the well-determined case, accepted and exact); a bad name is refused."""
+    import json
+
+    from harness.cli import main
+
+    out = tmp_path / "r"
+    assert main(["run", "spring_mass_3dof", "--correction", "paper", "--out", str(out)]) == 0
+    s = json.loads((out / "scores.json").read_text())
+    assert s["subset"] == [0, 1, 2] and s["correction"]["status"] == "accepted"
+    assert s["xi_error"]["corrected"] < 1e-6
+    with pytest.raises(SystemExit):
+        main(["run", "spring_mass_3dof", "--correction", "weighted", "--out", str(out)])
