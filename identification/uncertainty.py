@@ -8,7 +8,9 @@ Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
    is the measurement noise, shrunk by the fraction of it the realization absorbed; its
    standard deviation is scaled back by ``sqrt(N p m / (N p m - n (p + m)))``.
 3. ``n_boot`` replicates: the nominal realization's Markov parameters plus white Gaussian
-   noise of that level, re-identified at the same order and block sizes; each replicate's
+   noise of that level, re-identified at the same order and block sizes by the nominal's
+   estimator (ERA's own SVD; ``replicate_svd="warm"``: one subspace iteration from the
+   nominal's subspace, faster, but too narrow for modes at the noise floor); each replicate's
    modes are paired to the nominal ones by eigenvalue distance and MAC (an assignment
    problem), so a noise mode cannot stand in for a physical one; a pair outside the
    tolerances is refused in the assignment itself, so a mode missing from a replicate does
@@ -76,6 +78,12 @@ from .output_quantity import to_displacement
 from .realization import DiscreteRealization, markov_parameters
 
 KINDS = ("normal", "basic", "percentile")
+#: The replicates' SVD where the Hankel is too large for a thin SVD: "era", ERA's own
+#: (block Krylov to an exact SVD's accuracy, as the nominal identification), or "warm",
+#: one subspace iteration from the nominal's dominant subspace (about 5x faster, but on a
+#: flat noise floor it leaves a weak mode's directions near the nominal's: on the truss at
+#: 5 % the replicates' frequency sd of the modes at 57-81 Hz was 2-7x too small).
+REPLICATE_SVDS = ("era", "warm")
 
 
 @dataclass(frozen=True)
@@ -504,6 +512,7 @@ def modal_intervals(
     output_quantity: str = "displacement",
     realization: DiscreteRealization | None = None,
     other_orders: tuple = (),
+    replicate_svd: str = "era",
 ) -> ModalIntervals:
     """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
 
@@ -531,6 +540,10 @@ def modal_intervals(
         nominal and in every replicate, as the identification does.
     realization : the nominal ERA realization of ``markov`` at ``order`` when the caller
         has it (with ``rows``/``cols`` attributes, e.g. an ``EraResult``): spares one SVD.
+    replicate_svd : the replicates' SVD where the Hankel is too large for a thin SVD (the
+        truss's 2826 x 2828): ``"era"`` (default), ERA's own, as the nominal's; ``"warm"``,
+        one subspace iteration from the nominal's dominant subspace (:data:`REPLICATE_SVDS`).
+        Small Hankels (the 3-DOF, the chain) take the Gram shortcut either way.
     other_orders : realizations of ``markov`` at other model orders, or their complex
         modes (a stabilization diagram's levels above the nominal order): where one puts a
         quantity more than ``ORDER_SHIFT_SD`` replicate sd from the nominal estimate, the
@@ -542,9 +555,12 @@ def modal_intervals(
 
     Raises
     ------
-    IdentificationError for a bad ``level``, ``kind`` or ``n_boot``, and whatever the nominal
-    identification raises.
+    IdentificationError for a bad ``level``, ``kind``, ``n_boot`` or ``replicate_svd``, and
+    whatever the nominal identification raises.
     """
+    if replicate_svd not in REPLICATE_SVDS:
+        raise IdentificationError(
+            f"replicate_svd must be one of {REPLICATE_SVDS}, got {replicate_svd!r}")
     if kind not in KINDS:
         raise IdentificationError(f"kind must be one of {KINDS}, got {kind!r}")
     if not 0.0 < float(level) < 1.0:
@@ -583,11 +599,15 @@ def modal_intervals(
     # the CBSI mode each nominal corrected mode comes from (T mixes only within groups)
     owner0 = corrected_owner(co0)
     start = _warm_start(r0, r0.rows, r0.cols, seed)
+    # a large Hankel: ERA's own SVD unless the warm start is asked for (see REPLICATE_SVDS)
+    cold = start is not None and replicate_svd == "era"
     for b in range(n_boot):
         noisy = clean + sigma[None] * rng.standard_normal(clean.shape)
         noisy[0] = markov[0]
         try:
-            rb = _replicate_era(noisy, dt, order, r0.rows, r0.cols, start, seed + b + 1)
+            rb = (era(noisy, dt=dt, order=order, rows=r0.rows, cols=r0.cols, seed=seed + b + 1)
+                  if cold else
+                  _replicate_era(noisy, dt, order, r0.rows, r0.cols, start, seed + b + 1))
             modes_b = complex_modes_discrete(rb)
             cm = _displacement(modes_b, output_quantity)
         except IdentificationError:

@@ -105,6 +105,31 @@ def test_other_orders_widen_every_interval_and_modes_equal_realizations():
     assert np.all((wide.xi_lo <= nom.corrected.Xi) & (nom.corrected.Xi <= wide.xi_hi))
 
 
+@pytest.mark.parametrize("how, era_calls", [("era", 6), ("warm", 0)])
+def test_replicates_on_a_large_hankel_are_eras_own(monkeypatch, how, era_calls):
+    """On a Hankel too large for a thin SVD (here: the limit patched below the paper
+    system's 120 x 120) every replicate is identified by ERA itself, as the nominal is
+    (``replicate_svd="era"``, the default); ``"warm"`` keeps the one subspace iteration from
+    the nominal's subspace, which on a flat noise floor leaves weak modes' directions near
+    the nominal's and their spread too small (docs/uncertainty.md, the truss at 5 %)."""
+    import identification.uncertainty as unc
+
+    monkeypatch.setattr(unc, "_THIN_SVD_MAX_SIDE", 50)
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return idn.era(*args, **kwargs)
+
+    monkeypatch.setattr(unc, "era", counted)
+    noisy = _noisy(_exact(), 0.01, 4)
+    r = idn.era(noisy, dt=DT, order=6, **KW)
+    iv = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=6, seed=0, realization=r,
+                         replicate_svd=how, **KW)
+    assert len(calls) == era_calls
+    assert np.all(np.isfinite(iv.freq_hz_lo)) and np.all(iv.freq_hz_lo < iv.freq_hz_hi)
+
+
 def test_intervals_are_reproducible_for_a_seed():
     noisy = _noisy(_exact(), 0.01, 2)
     a = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=10, seed=5, **KW)
@@ -179,7 +204,8 @@ def test_other_orders_only_widen_and_are_contained(seed, k, spread):
 
 
 @pytest.mark.parametrize("kw, word", [({"kind": "bayes"}, "kind"), ({"level": 1.5}, "level"),
-                                      ({"n_boot": 1}, "n_boot")])
+                                      ({"n_boot": 1}, "n_boot"),
+                                      ({"replicate_svd": "cold"}, "replicate_svd")])
 def test_bad_settings_are_named(kw, word):
     with pytest.raises(idn.IdentificationError, match=word):
         modal_intervals(_exact(), DT, 6, {0: 1}, **KW, **kw)
