@@ -61,6 +61,7 @@ from scipy.stats import t as student_t
 from .cbsi import CbsiModel, cbsi
 from .correction import CorrectedModel, CorrectionWeights, correct
 from .era import (
+    _GRAM_SVD_MIN,
     _THIN_SVD_MAX_SIDE,
     HankelSVD,
     _orth,
@@ -275,6 +276,24 @@ def _warm_start(r0: DiscreteRealization, rows: int, cols: int, seed: int) -> np.
     return _orth(np.hstack([basis / np.linalg.norm(basis, axis=0), extra]))
 
 
+def _cholesky_qr2(x: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of the columns of ``x`` by Cholesky QR twice (Fukaya et al. 2014,
+    "CholeskyQR2"): orthonormal to float64 round-off when ``cond(x) < 1e7`` after the
+    columns are scaled to unit norm, at a third of Householder QR's cost on a tall, thin
+    ``x`` (two Gram matrices and two triangular solves). Householder QR when a Cholesky
+    factorization fails (a rank-deficient ``x``)."""
+    q = x / np.maximum(np.linalg.norm(x, axis=0), 1e-300)[None, :]
+    try:
+        for _ in range(2):
+            r = sla.cholesky(q.T @ q, lower=False, check_finite=False)
+            q = sla.solve_triangular(r, q.T, trans="T", lower=False, check_finite=False).T
+    except (np.linalg.LinAlgError, ValueError):
+        return _orth(x)
+    if not np.all(np.isfinite(q)) or np.linalg.norm(q.T @ q - np.eye(q.shape[1])) > 1e-10:
+        return _orth(x)
+    return q
+
+
 def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: int,
                    start: np.ndarray | None, seed: int):
     """ERA of one replicate at the nominal order and blocks.
@@ -328,10 +347,20 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
             # is QR's, so the triplets equal the all-QR ones to 1e-8 on the truss.
             return sla.lu(x, permute_l=True, overwrite_a=True, check_finite=False)[0]
 
-        q = _orth(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power iteration
-    qb, rb = sla.qr(at_mul(q), mode="economic", overwrite_a=True, check_finite=False)
-    ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
-    u, vt = q @ ub, vr @ qb.T
+        q = _cholesky_qr2(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power it.
+    bt = at_mul(q)  # (H^T q), the projection's transpose
+    lam, ub = sla.eigh(bt.T @ bt, driver="evd", check_finite=False)
+    if lam[0] > _GRAM_SVD_MIN**2 * lam[-1]:
+        # a noise floor (every value above 1e-4 of the first): the triplets from the Gram
+        # matrix of the projection, as ERA's own last step (era._projected_svd; squaring
+        # costs at most eps / 1e-8 relative), instead of a QR of the (N, k) projection
+        lam, ub = lam[::-1], ub[:, ::-1]
+        sv = np.sqrt(lam)
+        u, vt = q @ ub, (bt @ ub).T / sv[:, None]
+    else:
+        qb, rb = sla.qr(bt, mode="economic", overwrite_a=True, check_finite=False)
+        ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
+        u, vt = q @ ub, vr @ qb.T
     how = "gram" if start is None else "warm"
     svd = HankelSVD(vt.T, sv, u.T, how) if wide else HankelSVD(u, sv, vt, how)
     return factorization_from_svd(noisy, dt, rows, cols, svd, states=order).realization(order)
