@@ -8,6 +8,7 @@ partner, and identified modes that match no exact mode, are listed as unpaired.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
 from collections.abc import Mapping
@@ -40,8 +41,33 @@ class ExactModes:
     pole_hz: np.ndarray | None = None  # (n,) |lambda| / 2 pi of that complex mode, Hz
 
 
+#: Exact modes by the content of (M, D, K, H) (:func:`exact_modes`), most recent last.
+_EXACT_CACHE: dict[bytes, ExactModes] = {}
+_EXACT_CACHE_SIZE = 16
+
+
 def exact_modes(truth: TruthRecord) -> ExactModes:
-    """Exact modes from a truth record's M, D, K and sensor selection H."""
+    """Exact modes from a truth record's M, D, K and sensor selection H.
+
+    Cached by the content of M, D, K and H (a sweep scores every trial of a scene against
+    the same truth: two eigenproblems, 6 calls and 0.03 s of a truss trial); treat the
+    arrays of the result as read-only."""
+    h = hashlib.sha1()
+    for a in (truth.M, truth.D, truth.K, truth.H):
+        a = np.ascontiguousarray(a, dtype=float)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    key = h.digest()
+    hit = _EXACT_CACHE.get(key)
+    if hit is None:
+        hit = _exact_modes(truth)
+        _EXACT_CACHE[key] = hit
+        while len(_EXACT_CACHE) > _EXACT_CACHE_SIZE:
+            _EXACT_CACHE.pop(next(iter(_EXACT_CACHE)))
+    return hit
+
+
+def _exact_modes(truth: TruthRecord) -> ExactModes:
     sensors = tuple(int(i) for i in np.argmax(np.abs(truth.H), axis=1))
     t = compute_truth(truth.M, truth.D, truth.K, sensors)
     phi_s = truth.H @ t.phi
