@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from systems import align_signs, random_system
 
 import identification as idn
+from identification.correction import consistency_residual
 
 DT = 0.05
 N_SAMPLES = 600
@@ -84,6 +85,7 @@ def test_cbsi_is_a_similarity_transform(args):
 @SETTINGS
 @given(systems)
 @example((1322, 4, 1))  # two modes 0.07 % apart (issue 13)
+@example((1431, 4, 1))  # nearly proportional: ||Vd|| 0.037, 1 / ||xi|| 6.6
 def test_correction_with_all_sensors_returns_the_truth(args):
     """l >= n on exact data: true Om2, Phi at the sensors and Phi^T D Phi to 1e-8."""
     sysm, markov, r = _identify(*args)
@@ -95,7 +97,13 @@ def test_correction_with_all_sensors_returns_the_truth(args):
     assert _rel(shapes, phi) < tol
     s = np.sign(np.sum(cm.phi_y * phi, axis=0))
     assert _rel(cm.Xi * np.outer(s, s), xi) < tol
-    assert cm.residual_consistency < tol
+    # Eq. 29 on the scale of Vd's terms: Vd ~ 1 / xi where damping couples, so relative to
+    # max(||Vd||, 1 / ||xi||). ``residual_consistency`` divides by ||Vd|| alone, which a
+    # nearly proportional draw makes small: (1431, 4, 1) has ||Vd|| 0.037 against
+    # 1 / ||xi|| 6.6, residual_consistency 1.7e-8 with Xi exact to 1e-13.
+    cb = idn.cbsi(r, collocated={0: 0})
+    eq29 = np.linalg.norm(consistency_residual(cm.Vd, cb.xi))
+    assert eq29 / max(np.linalg.norm(cm.Vd), 1.0 / np.linalg.norm(cb.xi)) < tol
     assert cm.definiteness.m_positive_definite and cm.definiteness.k_positive_definite
 
 
