@@ -21,6 +21,7 @@ from harness.diagnosis.large import (
     _pole_regressors,
     complex_modes_of,
     match_modes,
+    merge_split_modes,
     vp_fit,
 )
 from harness.diagnosis.linear import every_mode_start
@@ -129,3 +130,68 @@ def test_large_model_holds_its_linear_part_with_an_effect(truss):
     f = fit(d, mm, (FittedEffect("sensor_bias", 0, {"offset": 1e-3, "drift": 1e-5}),))
     np.testing.assert_array_equal(f.model.omega2, mm.omega2)
     np.testing.assert_array_equal(f.model.Xi, mm.Xi)
+
+
+def test_merge_split_modes_drops_a_weak_copy_only():
+    # a weak copy of mode 2 at 0.3 % in frequency with its shape is merged into it; a mode as
+    # close but of another shape (the truss' 24.27 / 24.39 Hz pair) is kept
+    mm, _ = _model(11, n=4, p=6, m=2, tied={})
+    w2 = mm.omega2.copy()
+    w2[1] = w2[0] * 1.0025**2  # 0.25 % above mode 1, another shape: kept
+    copy_w2 = w2[2] * 1.003**2
+    rng = np.random.default_rng(5)
+    shape = mm.phi_y[:, 2] + 1e-3 * rng.normal(size=6)
+    split = ModalModel(np.append(w2, copy_w2), _with_mode(mm.Xi, 0.2),
+                       np.column_stack([mm.phi_y, 0.15 * shape]),
+                       np.column_stack([mm.phi_u, 0.15 * mm.phi_u[:, 2]]))
+    got, merged = merge_split_modes(split)
+    assert got.n == 4 and len(merged) == 1
+    np.testing.assert_allclose(merged[0][0], np.sqrt(w2[2]) / (2 * np.pi))
+    np.testing.assert_array_equal(got.omega2, w2)
+    np.testing.assert_array_equal(got.Xi, split.Xi[:4, :4])
+    assert merge_split_modes(got)[1] == ()
+
+
+def _with_mode(Xi: np.ndarray, extra: float) -> np.ndarray:
+    """``Xi`` with one more uncoupled mode of damping ``extra``."""
+    n = len(Xi)
+    out = np.zeros((n + 1, n + 1))
+    out[:n, :n], out[n, n] = Xi, extra
+    return out
+
+
+def test_first_order_force_response_is_the_simulated_one():
+    # the convolution with the sampled pulse responses (large models' scoring) reproduces
+    # the simulation of the linear model to rounding
+    from dataclasses import replace
+
+    from harness.diagnosis.fit import evaluate
+    from harness.diagnosis.linear import initial_model
+    from harness.diagnosis.search import Context
+
+    exp = harness.simulate_experiment(scenes.load("spring_mass_3dof"), noise=0.01, seed=1,
+                                      amplitudes=(1.0, 3.0))
+    d = pulse_data(exp)
+    ctx = Context.of(d, evaluate(d, initial_model(exp, None), ()))
+    assert not ctx.first_order
+    fast = replace(ctx, first_order=True)
+    g = np.sign(ctx.vel[..., 1]) * ctx.pos[..., 0] ** 2
+    for j in range(3):
+        a, b = fast.force_response(j, g), ctx.force_response(j, g)
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+
+
+@pytest.mark.slow
+def test_cubic_spring_on_the_truss_is_found():
+    # a cubic spring at node7_y (k3 = 3e16, 1 %, seed 1): the split poles it makes are
+    # merged in the start, the held fit (k3 1.4e16) is inconclusive, the joint fit with the
+    # linear part refitted by the modal route finds it
+    exp = harness.simulate_experiment(scenes.load("planar_truss_36dof"), noise=0.01, seed=1,
+                                      amplitudes=(1.0, 3.0),
+                                      effects=("cubic_stiffness:node7_y:k3=3e16",))
+    dg = diagnose(exp)
+    assert dg.model_before.n == 36
+    assert [(e.effect.kind, e.effect.location) for e in dg.effects] == [
+        ("cubic_stiffness", "node7_y")]
+    assert abs(dg.effects[0].effect.parameters["k3"] / 3e16 - 1) < 0.1
+    assert dg.nrmse_after < 1.05 * dg.noise_floor

@@ -274,6 +274,15 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     from . import large
 
     structural = any(registry.family(e.kind) == "structural" for e in effects)
+    if (linear == "modal" and effects and structural and large.supported(d)
+            and layout(d, mm).size() > large.LARGE_PARAMS):
+        # the joint fit of a large model (asked for explicitly, when the held fit was
+        # inconclusive): the linear part refitted by the modal route in turn with the
+        # effects held (harness.diagnosis.large.fit_with_effects), ``max_nfev`` cycles
+        cycles = {} if max_nfev is None else {"cycles": max_nfev}
+        return large.fit_with_effects(
+            d, mm, effects, lambda d2, m2, e2: fit(d2, m2, e2, linear="none", config=config),
+            **cycles)
     if linear is None:
         linear = "all"
     if layout(d, mm).size() > large.LARGE_PARAMS:

@@ -182,56 +182,109 @@ def match_modes(mm0: ModalModel, lam_t: np.ndarray, R_t: np.ndarray, tied: dict[
             return np.zeros((n_res, v.size))
         return J
 
-    v = lay.pack(mm0)
-    v, _ = levenberg_marquardt(fun, jac, v, max_iter=max_nfev)
+    def evaluate(v):
+        r = fun(v)
+        return float(r @ r), r
+
+    def normal(v, r):
+        J = jac(v)
+        return J.T @ J, J.T @ r
+
+    v, _, _ = levenberg_marquardt(evaluate, normal, lay.pack(mm0), max_iter=max_nfev)
     return lay.unpack(v)
 
 
-def levenberg_marquardt(fun, jac, v: np.ndarray, *, max_iter: int, ftol: float = 1e-10,
-                        max_tries: int = 12) -> tuple[np.ndarray, int]:
-    """Minimize ``|fun(v)|^2`` by Levenberg-Marquardt steps on the normal equations
-    ``(J^T J + mu diag(J^T J)) dv = -J^T r`` (Marquardt's scaling). Returns (v, iterations).
+def levenberg_marquardt(evaluate, normal, v: np.ndarray, *, max_iter: int,
+                        ftol: float = 1e-10, max_tries: int = 12, mu: float = 1e-3,
+                        down: float = 3.0, up: float = 4.0, feasible=None):
+    """Minimize a least-squares cost by Levenberg-Marquardt steps on the normal equations
+    ``(H + mu diag(H)) dv = -g`` (Marquardt's scaling; ``H = J^T J``, ``g = J^T r``).
+
+    ``evaluate(v) -> (cost, state)``; ``normal(v, state) -> (H, g)`` at an accepted point
+    (``state`` carries what the cost computed: the residual, or Gram matrices). A step
+    that lowers the cost is taken and ``mu`` divided by ``down``; one that does not, or
+    that ``feasible(v)`` refuses, multiplies it by ``up``, at most ``max_tries`` times per
+    iteration. Stops after ``max_iter`` iterations, when no step is accepted, or when one
+    lowers the cost by at most ``ftol`` of it. Returns (v, state, iterations).
 
     Why not ``scipy.optimize.least_squares``: its trust-region step takes an SVD of the
     Jacobian every iteration; for the truss' 2664 x 1350 one that was 4 s of an iteration's
     4.7 s. The normal equations cost one product and one Cholesky (the residual is a
-    modal mismatch, well conditioned after the diagonal scaling)."""
-    r = fun(v)
-    cost = float(r @ r)
-    mu = 1e-3
+    modal mismatch, well conditioned after the diagonal scaling). :func:`match_modes` and
+    :func:`vp_fit` (whose ``H`` is the projected Gauss-Newton matrix of the poles, formed
+    from Gram matrices, never from a Jacobian) share it."""
+    cost, state = evaluate(v)
     it = 0
     while it < max_iter:
         it += 1
-        J = jac(v)
-        JtJ, g = J.T @ J, J.T @ r
-        dg = np.diag(JtJ).copy()
+        H, g = normal(v, state)
+        dg = np.diag(H).copy()
         dg[dg <= 0] = 1.0
         s = 1 / np.sqrt(dg)
-        Js = JtJ * np.outer(s, s)  # unit diagonal: mu is relative to each column's size
-        accepted = False
+        Hs = H * np.outer(s, s)  # unit diagonal: mu is relative to each column's size
+        accepted = done = False
         for _ in range(max_tries):
             try:
                 with warnings.catch_warnings():
                     # a gauge direction the residues do not see makes J^T J singular; the
                     # damping mu I keeps the step finite and small along it
                     warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-                    step = -s * scipy.linalg.solve(Js + mu * np.eye(len(s)), s * g,
+                    step = -s * scipy.linalg.solve(Hs + mu * np.eye(len(s)), s * g,
                                                    assume_a="pos")
             except (np.linalg.LinAlgError, ValueError):
-                mu *= 10
+                mu *= up
                 continue
-            r_try = fun(v + step)
-            cost_try = float(r_try @ r_try)
+            if feasible is not None and not feasible(v + step):
+                mu *= up
+                continue
+            cost_try, state_try = evaluate(v + step)
             if cost_try < cost:
                 done = cost - cost_try <= ftol * cost
-                v, r, cost = v + step, r_try, cost_try
-                mu = max(mu / 3, 1e-9)
+                v, state, cost = v + step, state_try, cost_try
+                mu = max(mu / down, 1e-9)
                 accepted = True
                 break
-            mu *= 4
+            mu *= up
         if not accepted or done:
             break
-    return v, it
+    return v, state, it
+
+
+def merge_split_modes(mm: ModalModel, *, tol: float = 0.01, mac: float = 0.98
+                      ) -> tuple[ModalModel, tuple[tuple[float, float], ...]]:
+    """(``mm`` with each split mode merged into its stronger copy, (frequency kept,
+    frequency dropped) Hz of each merged pair).
+
+    A nonlinearity splits a mode of a large model into two poles of one output shape: on
+    the truss with a cubic spring at node7_y (k3 = 3e16, 1 %, seed 1) 4.0019 / 4.0035 Hz
+    (shape MAC 0.994, the copy 7x weaker and damped 6x more) and 8.202 / 8.248 Hz (MAC
+    1.000), and the held model then absorbs part of the spring. The truss' own close modes
+    have other shapes (24.27 / 24.39 Hz: MAC 0.000) or lie further apart (65.6 / 66.9 Hz:
+    MAC 0.83, 1.9 %), so the test is tighter than the pulse start's
+    (``config.split_tol``, ``config.split_mac``): within ``tol`` in frequency and MAC of
+    the output shapes >= ``mac``. The weaker mode (|phi_y| |phi_u| of its column) is
+    dropped with its rows and columns of Xi; the fit that follows refits the rest."""
+    w = np.sqrt(np.abs(mm.omega2))
+    strength = np.linalg.norm(mm.phi_y, axis=0) * np.linalg.norm(mm.phi_u, axis=0)
+    keep = np.ones(mm.n, bool)
+    merged = []
+    for i in np.argsort(-strength):
+        if not keep[i]:
+            continue
+        for j in range(mm.n):
+            if j == i or not keep[j] or strength[j] > strength[i]:
+                continue
+            a, b = mm.phi_y[:, i], mm.phi_y[:, j]
+            m_ij = (a @ b) ** 2 / ((a @ a) * (b @ b) + 1e-300)
+            if abs(w[j] - w[i]) <= tol * w[i] and m_ij >= mac:
+                keep[j] = False
+                merged.append((float(w[i] / (2 * np.pi)), float(w[j] / (2 * np.pi))))
+    if keep.all():
+        return mm, ()
+    k = np.flatnonzero(keep)
+    return ModalModel(mm.omega2[k].copy(), mm.Xi[np.ix_(k, k)].copy(), mm.phi_y[:, k].copy(),
+                      mm.phi_u[:, k].copy(), None if mm.residual is None else
+                      mm.residual.copy(), mm.xi_diagonal), tuple(merged)
 
 
 def _pole_regressors(lam: np.ndarray, u: np.ndarray, dt: float):
@@ -281,7 +334,7 @@ def vp_fit(y: np.ndarray, u: np.ndarray, weight: np.ndarray, dt: float, lam0: np
     w2 = weight[:, 0, :] ** 2  # (B, p)
     yy = np.sum(y**2, axis=1)  # (B, p)
 
-    def grams(lam, want_s):
+    def grams(lam, want_s=True):
         Z, S = _pole_regressors(lam, u, dt)
         # real regressors: 2 Re(R z) = [2 Re z, -2 Im z] . [Re R, Im R]
         X = np.concatenate([2 * Z.real, -2 * Z.imag], axis=-1).reshape(B, N, K)
@@ -312,12 +365,19 @@ def vp_fit(y: np.ndarray, u: np.ndarray, weight: np.ndarray, dt: float, lam0: np
         # X's columns are (i, ri, j): mode, real/imaginary part, input
         return xs.reshape(p, n, 2, m)
 
-    lam = np.asarray(lam0, complex).copy()
-    G = grams(lam, True)
-    xs, sse = solve(G)
-    mu, it = 1e-3, 0
-    while it < max_iter:
-        it += 1
+    def pack(lam):
+        return np.column_stack([lam.real, lam.imag]).ravel()
+
+    def unpack(v):
+        return v[0::2] + 1j * v[1::2]
+
+    def evaluate(v):
+        G = grams(unpack(v), True)
+        xs, sse = solve(G)
+        return sse, (G, xs, sse)
+
+    def normal(v, state):
+        G, xs, _ = state
         c = as_imr(xs)  # (p, n, m, 2)
         H = np.zeros((2 * n, 2 * n))
         g = np.zeros(2 * n)
@@ -334,23 +394,18 @@ def vp_fit(y: np.ndarray, u: np.ndarray, weight: np.ndarray, dt: float, lam0: np
             DD = Cq.T @ np.einsum("b,bkl->kl", w2[:, q], G["gss"]) @ Cq
             H += DD - ZD.T @ np.linalg.solve(A, ZD)
             g += Cq.T @ (w2[:, q] @ G["gsy"][:, :, q]) - ZD.T @ xq
-        improved = False
-        for _ in range(10):
-            step = np.linalg.solve(H + mu * np.diag(np.diag(H)), g)
-            lam_try = lam + step[0::2] + 1j * step[1::2]
-            if np.any(lam_try.real >= 0) or np.any(lam_try.imag <= 0):
-                mu *= 10
-                continue
-            G_try = grams(lam_try, True)
-            xs_try, sse_try = solve(G_try)
-            if sse_try < sse:
-                improved = sse - sse_try > rtol * sse
-                lam, G, xs, sse = lam_try, G_try, xs_try, sse_try
-                mu = max(mu / 10, 1e-9)
-                break
-            mu *= 10
-        if not improved:
-            break
+        # g is minus the gradient's half (the projected residual's correlation with the
+        # pole derivatives): the routine's g is the gradient's
+        return H, -g
+
+    def stable(v):
+        lam = unpack(v)
+        return bool(np.all(lam.real < 0) and np.all(lam.imag > 0))
+
+    v, (_, xs, sse), it = levenberg_marquardt(evaluate, normal, pack(np.asarray(lam0, complex)),
+                                         max_iter=max_iter, ftol=rtol, max_tries=10,
+                                         down=10.0, up=10.0, feasible=stable)
+    lam = unpack(v)
     c = as_imr(xs)
     R = np.transpose(c[:, :, 0] + 1j * c[:, :, 1], (1, 0, 2))  # (n, p, m)
     return lam, R, sse, it
@@ -390,5 +445,44 @@ def fit_linear(d, mm: ModalModel, *, vp_iter: int = 4, match_iter: int = 60) -> 
                        max_nfev=match_iter)
 
 
+def fit_with_effects(d, mm: ModalModel, effects, fit_held, *, cycles: int = 8,
+                     rtol: float = 0.005, match_iter: int = 10):
+    """The linear model of a large structure refitted with effects (the joint fit of a
+    structural candidate): block-coordinate descent between the effects with the linear
+    model held (``fit_held(d, mm, effects) -> Fit``) and the linear model alone, fitted by
+    :func:`fit_linear` to the record with the effects' contribution (their simulation
+    minus the linear one, at the current model) taken out. At most ``cycles`` cycles; stops
+    when a cycle lowers the weighted SSE by less than ``rtol`` of it (or not at all).
+    Returns the :class:`harness.diagnosis.fit.Fit` of the last cycle that lowered it.
+
+    Why not a joint Jacobian: the linear part has 1350 parameters (36 modes, full Xi), and
+    a finite-difference column is one nonlinear simulation (about 1 s on the truss). Held,
+    a cubic spring at node7_y (k3 = 3e16, 1 %, seed 1) fits at k3 1.38e16 and removes 40 %
+    of the residual energy (the linear model absorbed the rest); over four cycles k3 goes
+    2.10, 2.49, 2.72, 2.84e16 and the residual 0.0146, 0.0117, 0.0106, 0.0102 (floor
+    0.0100), about 35 s of CPU per cycle."""
+    from dataclasses import replace
+
+    from .simulate import simulate_model
+
+    trial = fit_held(d, mm, effects)
+    for _ in range(cycles):
+        with np.errstate(all="ignore"):
+            delta = (simulate_model(mm, trial.effects, d.u, d.dt, d.quantity, hold=d.hold)
+                     - simulate_model(mm, (), d.u, d.dt, d.quantity, hold=d.hold))
+        if not np.all(np.isfinite(delta)):
+            break
+        mm2 = fit_linear(replace(d, y=d.y - delta), mm, vp_iter=3, match_iter=match_iter)
+        nxt = fit_held(d, mm2, trial.effects)
+        if not nxt.sse < trial.sse:
+            break
+        done = trial.sse - nxt.sse <= rtol * trial.sse
+        trial, mm = nxt, mm2
+        if done:
+            break
+    return trial
+
+
 __all__ = ["LARGE_PARAMS", "channel_weights", "complex_modes_of", "fit_linear",
-           "levenberg_marquardt", "match_modes", "mode_weights", "supported", "vp_fit"]
+           "fit_with_effects", "levenberg_marquardt", "match_modes", "merge_split_modes",
+           "mode_weights", "supported", "vp_fit"]

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.fft
 
 from harness.config.diagnosis import DEFAULT, DiagnosisConfig
 from harness.data.experiment import Experiment
@@ -23,7 +24,7 @@ from harness.effects.lti import HOLDS
 from harness.pipeline.markov import Periodic
 
 from .fit import Fit, evaluate, fit, fit_modal_intervals, fit_periodic_linear, layout
-from .large import LARGE_PARAMS
+from .large import LARGE_PARAMS, merge_split_modes
 from .linear import initial_model, periodic_model
 from .records import Data, periodic_data, pulse_data
 from .report import Diagnosis, FoundEffect
@@ -65,6 +66,9 @@ class Context:
     have: set
     Q: np.ndarray | None
     band_start: float
+    first_order: bool = False
+    #: cache of :meth:`force_response`'s pulse responses (first-order contexts)
+    _pulses: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def of(cls, d: Data, f: Fit, config: DiagnosisConfig = DEFAULT) -> Context:
@@ -73,11 +77,15 @@ class Context:
         Q = None
         if f.jac is not None and f.jac.size:
             Q, _ = np.linalg.qr(f.jac)
+        # a large model (the truss: a nonlinear simulation of 72 states is ~1 s; one round's
+        # dry-friction grids and trial fits were ~400 s of CPU): first-order signatures only
+        first = (layout(d, f.model).size() > LARGE_PARAMS and d.hold == "zoh"
+                 and d.start == 0)
         return cls(d, f, config, rw, float(np.sum(rw**2)), np.arange(d.y.shape[1]) * d.dt,
                    np.gradient(f.prediction, d.dt, axis=1),
                    f.states[:, :, :n] @ f.model.phi_y.T, f.states[:, :, n:] @ f.model.phi_y.T,
                    {(e.kind, e.channel) for e in f.effects}, Q,
-                   band_start(d, f.model, config=config))
+                   band_start(d, f.model, config=config), first)
 
     def score(self, x: np.ndarray) -> tuple[float, float, float]:
         return score(self.rw, x, self.Q)
@@ -92,9 +100,32 @@ class Context:
 
     def force_response(self, channel: int, force: np.ndarray) -> np.ndarray:
         d, mm = self.data, self.fit.model
+        if self.first_order:
+            return d.project(self._convolved(channel, force))
         m2 = replace(mm, phi_u=mm.phi_y[channel][None, :], residual=None)
         return d.project(simulate_model(m2, (), force[..., None], d.dt, d.quantity,
                                         hold=d.hold, config=self.config))
+
+    def _convolved(self, channel: int, force: np.ndarray) -> np.ndarray:
+        """(B, N, p) response of the linear model to a (B, N) force at ``channel``: the
+        force convolved (FFT, zero-padded to 2N: exact, not circular) with the model's
+        sampled (ZOH) response to a unit force over the first sample at each channel,
+        simulated once per context. The sampled model is linear and time-invariant, so this
+        is :func:`simulate_model`'s response to rounding; the truss' 306 relative-force
+        responses of one round took 58 s as simulations."""
+        d, mm = self.data, self.fit.model
+        N = d.u.shape[1]
+        nfft = scipy.fft.next_fast_len(2 * N, real=True)
+        if "H" not in self._pulses:
+            p = mm.phi_y.shape[0]
+            m2 = replace(mm, phi_u=mm.phi_y, residual=None)
+            u = np.zeros((p, N, p))
+            u[np.arange(p), 0, np.arange(p)] = 1.0
+            h = simulate_model(m2, (), u, d.dt, d.quantity, hold=d.hold, config=self.config)
+            self._pulses["H"] = scipy.fft.rfft(h, n=nfft, axis=1)  # (channel, F, p)
+        G = scipy.fft.rfft(force, n=nfft, axis=1)  # (B, F)
+        return scipy.fft.irfft(G[:, :, None] * self._pulses["H"][channel][None], n=nfft,
+                               axis=1)[:, :N]
 
     def evaluate(self, effects: Sequence[FittedEffect]) -> Fit:
         return evaluate(self.data, self.fit.model, effects, config=self.config)
@@ -238,11 +269,16 @@ def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: 
         d, mm0 = pulse_data(exp, hold), initial_model(exp, order, config=config)
         notes: tuple[str, ...] = ()
         if layout(d, mm0).size() > LARGE_PARAMS:
-            notes = (f"linear model: every mode of the identification, weak ones included "
+            mm0, merged = merge_split_modes(mm0)
+            if merged:
+                notes = ("split modes merged in the start (kept / dropped Hz): " + ", ".join(
+                    f"{a:.4g} / {b:.4g}" for a, b in merged),)
+            notes += (f"linear model: every mode of the identification, weak ones included "
                      f"({mm0.n} modes at "
                      f"{len(exp.outputs)} outputs), fitted as complex modes by variable "
                      "projection and matched as a second-order model with a full Xi "
-                     "(harness.diagnosis.large); candidate effects are fitted with it held",)
+                     "(harness.diagnosis.large); candidate effects are fitted with it held, "
+                      "structural ones then jointly with it when that is inconclusive",)
         return d, mm0, notes
     if any(t.excitation == "pulse" for t in exp.tests):
         raise ValueError("periodic= (--period) is for periodic excitation, but the file "
@@ -335,10 +371,13 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
         # (acceleration outputs), nor a missing mode from a cubic spring (the F-16)
         other = next((c for c in cands[1:] if c.effect.kind != cands[0].effect.kind), None)
         plan = [cands[0]] + ([other] if other is not None else [])
-        if d.noise_var is not None:
+        large_model = layout(d, f.model).size() > LARGE_PARAMS
+        if d.noise_var is not None or large_model:
             # held fits are short and their first-order ranking is unreliable for a
             # nonlinearity the held linear model hides (the F-16 interface: 3.9 % held, 69 %
-            # joint): the best structural candidates are all fitted
+            # joint; the truss' cubic spring at node7_y ranked third behind a refused
+            # missing mode and a relative spring): the best structural candidates are all
+            # fitted
             plan += [c for c in cands if registry.family(c.effect.kind) == "structural"
                      and c not in plan][: config.joint_candidates]
         for c in plan:
@@ -366,7 +405,8 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 trial, why = guarded_fit(d, f, effects, linear=linear, config=config,
                                          max_nfev=nfev)
                 row = {"round": rnd, "kind": c.effect.kind, "location": where,
-                       "explained": c.explained, "linear_held": linear == "none",
+                       "explained": c.explained,
+                       "linear_held": linear == "none" or (linear is None and large_model),
                        "kept": False}
                 if linear == "modal":
                     row["joint"] = True
@@ -390,11 +430,13 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 passes = change < -config.bic_margin and trial.sse < (1 - config.min_gain) * f.sse
                 if passes and (best is None or change < best[2]):
                     best = (c, trial, change, consistent(d, trial, config=config)[0])
-                if (linear == "none" and not passes
-                        and registry.family(c.effect.kind) == "structural"
-                        and layout(d, f.model).size() <= LARGE_PARAMS):
+                # (a large model's linear part is held whatever is asked: fit())
+                if ((linear == "none" or (linear is None and large_model)) and not passes
+                        and registry.family(c.effect.kind) == "structural"):
                     # inconclusive held: frequencies and damping free, from the held fit's
-                    # effect parameters (not for a large model: fit() holds its linear part)
+                    # effect parameters (a large model: its whole linear part by the modal
+                    # route in turn with the effects, harness.diagnosis.large.
+                    # fit_with_effects: a cycle costs ~35 s of CPU on the truss)
                     attempts.append(("modal", trial.effects, config.joint_nfev))
         if best is None:
             break

@@ -77,7 +77,7 @@ class SearchContext(Protocol):
     (d prediction / dt), ``pos``/``vel`` ((B, N, p) model displacement and velocity at the
     outputs), ``have`` ({(kind, channel)} already in the model), ``Q`` (orthonormal basis
     of the linear parameters' Jacobian, or None), ``band_start`` (Hz: the noise floor is read
-    above it).
+    above it), ``first_order`` (score without nonlinear trial simulations).
     """
 
     data: Any
@@ -92,6 +92,9 @@ class SearchContext(Protocol):
     have: set
     Q: np.ndarray | None
     band_start: float
+    #: score by first-order signatures of the linear model's response only, no nonlinear
+    #: trial simulation (a large model: the 36-DOF truss, where one is ~1 s)
+    first_order: bool
 
     def score(self, x: np.ndarray) -> tuple[float, float, float]:
         """(explained SSE, coefficient, correlation) of the residual on a weighted regressor,

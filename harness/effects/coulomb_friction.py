@@ -30,6 +30,14 @@ class CoulombFriction(EffectKind):
         if (self.name, j) in ctx.have:
             return []
         x = ctx.force_response(j, -np.sign(ctx.vel[..., j]))
+        if ctx.first_order:
+            # a large model: the first-order signature of a friction that slips throughout
+            # (its force -F sign(v)), scored only where F > 0; the fit of the candidate is
+            # the full nonlinear one
+            c = ctx.regressor(self.name, j, x, lambda c: {"force": float(c)},
+                              f"residual vs response to a sign of velocity force at "
+                              f"channel {j} (first order)")
+            return [] if c is None or not c.effect.parameters["force"] > 0 else [c]
         _, _, corr = ctx.score(x * d.weight)
         # coarse log grid first: the SSE is not convex in the force once it sticks
         u_max = float(np.max(np.abs(d.u)))
