@@ -269,7 +269,11 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     ``linear``: which linear parameters are fitted with the effects: "all" (frequencies,
     damping, mode shapes; the default: a nonlinearity biases the mode shapes of the
     linear-only fit, and holding them left a cubic spring at 1.6x the noise floor),
-    "modal" (frequencies and Xi) or "none".
+    "modal" (frequencies and Xi) or "none". A large model (over
+    :data:`harness.diagnosis.large.LARGE_PARAMS` linear parameters) with effects is fitted
+    with its linear part held, unless ``linear="modal"`` is asked with a structural effect:
+    then the whole linear part is refitted by the modal route in turn with the effects
+    (:func:`harness.diagnosis.large.fit_with_effects`, ``max_nfev`` cycles).
     """
     from . import large
 

@@ -380,8 +380,24 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
             # fitted
             plan += [c for c in cands if registry.family(c.effect.kind) == "structural"
                      and c not in plan][: config.joint_candidates]
-        for c in plan:
-            if (c is other and best is not None
+        # a large model: the held fits of structural candidates that pass but leave more
+        # than noise, refined jointly (best two by BIC) once the plan is through. Held, the
+        # truss' cubic at node7_y and its mirror node15_y remove 39.9 % each (BIC -146649,
+        # -146659): only the fit with the linear part free can tell them apart
+        held_ok: list = []
+        work: list = [(c, None) for c in plan]
+        i = 0
+        while True:
+            if i == len(plan) and held_ok and not (best is not None and best[3]):
+                held_ok.sort(key=lambda x: x[0])
+                work += [(c2, [("modal", t2.effects, config.joint_nfev)])
+                         for _, c2, t2 in held_ok[: config.joint_candidates]]
+                held_ok = []
+            if i >= len(work):
+                break
+            c, queued = work[i]
+            i += 1
+            if (queued is None and c is other and best is not None
                     and c.explained < config.runner_up * cands[0].explained):
                 continue
             if best is not None and best[3]:
@@ -399,7 +415,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
             if progress:
                 progress(f"round {rnd}: fitting {_label(c.effect, exp.outputs)} "
                          f"(score {c.explained:.3g})")
-            attempts = [("none" if held else None, f.effects + (c.effect,), None)]
+            attempts = queued or [("none" if held else None, f.effects + (c.effect,), None)]
             while attempts:
                 linear, effects, nfev = attempts.pop(0)
                 trial, why = guarded_fit(d, f, effects, linear=linear, config=config,
@@ -428,8 +444,12 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 # BIC alone accepts tiny systematic terms on long records: ask for a
                 # visible gain
                 passes = change < -config.bic_margin and trial.sse < (1 - config.min_gain) * f.sse
+                noise = consistent(d, trial, config=config)[0] if passes else False
                 if passes and (best is None or change < best[2]):
-                    best = (c, trial, change, consistent(d, trial, config=config)[0])
+                    best = (c, trial, change, noise)
+                if (passes and not noise and large_model and linear is None
+                        and registry.family(c.effect.kind) == "structural"):
+                    held_ok.append((float(change), c, trial))
                 # (a large model's linear part is held whatever is asked: fit())
                 if ((linear == "none" or (linear is None and large_model)) and not passes
                         and registry.family(c.effect.kind) == "structural"):
