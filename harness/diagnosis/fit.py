@@ -269,11 +269,24 @@ def fit(d: Data, mm: ModalModel, effects: Sequence[FittedEffect] = (), *,
     ``linear``: which linear parameters are fitted with the effects: "all" (frequencies,
     damping, mode shapes; the default: a nonlinearity biases the mode shapes of the
     linear-only fit, and holding them left a cubic spring at 1.6x the noise floor),
-    "modal" (frequencies and Xi) or "none".
+    "modal" (frequencies and Xi) or "none". A large model (over
+    :data:`harness.diagnosis.large.LARGE_PARAMS` linear parameters) with effects is fitted
+    with its linear part held, unless ``linear="modal"`` is asked with a structural effect:
+    then the whole linear part is refitted by the modal route in turn with the effects
+    (:func:`harness.diagnosis.large.fit_with_effects`, ``max_nfev`` cycles).
     """
     from . import large
 
     structural = any(registry.family(e.kind) == "structural" for e in effects)
+    if (linear == "modal" and effects and structural and large.supported(d)
+            and layout(d, mm).size() > large.LARGE_PARAMS):
+        # the joint fit of a large model (asked for explicitly, when the held fit was
+        # inconclusive): the linear part refitted by the modal route in turn with the
+        # effects held (harness.diagnosis.large.fit_with_effects), ``max_nfev`` cycles
+        cycles = {} if max_nfev is None else {"cycles": max_nfev}
+        return large.fit_with_effects(
+            d, mm, effects, lambda d2, m2, e2: fit(d2, m2, e2, linear="none", config=config),
+            **cycles)
     if linear is None:
         linear = "all"
     if layout(d, mm).size() > large.LARGE_PARAMS:
