@@ -48,7 +48,7 @@ def test_noise_level_recovers_the_added_noise():
 def test_coverage_on_the_paper_system_at_one_percent():
     """90 % intervals contain the exact frequency, damping ratio and CBSI Xi in 75-99 % of
     trials (12 trials x 3 modes x 3 quantities, a 200-sample record; the full study,
-    docs/studies/coverage.py on the harness's 512 samples, gives 0.86-0.91 with 40)."""
+    docs/studies/interval_coverage.py on the harness's 512 samples, gives 0.86-0.91 with 40)."""
     sysm = paper_system()
     mk = _exact()
     lam = np.linalg.eigvals(sysm.continuous().A)

@@ -4,10 +4,10 @@ bias their neighbours, and the nominal model the parametric bootstrap re-simulat
 them, so its replicates show neither that bias nor its spread.
 
 Three Monte Carlo worlds, each identified as the coverage study does (ERA at 2n, ERA's
-default blocks, modes paired to the exact ones by coverage._exact_index):
+default blocks, modes paired to the exact ones by interval_coverage._exact_index):
 
 1. ``exact``: the scene's exact Markov parameters plus white noise of ``--noise`` times
-   each channel's RMS (coverage.py's trials; seeds 0, 1, ...).
+   each channel's RMS (interval_coverage.py's trials; seeds 0, 1, ...).
 2. ``without lost``: the same, with the exact contribution of the modes lost in at least
    half of world 1's trials removed (their input rows zeroed in the modal coordinates of
    the noise-free realization; the other modes' Markov parameters are unchanged).
@@ -31,7 +31,7 @@ import time
 import warnings
 
 import numpy as np
-from coverage import _exact, _exact_index, _exact_shapes
+from interval_coverage import _exact, _exact_index, _exact_shapes
 from threadpoolctl import threadpool_limits
 
 import identification as idn
