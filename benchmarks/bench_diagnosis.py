@@ -318,8 +318,12 @@ def bench_diagnoses(quick: bool, f16_mcap: str | None) -> None:
     if f16_mcap:
         exp_c = harness.read_experiment(f16_mcap)
         per = Periodic(period=8192, discard_periods=1, band_hz=(2.0, 15.0), markov_dt=0.02)
-        print("(c) F-16 full record (joint structural search):")
-        _print({"engine": "kernel", **time_diagnosis(exp_c, periodic=per)})
+        # the Python loop's cost per simulation on a record of the F-16's size (case c)
+        mmc, uc, dtc, hc, effc, _ = case_c()
+        per_c = _best(lambda: python_loop(mmc, effc, uc, dtc, hold=hc), 1)
+        print(f"(c) F-16 full record, joint structural search (Python loop {per_c:.3g} s per "
+              f"simulation of an F-16-sized record):")
+        _print({"engine": "kernel", **time_diagnosis(exp_c, per_c, periodic=per)})
 
 
 def bench_truss(noise: float = 0.01, seed: int = 100) -> None:
