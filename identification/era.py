@@ -237,9 +237,14 @@ def _projected_svd(q: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray
     ``eps / _GRAM_SVD_MIN^2`` = 1e-8 relative accuracy) and ``Vt = Ub^T b / s``; else (exact
     data of low rank: values at round-off) from the QR of ``b^T = Qb Rb`` and an SVD of the
     small ``Rb^T``, ``Vt = Vr Qb^T``, exact for every value."""
-    b = q.T @ a
-    gram = b @ b.T
-    lam, ub = sla.eigh(gram, driver="evd", check_finite=False)
+    return _svd_of_projection(q, q.T @ a)
+
+
+def _svd_of_projection(q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray]:
+    """:func:`_projected_svd` given the projection ``b = Q^T a`` itself (a caller that
+    applies ``a`` without forming it, e.g. the bootstrap's FFT Hankel products)."""
+    lam, ub = sla.eigh(b @ b.T, driver="evd", check_finite=False)
     if lam[0] > _GRAM_SVD_MIN**2 * lam[-1]:
         lam, ub = lam[::-1], ub[:, ::-1]
         s = np.sqrt(lam)

@@ -64,10 +64,10 @@ from scipy.stats import t as student_t
 from .cbsi import CbsiModel, cbsi
 from .correction import CorrectedModel, CorrectionWeights, correct
 from .era import (
-    _GRAM_SVD_MIN,
     _THIN_SVD_MAX_SIDE,
     HankelSVD,
     _orth,
+    _svd_of_projection,
     block_hankel,
     era,
     factorization_from_svd,
@@ -362,19 +362,9 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
             return sla.lu(x, permute_l=True, overwrite_a=True, check_finite=False)[0]
 
         q = _cholesky_qr2(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power it.
-    bt = at_mul(q)  # (H^T q), the projection's transpose
-    lam, ub = sla.eigh(bt.T @ bt, driver="evd", check_finite=False)
-    if lam[0] > _GRAM_SVD_MIN**2 * lam[-1]:
-        # a noise floor (every value above 1e-4 of the first): the triplets from the Gram
-        # matrix of the projection, as ERA's own last step (era._projected_svd; squaring
-        # costs at most eps / 1e-8 relative), instead of a QR of the (N, k) projection
-        lam, ub = lam[::-1], ub[:, ::-1]
-        sv = np.sqrt(lam)
-        u, vt = q @ ub, (bt @ ub).T / sv[:, None]
-    else:
-        qb, rb = sla.qr(bt, mode="economic", overwrite_a=True, check_finite=False)
-        ub, sv, vr = sla.svd(rb.T, lapack_driver="gesdd", check_finite=False)
-        u, vt = q @ ub, vr @ qb.T
+    # the projection (q^T H, from H^T q by FFT) and its triplets as ERA's own last step:
+    # from its Gram matrix on a noise floor, else by QR (era._projected_svd)
+    u, sv, vt = _svd_of_projection(q, at_mul(q).T)
     how = "gram" if start is None else "warm"
     svd = HankelSVD(vt.T, sv, u.T, how) if wide else HankelSVD(u, sv, vt, how)
     return factorization_from_svd(noisy, dt, rows, cols, svd, states=order).realization(order)
