@@ -62,7 +62,8 @@ class Identification:
     physical : indices into ``all_modes`` of the modes kept as physical.
     modes : the physical complex modes; ``cbsi`` their CBSI model.
     corrected : the corrected model, or None when the correction failed (``correction_error``).
-    subset : the CBSI modes coupled by the correction.
+    subset : the CBSI modes coupled by the correction; ``groups`` the same as the groups
+        each solved on its own (their union is ``subset``).
     trust : 90 % intervals, the correction's gates, the method reported per mode and the
         verdict (:mod:`harness.pipeline.trust`); None when not assessed.
     standard : (p, n) real modes of the standard technique, per physical mode.
@@ -84,6 +85,7 @@ class Identification:
     notes: tuple[str, ...] = field(default_factory=tuple)
     stabilization: StabilizationDiagram | None = None
     trust: Trust | None = None
+    groups: tuple[tuple[int, ...], ...] = ()
 
     @property
     def frequencies_hz(self) -> np.ndarray:
@@ -267,7 +269,8 @@ def recorrect(ident: Identification, correction: str,
                    cb.collocated, output_quantity, n_boot=n_boot, seed=seed,
                    mass=_mass(correction))
     sub = tuple(sorted(int(i) for g in groups for i in g))
-    return replace(ident, corrected=corrected, correction_error=err, subset=sub, trust=trust)
+    return replace(ident, corrected=corrected, correction_error=err, subset=sub, trust=trust,
+                   groups=tuple(tuple(int(i) for i in g) for g in groups))
 
 
 def identify(
@@ -420,6 +423,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         notes=tuple(notes),
         stabilization=diagram,
         trust=trust,
+        groups=tuple(tuple(int(i) for i in g) for g in groups),
     )
 
 
@@ -450,4 +454,5 @@ def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] |
         markov=res.markov, era=r, all_modes=level.modes, emac=level.emac, mpc=level.mpc,
         physical=pm.indices, modes=res.modes, cbsi=res.cbsi, corrected=res.corrected,
         subset=res.subset, standard=idn.standard_real_mode(res.modes.c), sensors=res.sensors,
-        correction_error=err, notes=notes, stabilization=diagram, trust=res.trust)
+        correction_error=err, notes=notes, stabilization=diagram, trust=res.trust,
+        groups=(tuple(res.subset),) if res.subset else ())

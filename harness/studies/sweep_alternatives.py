@@ -26,20 +26,9 @@ from harness.studies.sweep_results import ALT_METRICS
 
 
 def correction_groups(ident) -> list[list[int]]:
-    """The mode groups the identification's correction coupled (CBSI indices): the auto
-    rule's groups (with or without the close modes joined) when they give
-    ``ident.subset``, else the subset as one group."""
-    from identification.mode_selection import auto_subset
-
-    cb = ident.cbsi
-    w = np.sqrt(cb.omega2)
-    keep = np.asarray(ident.physical)
-    for join in (False, True):
-        groups = auto_subset(ident.mpc[keep], ident.emac[keep], w, cb.xi / (2 * w),
-                             len(ident.sensors), join_close=join)
-        if tuple(sorted(i for g in groups for i in g)) == tuple(ident.subset):
-            return groups
-    return [list(ident.subset)] if ident.subset else []
+    """The mode groups the identification's correction coupled (CBSI indices), as
+    ``identify`` recorded them (``Identification.groups``)."""
+    return [list(g) for g in ident.groups]
 
 
 def alternative_corrections(ident) -> dict[str, tuple]:
