@@ -239,3 +239,19 @@ def test_cli_run_takes_the_paper_correction(tmp_path):
     assert s["xi_error"]["corrected"] < 1e-6
     with pytest.raises(SystemExit):
         main(["run", "spring_mass_3dof", "--correction", "weighted", "--out", str(out)])
+
+
+def test_periodic_route_reads_the_correction_flag(cb):
+    """The periodic route's fallback (all modes, then the lowest-MPC subsets) applies the
+    same mass rule as the pulse route: with "paper" an indefinite mass refuses the subset
+    and the next is tried, with "constrained" the same subset is kept with Vd shrunk."""
+    from harness.pipeline.periodic import correct_with_fallback
+
+    bad = _inflated(cb, 4.0)
+    mpc = np.array([0.9, 0.5, 0.99])
+    paper, sub_p, refused = correct_with_fallback(bad, [0, 1, 2], mpc, mass="raise")
+    assert refused and refused[0][0] == (0, 1, 2) and "generalized mass" in refused[0][1]
+    assert sub_p != (0, 1, 2)
+    shrunk, sub_s, none = correct_with_fallback(bad, [0, 1, 2], mpc, mass="shrink")
+    assert sub_s == (0, 1, 2) and none == ()
+    assert shrunk.vd_scale[0] < 1.0 and shrunk.definiteness.m_positive_definite

@@ -195,8 +195,13 @@ def test_one_periodic_route_for_identify_measured_and_diagnosis():
     assert pair.subset == (0, 2) and pair.corrected is not None
     off = pair.corrected.Xi - np.diag(np.diag(pair.corrected.Xi))
     assert np.flatnonzero(off).tolist() == [2, 10]  # only Xi[0, 2] and Xi[2, 0] coupled
-    refused = identify(exp, periodic=per, subset=[0, 1])  # Mh indefinite on this excerpt
+    # Mh indefinite on this excerpt: the paper's solve refuses it, the default shrinks Vd
+    refused = identify(exp, periodic=per, subset=[0, 1], correction="paper")
     assert refused.corrected is None and "Eq. 28" in refused.correction_error
+    shrunk = identify(exp, periodic=per, subset=[0, 1])
+    assert shrunk.subset == (0, 1) and shrunk.corrected is not None
+    assert shrunk.corrected.vd_scale[0] < 1.0
+    assert shrunk.corrected.definiteness.m_positive_definite
 
 
 def test_periodic_route_refuses_pulse_tests_and_missing_collocation():

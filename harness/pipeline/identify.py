@@ -30,6 +30,11 @@ import numpy as np
 import identification as idn
 from harness.config.pipeline import PIPELINE
 from harness.data.experiment import Experiment, ExperimentError
+from harness.pipeline.corrections import (  # CORRECTIONS: re-exported for old callers
+    CORRECTIONS,  # noqa: F401
+    check_correction,
+    correction_mass,
+)
 from harness.pipeline.markov import Periodic, markov_estimate
 from harness.pipeline.trust import N_BOOT, Trust, assess, higher_orders
 from identification.era import factorize
@@ -207,17 +212,6 @@ def _refuse_noise_dominated(markov: np.ndarray, r: idn.EraResult) -> None:
         )
 
 
-#: The corrections ``identify(..., correction=...)`` knows (docs/uncertainty.md section 3).
-CORRECTIONS = ("constrained", "paper")
-
-
-def _check_correction(correction: str) -> None:
-    if correction not in CORRECTIONS:
-        raise ExperimentError(f"correction must be one of {', '.join(CORRECTIONS)}, got "
-                              f"{correction!r} ('paper': the paper's unweighted Eq. 22 on the "
-                              "auto subset; 'constrained': the default)")
-
-
 def _auto_groups(cb: idn.CbsiModel, mpc: np.ndarray, emac: np.ndarray, n_sensors: int,
                  correction: str) -> list[list[int]]:
     """The auto rule's groups: the well-determined case when every mode has a sensor
@@ -227,11 +221,6 @@ def _auto_groups(cb: idn.CbsiModel, mpc: np.ndarray, emac: np.ndarray, n_sensors
     w = np.sqrt(cb.omega2)
     return auto_subset(mpc, emac, w, cb.xi / (2 * w), n_sensors,
                        join_close=correction == "constrained")
-
-
-def _mass(correction: str) -> str:
-    """The ``mass`` rule of :func:`identification.correct` for a ``correction``."""
-    return "shrink" if correction == "constrained" else "raise"
 
 
 def _run_correction(cb: idn.CbsiModel, sensors: list[int], groups: list[list[int]],
@@ -244,7 +233,8 @@ def _run_correction(cb: idn.CbsiModel, sensors: list[int], groups: list[list[int
     if not groups:
         return None, None
     try:
-        return idn.correct(cb, sensors=sensors, modes=groups, mass=_mass(correction)), None
+        return (idn.correct(cb, sensors=sensors, modes=groups, mass=correction_mass(correction)),
+                None)
     except idn.IdentificationError as exc:
         return None, str(exc)
 
@@ -259,7 +249,7 @@ def recorrect(ident: Identification, correction: str,
     ``ident`` must come from the pulse/OKID route with ``subset="auto"``."""
     from dataclasses import replace
 
-    _check_correction(correction)
+    check_correction(correction)
     cb, sens = ident.cbsi, list(ident.sensors)
     keep = np.asarray(ident.physical)
     mpc_kept = ident.mpc[keep]
@@ -267,7 +257,7 @@ def recorrect(ident: Identification, correction: str,
     corrected, err = _run_correction(cb, sens, groups, correction)
     trust = assess(ident.markov, ident.era, keep, cb, mpc_kept, corrected, err, groups, sens,
                    cb.collocated, output_quantity, n_boot=n_boot, seed=seed,
-                   mass=_mass(correction))
+                   mass=correction_mass(correction))
     sub = tuple(sorted(int(i) for g in groups for i in g))
     return replace(ident, corrected=corrected, correction_error=err, subset=sub, trust=trust,
                    groups=tuple(tuple(int(i) for i in g) for g in groups))
@@ -320,7 +310,8 @@ def identify(
         mass="shrink")``). On noise-free data neither acts (the paper's example and the
         noise-free truss are unchanged); measured against "paper" in docs/uncertainty.md
         section 3. "paper": the paper's unweighted least squares of Eq. 22 on the auto
-        subset, an indefinite mass an error. The periodic route does not read it.
+        subset, an indefinite mass an error. The periodic route reads it as
+        :func:`harness.pipeline.periodic.identify_periodic` does (the mass rule only).
 
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
@@ -332,7 +323,7 @@ def identify(
     """
     from threadpoolctl import threadpool_limits
 
-    _check_correction(correction)
+    check_correction(correction)
     with threadpool_limits(limits=1, user_api="blas"):
         return _identify(exp, order, sensors, subset, rows, cols, n_markov, emac_min,
                          periodic, n_boot, seed, correction)
@@ -344,7 +335,8 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
               n_boot: int, seed: int, correction: str) -> Identification:
     colloc = collocated_indices(exp)
     if periodic is not None and order is None:
-        return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed)
+        return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed,
+                                  correction)
     est = markov_estimate(exp, n_markov, periodic)
     markov, dt = est.markov, est.dt
     notes: list[str] = []
@@ -405,7 +397,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
     trust = assess(markov, r, keep, cb, mpc_kept, corrected, err,
                    [g.tolist() for g in groups], sens, colloc, exp.output_quantity,
                    n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
-                   mass=_mass(correction))
+                   mass=correction_mass(correction))
     return Identification(
         markov=markov,
         era=r,
@@ -429,7 +421,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
 
 def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] | None,
                        subset: str | int | list[int], n_markov: int | None, n_boot: int,
-                       seed: int) -> Identification:
+                       seed: int, correction: str) -> Identification:
     """:func:`identify` through the periodic route, its stages in :class:`Identification`."""
     from harness.pipeline.periodic import identify_periodic
 
@@ -439,11 +431,12 @@ def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] |
     elif subset != "auto":
         # the physical modes decide what "all" or a count means: identify once, then pick
         # among them exactly as the pulse/OKID route does
-        probe = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, n_boot=0)
+        probe = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, n_boot=0,
+                                  correction=correction)
         chosen = subset_modes(probe.physical.mpc, probe.physical.emac, len(probe.sensors),
                               subset).tolist()
     res = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, subset=chosen,
-                            n_boot=n_boot, seed=seed)
+                            n_boot=n_boot, seed=seed, correction=correction)
     pm, diagram = res.physical, res.diagram
     level = diagram.at(pm.order)
     r = idn.era(res.markov, dt=res.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)

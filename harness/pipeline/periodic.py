@@ -37,6 +37,7 @@ import numpy as np
 
 import identification as idn
 from harness.data.experiment import Experiment, ExperimentError
+from harness.pipeline.corrections import correction_mass
 from harness.pipeline.markov import Periodic
 from harness.pipeline.trust import N_BOOT, Trust, assess, higher_orders
 from identification.frf import FrfMarkov, markov_from_periodic
@@ -122,14 +123,16 @@ def physical_from_markov(
 
 def correct_with_fallback(
     cb: idn.CbsiModel, sensors: Sequence[int], mpc: np.ndarray,
-    subset: Sequence[int] | None = None,
+    subset: Sequence[int] | None = None, mass: str = "raise",
 ) -> tuple[idn.CorrectedModel | None, tuple[int, ...], tuple[tuple[tuple[int, ...], str], ...]]:
     """The damping correction of all modes, else of the lowest-MPC subsets that converge.
 
     Tried in turn: all modes (under-determined when there are more modes than sensors,
     docs/method.md Eqs. 30-33), then the ``k`` lowest-MPC modes for ``k = len(sensors), ...,
     2``; with an explicit ``subset``, that subset only. Returns the first that works, its
-    subset and the (subset, error) of those that did not.
+    subset and the (subset, error) of those that did not. ``mass`` is
+    :func:`identification.correct`'s: "raise" (the paper) or "shrink" (Vd scaled toward
+    CBSI where the generalized mass would be indefinite).
     """
     n = cb.omega2.size
     if subset is not None:
@@ -141,7 +144,8 @@ def correct_with_fallback(
     failed = []
     for sub in tries:
         try:
-            return idn.correct(cb, sensors=list(sensors), modes=list(sub)), sub, tuple(failed)
+            return (idn.correct(cb, sensors=list(sensors), modes=list(sub), mass=mass), sub,
+                    tuple(failed))
         except idn.IdentificationError as exc:
             failed.append((sub, str(exc)))
     return None, (), tuple(failed)
@@ -215,6 +219,7 @@ def identify_periodic(
     subset: Sequence[int] | None = None,
     n_boot: int = N_BOOT,
     seed: int = 0,
+    correction: str = "constrained",
 ) -> PeriodicIdentification:
     """Modes, CBSI, corrected normal modes and full modal damping of a periodic-excitation
     experiment (any output quantity; one test per input for MIMO, see ``h1_estimate``).
@@ -231,6 +236,12 @@ def identify_periodic(
     subset : modes (indices into the physical modes) the correction couples; default all,
         else the lowest-MPC subsets that converge (:func:`correct_with_fallback`).
     n_boot, seed : bootstrap replicates of the 90 % intervals (0: none) and their seed.
+    correction : "constrained" (default, as :func:`harness.pipeline.identify.identify`'s): a
+        subset whose least-squares Vd (Eq. 22) makes the generalized mass indefinite has it
+        scaled toward CBSI (``correct(..., mass="shrink")``); "paper": the paper's solve, an
+        indefinite mass refuses that subset and the next one is tried. (The pulse route's
+        joining of close modes does not apply: this route's subsets are all modes, then the
+        lowest-MPC ones.)
 
     Raises
     ------
@@ -261,14 +272,16 @@ def identify_periodic(
     except idn.IdentificationError as exc:
         raise ExperimentError(str(exc)) from exc
     sens = tuple(range(len(exp.outputs))) if sensors is None else tuple(int(s) for s in sensors)
-    corrected, sub, attempts = correct_with_fallback(cb, sens, pm.mpc, subset)
+    mass = correction_mass(correction)
+    corrected, sub, attempts = correct_with_fallback(cb, sens, pm.mpc, subset, mass=mass)
     notes = _notes(fm, markov, diagram, pm, rule, periodic, sens, sub, attempts, corrected)
     r = idn.era(markov, dt=fm.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)
     err = None if corrected is not None else "; ".join(
         f"modes {list(s)}: {e}" for s, e in attempts) or None
     trust = assess(markov, r, pm.indices, cb, pm.mpc, corrected, err,
                    [list(sub)] if sub else [], list(sens), colloc, exp.output_quantity,
-                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order))
+                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
+                   mass=mass)
     return PeriodicIdentification(
         frf=fm, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
         damping_range=chain_damping_range(diagram, pm), modes=modes, cbsi=cb,
