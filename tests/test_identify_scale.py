@@ -320,3 +320,86 @@ def test_default_300_dof_chain_has_a_mode_the_end_force_cannot_excite():
     assert len(pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact)) < 285
     cm = idn.correct(cb)
     assert len(pair_modes(cm.phi_y, np.sqrt(cm.omega2), exact)) == 300
+
+
+def _completed_pencil(u: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(M, D, K) of the symmetric pencil whose 2n eigenpairs are ``u`` (n x n, unit
+    modal mass ``u^T (2 lam M + D) u = 1``) and ``lam`` with their conjugates, from the
+    receptance's moments (Lancaster 1966): with S_j = sum 2 Re(lam^j u u^T), S_0 = 0,
+    S_1 = M^-1, S_2 = -M^-1 D M^-1 and -sum 2 Re(u u^T / lam) = K^-1."""
+
+    def sym(a: np.ndarray) -> np.ndarray:
+        return 0.5 * (a + a.T)
+
+    m = sym(np.linalg.inv(2 * np.real((u * lam) @ u.T)))
+    k = sym(np.linalg.inv(-2 * np.real((u / lam) @ u.T)))
+    d = sym(-m @ (2 * np.real((u * lam**2) @ u.T)) @ m)
+    return m, d, k
+
+
+@pytest.mark.slow
+def test_default_300_dof_chain_end_force_record_does_not_determine_its_normal_modes():
+    """Why no method reading only the end-force record and the model of the paper (a
+    symmetric, passive second-order system, no structure of M, D, K assumed) can promise
+    285 of the default 300-DOF chain's normal modes (docs/scaling.md, "identifiability").
+
+    The 299 complex modes the end force excites fix, by completeness (S_0 = sum over all
+    600 eigenpairs of u u^T = 0), the outer product 2 Re(u u^T) of the one it cannot
+    (30.28 Hz, 2e-14 of its amplitude at the drive), but not its eigenvalue nor a
+    hyperbolic rotation t of its real and imaginary parts. Every choice gives a symmetric
+    pencil with the same 299 modes and the same end-force receptance column at every
+    mass; two passive ones (M, K positive definite, D semidefinite): the chain itself
+    (its normal modes pair 300) and one whose normal modes pair fewer than 285."""
+    import scipy.linalg
+
+    from harness.pipeline.scoring import ExactModes, pair_modes
+    from identification.modal import complex_modes_continuous
+    from identification.realization import ContinuousRealization
+    from scenes.truth import compute_truth
+
+    scene = scenes.load("chain", n=300)
+    n, drive = scene.M.shape[0], scene.inputs[0]
+    mm, dd, kk = scene.M, scene.D, scene.K
+    mi = np.linalg.inv(mm)
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [-mi @ kk, -mi @ dd]])
+    b = np.zeros((2 * n, 1))
+    b[n:, 0] = mi[:, drive]
+    modes = complex_modes_continuous(
+        ContinuousRealization(a, b, np.hstack([np.eye(n), np.zeros((n, n))]), np.zeros((n, 1))))
+    lam, psi = modes.lam, modes.c
+    # unit modal mass: u^T (2 lam M + D) u = 1
+    u = psi / np.sqrt(np.einsum("ik,ij,jk->k", psi, mm, psi) * 2 * lam
+                      + np.einsum("ik,ij,jk->k", psi, dd, psi))
+    hidden = int(np.argmin(np.abs(psi[drive]) / np.abs(psi).max(axis=0)))
+    assert np.abs(u[drive, hidden]) < 1e-12 * np.abs(u[:, hidden]).max()
+    seen = np.delete(np.arange(n), hidden)
+    s0 = 2 * np.real(u[:, seen] @ u[:, seen].T)
+    w, v = np.linalg.eigh(s0)
+    assert np.sort(np.abs(w))[-3] < 1e-8 * np.abs(w).max()  # rank 2: one missing mode
+    p_, q_ = np.sqrt(-w[0] / 2) * v[:, 0], np.sqrt(w[-1] / 2) * v[:, -1]
+    # the hidden mode in that basis: Re u = sign (cosh t p + sinh t q)
+    coef = np.linalg.lstsq(np.c_[p_, q_], np.real(u[:, hidden]), rcond=None)[0]
+    sign, t_true = np.sign(coef[0]), float(np.arcsinh(coef[1] * np.sign(coef[0])))
+    lam_h = lam[hidden]
+    t = compute_truth(mm, dd, kk, tuple(range(n)))
+    exact = ExactModes(t.omega2, t.phi, t.Xi, np.zeros(n), np.zeros(n))
+    unit = np.zeros(n)
+    unit[drive] = 1.0
+    w_hz = 2 * np.pi * np.linspace(0.5, 33.0, 24)
+    h_true = np.array([np.linalg.solve(-x * x * mm + 1j * x * dd + kk, unit) for x in w_hz])
+    paired = []
+    for freq_ratio, zeta_ratio, rot in ((1.0, 1.0, t_true), (0.98, 2.0, -1.2)):
+        wn, zeta = abs(lam_h) * freq_ratio, -lam_h.real / abs(lam_h) * zeta_ratio
+        lam_c = complex(-zeta * wn, wn * np.sqrt(1 - zeta**2))
+        u_c = sign * ((np.cosh(rot) * p_ + np.sinh(rot) * q_)
+                      + 1j * (np.sinh(rot) * p_ + np.cosh(rot) * q_))
+        m2, d2, k2 = _completed_pencil(np.c_[u[:, seen], u_c], np.r_[lam[seen], lam_c])
+        assert np.linalg.eigvalsh(m2)[0] > 0 and np.linalg.eigvalsh(k2)[0] > 0
+        ed = np.linalg.eigvalsh(d2)
+        assert ed[0] > -1e-7 * ed[-1]  # passive: D semidefinite to round-off
+        h = np.array([np.linalg.solve(-x * x * m2 + 1j * x * d2 + k2, unit) for x in w_hz])
+        assert np.abs(h - h_true).max() < 1e-8 * np.abs(h_true).max()  # the same record
+        om2, phi = scipy.linalg.eigh(k2, m2)
+        paired.append(len(pair_modes(phi, np.sqrt(om2), exact)))
+    assert paired[0] == 300
+    assert paired[1] < 285
