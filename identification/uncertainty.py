@@ -45,6 +45,11 @@ Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
    loses biases its neighbours, and replicates of a model without it cannot show that;
    an estimate that moves with the order does (the chain at 5 %: frequency coverage 0.84
    -> 0.88, MPC 0.84 -> 0.87; 1 % unchanged).
+7. The unmodelled-dynamics term (``unmodelled=True``): the modes refitted with one pole
+   per peak of the nominal fit's residual (:mod:`identification.residual_refit`) are one
+   more alternative estimate, as in 6. The orders above the nominal do not realize a mode
+   below the Hankel's noise floor (the truss at 5 %: not up to 144 states), the residual's
+   matched filter does (truss at 5 %: frequency coverage 0.78 -> 0.90).
 
 Everything is a pure function of its arguments and the seed. (Above 500 lines: the
 replicate loop, its pairing and the interval rules are one procedure whose parts must
@@ -78,6 +83,7 @@ from .indicators import mac, mpc
 from .modal import ComplexModes, _eig_modes, complex_modes_discrete
 from .output_quantity import to_displacement
 from .realization import DiscreteRealization, markov_parameters
+from .residual_refit import unmodelled_refit
 
 KINDS = ("normal", "basic", "percentile")
 #: The replicates' SVD where the Hankel is too large for a thin SVD: "warm" (default), one
@@ -545,6 +551,7 @@ def modal_intervals(
     other_orders: tuple = (),
     mass: str = "raise",
     replicate_svd: str = "warm",
+    unmodelled: bool = False,
 ) -> ModalIntervals:
     """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
 
@@ -582,6 +589,11 @@ def modal_intervals(
         modes (a stabilization diagram's levels above the nominal order): where one puts a
         quantity more than ``ORDER_SHIFT_SD`` replicate sd from the nominal estimate, the
         interval also spans that estimate (:func:`replicate_interval`).
+    unmodelled : the unmodelled-dynamics term: where the residual of the nominal fit has a
+        peak beyond white noise (dynamics the realization lacks, e.g. a mode lost at the
+        noise floor), the modes refitted with a pole at each peak
+        (:func:`identification.residual_refit.unmodelled_refit`) are one more alternative
+        estimate, treated as ``other_orders`` are. Off by default; the harness turns it on.
 
     Returns
     -------
@@ -723,8 +735,17 @@ def modal_intervals(
     z0 = -cm0.lam.real / np.abs(cm0.lam)
     m0 = np.atleast_1d(mpc(cm0.c))
     iv = {}
+    alternatives = list(other_orders)
+    if unmodelled:
+        # the data's evidence of dynamics the nominal lacks (identification.residual_refit)
+        raw = complex_modes_discrete(r0)
+        if modes is not None:
+            raw = raw.subset(np.asarray(modes, dtype=int))
+        refit = unmodelled_refit(markov, r0, raw, sigma)
+        if refit is not None:
+            alternatives.append(refit)
     alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity, mass)
-           for a in other_orders]
+           for a in alternatives]
 
     def at(key: str) -> np.ndarray | None:
         return np.stack([v[key] for v in alt]) if alt else None

@@ -122,11 +122,12 @@ def _other_orders(noisy: np.ndarray, dt: float, r, spread: int) -> tuple:
 
 
 def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
-        margin: int = 0, spread: int = 0) -> dict:
+        margin: int = 0, spread: int = 0, unmodelled: bool = False) -> dict:
     """One cell; ``margin`` extra states in the nominal ERA and the replicates (the
     reported modes are then the n nominal modes nearest the exact poles, as the harness
     keeps its physical modes out of a stabilized order above 2n); ``spread``: the
-    model-order term over the orders order + 2, ..., order + spread (0: none)."""
+    model-order term over the orders order + 2, ..., order + spread (0: none);
+    ``unmodelled``: the unmodelled-dynamics term (the residual peaks' refit)."""
     scene = scenes.load(name)
     mk, nom0, groups, tr = _exact(scene)
     n = scene.n
@@ -158,7 +159,8 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
                 groups_t = groups
             iv = modal_intervals(noisy, scene.dt, order, scene.collocated, groups=groups_t,
                                  n_boot=boot, seed=10_000 + t, realization=r, modes=keep,
-                                 other_orders=_other_orders(noisy, scene.dt, r, spread))
+                                 other_orders=_other_orders(noisy, scene.dt, r, spread),
+                                 unmodelled=unmodelled)
         except idn.IdentificationError:
             fails += 1
             continue
@@ -209,6 +211,8 @@ def main() -> None:
     ap.add_argument("--bias", action="store_true", help="print the estimand's bias only")
     ap.add_argument("--spread", type=int, default=0,
                     help="model-order term over this many extra states (even; 0: none)")
+    ap.add_argument("--unmodelled", action="store_true",
+                    help="the unmodelled-dynamics term (residual peaks, refit)")
     a = ap.parse_args()
     warnings.simplefilter("ignore", RuntimeWarning)  # nan-medians of modes without bounds
     with threadpool_limits(limits=1, user_api="blas"):
@@ -221,7 +225,8 @@ def main() -> None:
         print("|---" * (len(KEYS) + 6) + "|")
         for name in a.scenes:
             for noise in a.noise:
-                r = run(name, noise, a.trials, a.boot, margin=a.margin, spread=a.spread)
+                r = run(name, noise, a.trials, a.boot, margin=a.margin, spread=a.spread,
+                         unmodelled=a.unmodelled)
                 cov = " | ".join(
                     f"{c:.2f} ±{e:.2f} ({m})" if m else "n/a"
                     for c, e, m in (r["coverage"][k] for k in KEYS))

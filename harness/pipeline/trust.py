@@ -41,6 +41,9 @@ LEVEL = 0.9
 #: States above the identification's order whose estimates the intervals also span where
 #: they moved (the model-order term, docs/uncertainty.md; the coverage study's ``--spread``).
 ORDER_SPREAD = 12
+#: The intervals' unmodelled-dynamics term (``modal_intervals(..., unmodelled=True)``: the
+#: modes refitted at the residual's peaks widen the intervals they leave; docs/uncertainty.md).
+UNMODELLED = True
 
 
 @dataclass(frozen=True)
@@ -154,7 +157,8 @@ def assess(
                                  cols=era.cols, modes=np.asarray(physical), sensors=sensors,
                                  groups=groups or None, n_boot=n_boot, seed=seed,
                                  level=LEVEL, output_quantity=output_quantity,
-                                 realization=era, other_orders=other_orders, mass=mass)
+                                 realization=era, other_orders=other_orders, mass=mass,
+                                 unmodelled=UNMODELLED)
         except idn.IdentificationError:
             iv = None
     allowance = 0.0
