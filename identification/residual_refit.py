@@ -90,9 +90,15 @@ def filter_energy(residual: np.ndarray, dt: float, freqs: np.ndarray, zeta: floa
         w = 2 * np.pi * freqs[idx]
         k = int(min(residual.shape[0], np.ceil(DECAY / max(zeta * w[0] * dt, 1e-12))))
         lam = w * (-zeta + 1j * np.sqrt(max(1 - zeta**2, 0.0)))
-        g = np.exp(np.outer(lam * dt, np.arange(k)))
-        out[idx] = (np.sum(np.abs(np.conj(g) @ residual[:k]) ** 2, axis=1)
-                    / np.sum(np.abs(g) ** 2, axis=1) / residual.shape[1])
+        # the template z^k by a running product (a complex exponential per entry cost
+        # twice the products below); |g^H r|^2 from two real products
+        steps = np.empty((k, idx.size), dtype=complex)
+        steps[0] = 1.0
+        steps[1:] = np.exp(lam * dt)[None, :]
+        g = np.cumprod(steps, axis=0)
+        re, im = g.real.T @ residual[:k], g.imag.T @ residual[:k]
+        out[idx] = (np.sum(re**2 + im**2, axis=1) / np.sum(np.abs(g) ** 2, axis=0)
+                    / residual.shape[1])
     return out
 
 
@@ -177,19 +183,23 @@ def refit_with_peaks(markov: np.ndarray, realization: DiscreteRealization,
     def residual(q, qty) -> np.ndarray:
         return (yp - q @ qty).ravel()
 
-    def jacobian(x, q, coef) -> np.ndarray:
-        # Kaufman: d r / d x_i ~ -P_perp (d B / d x_i) coef
-        g = np.exp(steps * (scale * (x[:nf] + 1j * x[nf:]) * dt)[None, :])
-        dg = steps * dt * g
-        cols = []
-        for part in (scale, 1j * scale):
-            d = dg * part[None, :]
-            for j in range(nf):
-                cols.append(np.outer(d[:, j].real, coef[j]) + np.outer(d[:, j].imag, coef[nf + j]))
-        dk = np.stack(cols, axis=-1).reshape(k, -1)
-        dk -= qf @ (qf.T @ dk)
-        dk -= q @ (q.T @ dk)
-        return -dk.reshape(-1, 2 * nf)
+    def normal_equations(x, q, coef, res) -> tuple[np.ndarray, np.ndarray]:
+        # Kaufman's Jacobian J_i = -P_perp (d B / d x_i) coef, as J^T J and J^T r: each
+        # column is P_perp of a rank-two (K, P) matrix U_i V_i^T (U_i the derivative of one
+        # pole's two basis columns, V_i their coefficients), so J^T J and J^T r are traces
+        # of small products and J itself (K P x 2 nf) is never formed
+        lam_x = scale * (x[:nf] + 1j * x[nf:])
+        dg = steps * dt * np.exp(steps * (lam_x * dt)[None, :])
+        d = np.concatenate([dg * scale[None, :], dg * (1j * scale)[None, :]], axis=1)
+        u = np.stack([d.real, d.imag], axis=-1).reshape(k, 4 * nf)
+        v = np.stack([coef[:nf], coef[nf:]], axis=-1)          # (nf, P, 2)
+        v = np.concatenate([v, v], axis=0).transpose(1, 0, 2).reshape(-1, 4 * nf)
+        pu = u - qf @ (qf.T @ u)
+        pu -= q @ (q.T @ pu)
+        hess = ((u.T @ pu) * (v.T @ v)).reshape(2 * nf, 2, 2 * nf, 2).sum(axis=(1, 3))
+        r_mat = res.reshape(k, -1)
+        grad = -np.sum((u.T @ r_mat) * v.T, axis=1).reshape(2 * nf, 2).sum(axis=1)
+        return hess, grad
 
     try:
         with np.errstate(all="ignore"):
@@ -197,8 +207,7 @@ def refit_with_peaks(markov: np.ndarray, realization: DiscreteRealization,
             res = residual(q, qty)
             cost, mu = float(res @ res), 1e-3
             for _ in range(MAX_ITER):
-                jac = jacobian(x, q, coef)
-                grad, hess = jac.T @ res, jac.T @ jac
+                hess, grad = normal_equations(x, q, coef, res)
                 diag = np.diag(hess).copy()
                 improved = False
                 while mu < 1e6:
