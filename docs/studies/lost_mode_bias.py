@@ -88,6 +88,16 @@ def _errors(markov: np.ndarray, dt: float, order: int, noise: np.ndarray, seeds:
     return out
 
 
+def scene_setup(name: str):
+    """The scene, its exact Markov parameters, the noise-free identification, the truth,
+    the exact poles and sensor shapes (interval_coverage's estimand) and each channel's
+    RMS (the noise scale)."""
+    scene = scenes.load(name)
+    mk, nom0, _, tr = _exact(scene)
+    rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
+    return scene, mk, nom0, tr, tr.eigenvalues, _exact_shapes(nom0, tr), rms
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="planar_truss_36dof")
@@ -98,13 +108,10 @@ def main() -> None:
     a = ap.parse_args()
     t0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"):
-        scene = scenes.load(a.scene)
-        mk, nom0, _, tr = _exact(scene)
+        scene, mk, nom0, tr, lam_t, c_t, rms = scene_setup(a.scene)
         n, dt, order = scene.n, scene.dt, 2 * scene.n
-        lam_t, c_t = tr.eigenvalues, _exact_shapes(nom0, tr)
         ref = dict(freq=np.abs(lam_t) / (2 * np.pi), zeta=-lam_t.real / np.abs(lam_t),
                    mpc=tr.mpc)
-        rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
         seeds = range(a.trials)
         full = _errors(mk, dt, order, a.noise * rms, seeds, lam_t, c_t, ref, True)
         lost = np.flatnonzero(np.mean(np.isnan(full["freq"]), axis=0) >= 0.5)
