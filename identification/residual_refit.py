@@ -27,8 +27,10 @@ nominal lacks: :func:`identification.uncertainty.modal_intervals` (``unmodelled=
 widens an interval to contain it, as it does for the estimates at higher orders. Measured
 (docs/uncertainty.md, "The unmodelled-dynamics term"): on the truss at 5 % the refit moves
 the 61.1 Hz mode's error from +0.375 to +0.005 Hz and the 80.8 Hz mode's from -0.638 to
--0.107 Hz (trial 0), and finds the three lost modes; the 3-DOF and the chain at 1 % have
-no peak in any trial.
+-0.107 Hz (trial 0), every neighbour of a lost mode to within 0.8 Monte Carlo sd (median
+of 6 trials; ERA: 2.8-11 sd), and realizes the lost 65.6 and 78.9 Hz modes in 6 of 6
+trials (63.1 Hz in 2); the 3-DOF and the chain at 1 % have no peak in any trial
+(docs/studies/unmodelled_bias.py, interval_coverage.py --unmodelled).
 """
 
 from __future__ import annotations
