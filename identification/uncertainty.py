@@ -53,7 +53,12 @@ change together; split, each part would be read only through the others.)
 
 from __future__ import annotations
 
+import contextlib
+import os
 import warnings
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -523,6 +528,85 @@ def _nanvar(samples: np.ndarray) -> np.ndarray:
         return np.nanvar(samples, axis=0, ddof=1)
 
 
+#: The worker count ``modal_intervals(workers=None)`` takes inside a
+#: :func:`bootstrap_workers` block (None: :func:`default_workers`' cores).
+_WORKERS: ContextVar[int | None] = ContextVar("bootstrap_workers", default=None)
+
+
+@contextlib.contextmanager
+def bootstrap_workers(workers: int) -> Iterator[None]:
+    """Within the block, :func:`modal_intervals` called without ``workers`` (e.g. through
+    ``harness.pipeline.identify.identify``) runs its replicates on ``workers`` threads.
+
+    For code that already runs one task per core (a sweep's worker processes, a Dask task):
+    ``with bootstrap_workers(1):`` keeps every bootstrap under it serial, whatever calls it.
+    The setting is this thread's (a context variable), so concurrent tasks do not see each
+    other's. Results do not depend on it.
+    """
+    token = _WORKERS.set(_check_workers(workers))
+    try:
+        yield
+    finally:
+        _WORKERS.reset(token)
+
+
+def default_workers() -> int:
+    """The bootstrap's worker count when none is given: that of the enclosing
+    :func:`bootstrap_workers` block, else the cores this process may run on
+    (``os.sched_getaffinity``; ``os.cpu_count`` where that does not exist)."""
+    inner = _WORKERS.get()
+    if inner is not None:
+        return inner
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _check_workers(workers: int | None) -> int:
+    if workers is None:
+        return default_workers()
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise IdentificationError(f"workers must be a positive integer (1: the replicates one "
+                                  f"after the other), got {workers!r}")
+    return int(workers)
+
+
+def _run_replicates(one: Callable[[int, np.ndarray], bool], draws: Iterable[np.ndarray],
+                    workers: int) -> int:
+    """``one(b, noisy)`` for every draw, in this thread (``workers`` 1) or on a pool of
+    ``workers`` threads; the number of calls that returned True.
+
+    Threads, not processes: a truss replicate spends most of its time in pocketfft and
+    LAPACK, which release the GIL, and shares the nominal model without pickling it
+    (docs/uncertainty.md, "The parallel bootstrap", gives the share the GIL holds). BLAS is
+    pinned to one thread while the pool runs (threadpoolctl: the limit is the process's),
+    so the workers do not oversubscribe the cores. At most ``2 workers`` draws are in
+    flight (a truss draw is 1.2 MB). The first exception of a replicate, in replicate
+    order, is raised, as in the serial loop.
+    """
+    if workers <= 1:
+        return sum(bool(one(b, x)) for b, x in enumerate(draws))
+    from concurrent.futures import ThreadPoolExecutor
+
+    from threadpoolctl import threadpool_limits
+
+    done = 0
+    pending: deque = deque()
+    with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(workers) as pool:
+        try:
+            for b, x in enumerate(draws):
+                pending.append(pool.submit(one, b, x))
+                if len(pending) >= 2 * workers:
+                    done += bool(pending.popleft().result())
+            while pending:
+                done += bool(pending.popleft().result())
+        finally:
+            for fut in pending:
+                fut.cancel()
+    return done
+
+
 def modal_intervals(
     markov: np.ndarray,
     dt: float,
@@ -545,6 +629,7 @@ def modal_intervals(
     other_orders: tuple = (),
     mass: str = "raise",
     replicate_svd: str = "warm",
+    workers: int | None = None,
 ) -> ModalIntervals:
     """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
 
@@ -578,6 +663,13 @@ def modal_intervals(
         truss's 2826 x 2828): ``"warm"`` (default), one subspace iteration from the nominal's
         dominant subspace; ``"era"``, ERA's own, as the nominal's (:data:`REPLICATE_SVDS`).
         Small Hankels (the 3-DOF, the chain) take the Gram shortcut either way.
+    workers : threads the replicates run on (default :func:`default_workers`: the cores
+        this process may use, or an enclosing :func:`bootstrap_workers` block's count; at
+        most ``n_boot``). The results do not depend on it, bit
+        for bit: every replicate's noise is drawn from the one ``seed`` stream in replicate
+        order and each replicate fills its own row. BLAS is pinned to one thread while more
+        than one worker runs. A caller that already runs one task per core (a sweep's
+        workers) passes 1.
     other_orders : realizations of ``markov`` at other model orders, or their complex
         modes (a stabilization diagram's levels above the nominal order): where one puts a
         quantity more than ``ORDER_SHIFT_SD`` replicate sd from the nominal estimate, the
@@ -589,9 +681,10 @@ def modal_intervals(
 
     Raises
     ------
-    IdentificationError for a bad ``level``, ``kind``, ``n_boot`` or ``replicate_svd``, and
-    whatever the nominal identification raises.
+    IdentificationError for a bad ``level``, ``kind``, ``n_boot``, ``replicate_svd`` or
+    ``workers``, and whatever the nominal identification raises.
     """
+    workers = _check_workers(workers)
     if replicate_svd not in REPLICATE_SVDS:
         raise IdentificationError(
             f"replicate_svd must be one of {REPLICATE_SVDS}, got {replicate_svd!r}")
@@ -630,15 +723,14 @@ def modal_intervals(
     pc = np.full((n_boot, p, n), nan)
     vd = np.full((n_boot, n, n), nan)
     fc = np.full((n_boot, n), nan)
-    n_corr = 0
     # the CBSI mode each nominal corrected mode comes from (T mixes only within groups)
     owner0 = corrected_owner(co0)
     start = _warm_start(r0, r0.rows, r0.cols, seed)
     # a large Hankel: the warm start unless ERA's own SVD is asked for (see REPLICATE_SVDS)
     cold = start is not None and replicate_svd == "era"
-    for b in range(n_boot):
-        noisy = clean + sigma[None] * rng.standard_normal(clean.shape)
-        noisy[0] = markov[0]
+    def one(b: int, noisy: np.ndarray) -> bool:
+        # replicate b into row b of the sample arrays (rows are disjoint: threads may run
+        # replicates side by side); True when its correction ran
         try:
             rb = (era(noisy, dt=dt, order=order, rows=r0.rows, cols=r0.cols, seed=seed + b + 1)
                   if cold else
@@ -646,7 +738,7 @@ def modal_intervals(
             modes_b = complex_modes_discrete(rb)
             cm = _displacement(modes_b, output_quantity)
         except IdentificationError:
-            continue
+            return False
         match = pair_to_nominal(cm.lam, cm.c, cm0.lam, cm0.c)
         ok = match >= 0
         # A nominal mode unpaired among the stable ones may be there with its damping
@@ -673,12 +765,12 @@ def modal_intervals(
         if np.any(ok):
             mpc_all[ok] = np.atleast_1d(mpc(cm.c[:, match[ok]]))
         if not np.any(seen):
-            continue
+            return False
         f[b, seen] = np.abs(lam_all[seen]) / (2 * np.pi)
         z[b, seen] = -lam_all[seen].real / np.abs(lam_all[seen])
         mp[b, seen] = mpc_all[seen]
         if cb0 is None or not np.any(ok):
-            continue
+            return False
         lam = cm.lam[match[ok]]
         # Unpaired modes take the nominal's modal data so CBSI (per mode) and a correction
         # of groups that do not contain them still run; their own entries stay NaN.
@@ -691,22 +783,22 @@ def modal_intervals(
         try:
             cb = cbsi(ComplexModes(lam=lam_b, b=b_b, c=c_b, d=cm.d), collocated=collocated)
         except IdentificationError:
-            continue
+            return False
         cb_ok = ok
         xc[b, cb_ok] = cb.xi[cb_ok]
         py[b][:, cb_ok] = cb.phi_y[:, cb_ok]
         h2[b][:, cb_ok] = cb.h2[:, cb_ok]
         coupled = [i for g in (groups or []) for i in g]
         if co0 is None or not np.all(cb_ok[coupled]):
-            continue
+            return False
         try:
             co = correct(cb, sensors=sensors, modes=groups, weights=weights, mass=mass)
         except IdentificationError:
-            continue
+            return False
         pm = pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
                              np.sqrt(co0.omega2).astype(complex), co0.phi_y)
         if np.any(pm < 0):
-            continue
+            return False
         s = np.sign(np.sum(co.phi_y[:, pm] * co0.phi_y, axis=0))
         s = np.where(s == 0, 1.0, s)
         # a corrected mode whose CBSI mode did not pair is the nominal's copy: left out
@@ -718,7 +810,17 @@ def modal_intervals(
         xi[b][both] = xi_b[both]
         both_cb = cb_ok[:, None] & cb_ok[None, :]
         vd[b][both_cb] = co.Vd[both_cb]
-        n_corr += 1
+        return True
+
+    def draws():
+        # the noise of every replicate from one stream, in replicate order, whatever the
+        # worker count: the samples do not depend on it
+        for _ in range(n_boot):
+            noisy = clean + sigma[None] * rng.standard_normal(clean.shape)
+            noisy[0] = markov[0]
+            yield noisy
+
+    n_corr = _run_replicates(one, draws(), min(workers, n_boot))
     f0 = np.abs(cm0.lam) / (2 * np.pi)
     z0 = -cm0.lam.real / np.abs(cm0.lam)
     m0 = np.atleast_1d(mpc(cm0.c))

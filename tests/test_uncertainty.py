@@ -136,6 +136,76 @@ def test_intervals_are_reproducible_for_a_seed():
     assert np.array_equal(a.zeta_lo, b.zeta_lo, equal_nan=True)
 
 
+def _fields(iv) -> dict:
+    from dataclasses import asdict
+
+    return asdict(iv)
+
+
+def _assert_bit_identical(a, b) -> None:
+    fa, fb = _fields(a), _fields(b)
+    for k, x in fa.items():
+        y = fb[k]
+        if isinstance(x, np.ndarray):
+            assert x.shape == y.shape and x.tobytes() == y.tobytes(), k
+        else:
+            assert x == y, k
+
+
+@pytest.mark.parametrize("large", [False, True])
+def test_intervals_do_not_depend_on_the_worker_count(monkeypatch, large):
+    """The replicates run on a thread pool; every field of the intervals is the same bit
+    for bit with 1, 2 and 3 workers (7 replicates: more than the 2 x workers in flight,
+    not a multiple of them), with the correction and the model-order term. ``large``: the
+    Hankel-size limit patched below the paper system's, so the replicates take the truss's
+    path (FFT products, subspace iteration from the nominal's subspace)."""
+    import identification.uncertainty as unc
+
+    if large:
+        monkeypatch.setattr(unc, "_THIN_SVD_MAX_SIDE", 50)
+    noisy = _noisy(_exact(), 0.02, 6)
+    r = idn.era(noisy, dt=DT, order=6, **KW)
+    higher = [idn.era(noisy, dt=DT, order=8, **KW)]
+    kw = dict(groups=[[0, 1, 2]], n_boot=7, seed=3, realization=r, other_orders=higher,
+              mass="shrink", **KW)
+    one = modal_intervals(noisy, DT, 6, {0: 1}, workers=1, **kw)
+    assert one.n_corrected > 0 and np.all(np.isfinite(one.xi_lo))
+    for w in (2, 3):
+        _assert_bit_identical(one, modal_intervals(noisy, DT, 6, {0: 1}, workers=w, **kw))
+
+
+def test_replicates_run_concurrently_and_bootstrap_workers_sets_the_default(monkeypatch):
+    """With 2 workers two replicates are in flight at once (a barrier the first two must
+    pass together, else it times out); inside ``bootstrap_workers(1)`` the default is one
+    worker, every replicate in the calling thread, and the intervals the same."""
+    import threading
+
+    import identification.uncertainty as unc
+
+    barrier = threading.Barrier(2, timeout=20)
+    threads: list[int] = []
+    real = unc._replicate_era
+
+    def watched(*args, **kwargs):
+        threads.append(threading.get_ident())
+        if len(threads) <= 2:
+            barrier.wait()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(unc, "_replicate_era", watched)
+    noisy = _noisy(_exact(), 0.01, 2)
+    two = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=6, seed=1, workers=2, **KW)
+    assert len(threads) == 6 and threading.get_ident() not in threads
+    threads.clear()
+    barrier = threading.Barrier(1)
+    with unc.bootstrap_workers(1):
+        assert unc.default_workers() == 1
+        one = modal_intervals(noisy, DT, 6, {0: 1}, n_boot=6, seed=1, **KW)
+    assert set(threads) == {threading.get_ident()}
+    _assert_bit_identical(one, two)
+    assert unc.default_workers() >= 1
+
+
 @settings(max_examples=60, deadline=None)
 @given(b=st.integers(5, 80), shift=st.floats(-50.0, 50.0), scale=st.floats(1e-9, 1e3),
        lost=st.floats(0.0, 0.5), seed=st.integers(0, 10_000))
@@ -204,7 +274,9 @@ def test_other_orders_only_widen_and_are_contained(seed, k, spread):
 
 @pytest.mark.parametrize("kw, word", [({"kind": "bayes"}, "kind"), ({"level": 1.5}, "level"),
                                       ({"n_boot": 1}, "n_boot"),
-                                      ({"replicate_svd": "cold"}, "replicate_svd")])
+                                      ({"replicate_svd": "cold"}, "replicate_svd"),
+                                      ({"workers": 0}, "workers"),
+                                      ({"workers": 1.5}, "workers")])
 def test_bad_settings_are_named(kw, word):
     with pytest.raises(idn.IdentificationError, match=word):
         modal_intervals(_exact(), DT, 6, {0: 1}, **KW, **kw)

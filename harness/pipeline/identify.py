@@ -251,10 +251,11 @@ def _run_correction(cb: idn.CbsiModel, sensors: list[int], groups: list[list[int
 
 def recorrect(ident: Identification, correction: str,
               output_quantity: str = "displacement", *, n_boot: int = 0,
-              seed: int = 0) -> Identification:
+              seed: int = 0, boot_workers: int | None = None) -> Identification:
     """``ident`` with its correction redone the other way (``"paper"`` or
     ``"constrained"``), from the same CBSI model: the auto groups, the correction and the
-    trust (``n_boot`` replicates, default none; the model-order term is not included). For
+    trust (``n_boot`` replicates, default none, on ``boot_workers`` threads as in
+    :func:`identify`; the model-order term is not included). For
     studies that compare the two on one identification (docs/uncertainty.md section 3);
     ``ident`` must come from the pulse/OKID route with ``subset="auto"``."""
     from dataclasses import replace
@@ -267,7 +268,7 @@ def recorrect(ident: Identification, correction: str,
     corrected, err = _run_correction(cb, sens, groups, correction)
     trust = assess(ident.markov, ident.era, keep, cb, mpc_kept, corrected, err, groups, sens,
                    cb.collocated, output_quantity, n_boot=n_boot, seed=seed,
-                   mass=_mass(correction))
+                   mass=_mass(correction), boot_workers=boot_workers)
     sub = tuple(sorted(int(i) for g in groups for i in g))
     return replace(ident, corrected=corrected, correction_error=err, subset=sub, trust=trust,
                    groups=tuple(tuple(int(i) for i in g) for g in groups))
@@ -286,6 +287,7 @@ def identify(
     n_boot: int = N_BOOT,
     seed: int = 0,
     correction: str = "constrained",
+    boot_workers: int | None = None,
 ) -> Identification:
     """Identify normal modes and the full modal damping matrix from an experiment.
 
@@ -321,6 +323,11 @@ def identify(
         noise-free truss are unchanged); measured against "paper" in docs/uncertainty.md
         section 3. "paper": the paper's unweighted least squares of Eq. 22 on the auto
         subset, an indefinite mass an error. The periodic route does not read it.
+    boot_workers : threads the bootstrap replicates run on (default: the cores this process
+        may use, ``os.sched_getaffinity``, or an enclosing
+        :func:`identification.uncertainty.bootstrap_workers` block's count). The intervals
+        are bit-identical whatever it is; a caller that already runs in parallel (a sweep's
+        workers) passes 1 (docs/uncertainty.md, "The parallel bootstrap").
 
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
@@ -335,16 +342,18 @@ def identify(
     _check_correction(correction)
     with threadpool_limits(limits=1, user_api="blas"):
         return _identify(exp, order, sensors, subset, rows, cols, n_markov, emac_min,
-                         periodic, n_boot, seed, correction)
+                         periodic, n_boot, seed, correction, boot_workers)
 
 
 def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
               subset: str | int | list[int], rows: int | None, cols: int | None,
               n_markov: int | None, emac_min: float, periodic: Periodic | None,
-              n_boot: int, seed: int, correction: str) -> Identification:
+              n_boot: int, seed: int, correction: str,
+              boot_workers: int | None = None) -> Identification:
     colloc = collocated_indices(exp)
     if periodic is not None and order is None:
-        return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed)
+        return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed,
+                                  boot_workers)
     est = markov_estimate(exp, n_markov, periodic)
     markov, dt = est.markov, est.dt
     notes: list[str] = []
@@ -405,7 +414,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
     trust = assess(markov, r, keep, cb, mpc_kept, corrected, err,
                    [g.tolist() for g in groups], sens, colloc, exp.output_quantity,
                    n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
-                   mass=_mass(correction))
+                   mass=_mass(correction), boot_workers=boot_workers)
     return Identification(
         markov=markov,
         era=r,
@@ -429,7 +438,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
 
 def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] | None,
                        subset: str | int | list[int], n_markov: int | None, n_boot: int,
-                       seed: int) -> Identification:
+                       seed: int, boot_workers: int | None = None) -> Identification:
     """:func:`identify` through the periodic route, its stages in :class:`Identification`."""
     from harness.pipeline.periodic import identify_periodic
 
@@ -443,7 +452,7 @@ def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] |
         chosen = subset_modes(probe.physical.mpc, probe.physical.emac, len(probe.sensors),
                               subset).tolist()
     res = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, subset=chosen,
-                            n_boot=n_boot, seed=seed)
+                            n_boot=n_boot, seed=seed, boot_workers=boot_workers)
     pm, diagram = res.physical, res.diagram
     level = diagram.at(pm.order)
     r = idn.era(res.markov, dt=res.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)

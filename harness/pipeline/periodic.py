@@ -215,6 +215,7 @@ def identify_periodic(
     subset: Sequence[int] | None = None,
     n_boot: int = N_BOOT,
     seed: int = 0,
+    boot_workers: int | None = None,
 ) -> PeriodicIdentification:
     """Modes, CBSI, corrected normal modes and full modal damping of a periodic-excitation
     experiment (any output quantity; one test per input for MIMO, see ``h1_estimate``).
@@ -231,6 +232,8 @@ def identify_periodic(
     subset : modes (indices into the physical modes) the correction couples; default all,
         else the lowest-MPC subsets that converge (:func:`correct_with_fallback`).
     n_boot, seed : bootstrap replicates of the 90 % intervals (0: none) and their seed.
+    boot_workers : threads of the bootstrap (default the cores available; see
+        :func:`harness.pipeline.identify.identify`).
 
     Raises
     ------
@@ -268,7 +271,8 @@ def identify_periodic(
         f"modes {list(s)}: {e}" for s, e in attempts) or None
     trust = assess(markov, r, pm.indices, cb, pm.mpc, corrected, err,
                    [list(sub)] if sub else [], list(sens), colloc, exp.output_quantity,
-                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order))
+                   n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
+                   boot_workers=boot_workers)
     return PeriodicIdentification(
         frf=fm, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
         damping_range=chain_damping_range(diagram, pm), modes=modes, cbsi=cb,

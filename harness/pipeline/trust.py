@@ -126,6 +126,7 @@ def assess(
     seed: int = 0,
     other_orders: tuple = (),
     mass: str = "raise",
+    boot_workers: int | None = None,
 ) -> Trust:
     """Intervals, gates, methods and verdict of one identification.
 
@@ -146,6 +147,9 @@ def assess(
         the intervals (:func:`identification.uncertainty.modal_intervals`).
     mass : the generalized-mass rule ``corrected`` was made with ("raise" or "shrink",
         :func:`identification.correct`); the replicates' corrections use the same.
+    boot_workers : threads of the bootstrap (default the cores available; 1 where the
+        caller already runs in parallel); the intervals do not depend on it
+        (:func:`identification.uncertainty.modal_intervals`, ``workers``).
     """
     iv = None
     if n_boot:
@@ -154,7 +158,8 @@ def assess(
                                  cols=era.cols, modes=np.asarray(physical), sensors=sensors,
                                  groups=groups or None, n_boot=n_boot, seed=seed,
                                  level=LEVEL, output_quantity=output_quantity,
-                                 realization=era, other_orders=other_orders, mass=mass)
+                                 realization=era, other_orders=other_orders, mass=mass,
+                                 workers=boot_workers)
         except idn.IdentificationError:
             iv = None
     allowance = 0.0
@@ -189,16 +194,17 @@ def assess(
 def assess_without_driving_point(markov: np.ndarray, era: idn.EraResult,
                                  physical: np.ndarray, output_quantity: str = "displacement",
                                  *, n_boot: int = N_BOOT, seed: int = 0,
-                                 other_orders: tuple = ()) -> Trust:
+                                 other_orders: tuple = (),
+                                 boot_workers: int | None = None) -> Trust:
     """Intervals of frequency, damping and MPC and the verdict of a record with no
     collocated pair (no CBSI, no correction: gate "none", every shape the standard one);
-    ``other_orders`` as in :func:`assess`."""
+    ``other_orders`` and ``boot_workers`` as in :func:`assess`."""
     iv = None
     if n_boot:
         iv = modal_intervals(markov, era.dt, era.order, {}, rows=era.rows, cols=era.cols,
                              modes=np.asarray(physical), n_boot=n_boot, seed=seed, level=LEVEL,
                              output_quantity=output_quantity, realization=era,
-                             other_orders=other_orders)
+                             other_orders=other_orders, workers=boot_workers)
     n = int(np.asarray(physical).size)
     gate = CorrectionGate("none", "no collocated input/output pair: no CBSI and no correction")
     modes = idn.complex_modes_discrete(era).subset(np.asarray(physical))

@@ -195,16 +195,19 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
     seed; ``simulate_s``, ``seconds`` (wall), ``cpu_s`` (this process, all threads),
     ``host``, ``pid`` for the timing summary; ``code``, see :func:`code_fingerprint`).
     BLAS is pinned to one thread: the workers already use every core (with 2 BLAS threads
-    per worker on 2 cores the same SVD varied from 5 ms to 1.6 s, engineering facts).
+    per worker on 2 cores the same SVD varied from 5 ms to 1.6 s, engineering facts). For
+    the same reason a bootstrap a trial asks for (``n_boot`` in ``identify_kw``) runs its
+    replicates one after the other (``bootstrap_workers(1)``; the intervals are the same).
     """
     from threadpoolctl import threadpool_limits
 
     from harness.simulation.mujoco_tests import simulate_batch
     from harness.studies.trials import with_noise
+    from identification.uncertainty import bootstrap_workers
 
     t0, c0 = time.perf_counter(), time.process_time()
     simulate_kw = dict(simulate_kw or {})
-    with threadpool_limits(limits=1, user_api="blas"):
+    with threadpool_limits(limits=1, user_api="blas"), bootstrap_workers(1):
         sim_error = None
         if clean is not None:
             # one seed's experiment at a time: a truss experiment is ~10 MB
