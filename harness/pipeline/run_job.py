@@ -58,6 +58,8 @@ def run(
     progress: Progress | bool = False,
     figures: bool = True,
     correction: str = "constrained",
+    n_boot: int | None = None,
+    boot_workers: int | None = None,
 ) -> RunResult:
     """Run one end-to-end test of the identification on a scene.
 
@@ -76,17 +78,22 @@ def run(
         True to print the steps on stderr.
     figures : draw ``figures/*.png`` (about 0.8 s of a truss run); the report lists those
         drawn.
+    n_boot : bootstrap replicates of the 90 % intervals (None: ``identify``'s default,
+        :data:`harness.pipeline.trust.N_BOOT`; 0: none, the gates, methods and verdict then
+        from the point values and the scores without intervals).
+    boot_workers : threads of the bootstrap (default the cores available; the results do
+        not depend on it), see :func:`harness.pipeline.identify.identify`.
     """
     sc = scenes.load(scene) if isinstance(scene, str) else scene
     if out is None:
         return _run(sc, noise, seed, sensors, None, order, subset, progress, figures,
-                    correction)
+                    correction, n_boot, boot_workers)
     out = Path(out)
     # built in a hidden sibling and renamed onto ``out`` at the end: a failing run leaves
     # the previous one whole, never new data beside an old report
     with replaced_folder(out) as tmp:
         res = _run(sc, noise, seed, sensors, tmp, order, subset, progress, figures,
-                   correction)
+                   correction, n_boot, boot_workers)
     files = {k: out / v.relative_to(tmp) for k, v in res.files.items()}
     return dataclasses.replace(res, files=files)
 
@@ -128,7 +135,8 @@ def replaced_folder(out: Path):
 
 def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Path | None,
          order: int | None, subset: str | int | list[int], progress: Progress | bool,
-         figures: bool, correction: str = "constrained") -> RunResult:
+         figures: bool, correction: str = "constrained", n_boot: int | None = None,
+         boot_workers: int | None = None) -> RunResult:
     t0 = time.perf_counter()
     _log(progress, f"[1/4] simulating {sc.name} ({sc.n} DOF, {sc.n_samples} samples, "
                    f"noise {noise:g}, seed {seed})")
@@ -139,8 +147,9 @@ def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Pat
         exp = read_experiment(out / "data.mcap")
         _log(progress, "[2/4] wrote and read back data.mcap")
     _log(progress, "[3/4] identifying: ERA -> complex modes -> CBSI -> correction")
+    boot = {} if n_boot is None else {"n_boot": int(n_boot)}
     ident = identify(exp, order=order, sensors=sensors, subset=subset, seed=seed,
-                     correction=correction)
+                     correction=correction, boot_workers=boot_workers, **boot)
     scores = score_experiment(ident, exp, noise)
     scores["seed"] = int(seed)
     scores["wall_time_s"] = round(time.perf_counter() - t0, 3)
