@@ -313,6 +313,26 @@ def _cholesky_qr2(x: np.ndarray) -> np.ndarray:
     return q
 
 
+def _permuted_l(x: np.ndarray) -> np.ndarray:
+    """``P L`` of ``x = P L U`` (m x min(m, n), C order): ``scipy.linalg.lu(x,
+    permute_l=True)[0]`` bit for bit (the same ``getrf`` of scipy's LAPACK, called through
+    its plain wrapper), but with the GIL released during the factorization, which
+    ``scipy.linalg.lu`` (scipy 1.17) holds: the bootstrap's replicates run on threads."""
+    m, n = x.shape
+    k = min(m, n)
+    lu, piv, info = sla.lapack.dgetrf(x)
+    if info < 0:
+        raise IdentificationError(f"LAPACK getrf: illegal argument {-info}")
+    low = np.tril(lu[:, :k], -1)
+    low[np.arange(k), np.arange(k)] = 1.0
+    perm = np.arange(m)
+    for i, j in enumerate(piv.tolist()):  # row i was swapped with row j, in turn
+        perm[i], perm[j] = perm[j], perm[i]
+    out = np.empty((m, k))
+    out[perm] = low
+    return out
+
+
 def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: int,
                    start: np.ndarray | None, seed: int):
     """ERA of one replicate at the nominal order and blocks.
@@ -364,7 +384,7 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
             # well conditioned, not be orthonormal: the permuted L of an LU (half a QR's
             # flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the last basis
             # is QR's, so the triplets equal the all-QR ones to 1e-8 on the truss.
-            return sla.lu(x, permute_l=True, overwrite_a=True, check_finite=False)[0]
+            return _permuted_l(x)
 
         q = _cholesky_qr2(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power it.
     # the projection (q^T H, from H^T q by FFT) and its triplets as ERA's own last step:

@@ -190,3 +190,24 @@ def test_progress_is_a_callback_or_a_bool(capsys):
     assert capsys.readouterr().err == ""
     hr.run("spring_mass_3dof", progress=True)
     assert capsys.readouterr().err.splitlines()[0] == lines[0]
+
+
+def test_run_bootstrap_settings_change_only_what_they_say():
+    """``n_boot=0`` runs without the intervals (the scores' ``ci90`` None, the rest of the
+    point scores unchanged); the worker count of the bootstrap changes nothing, bit for
+    bit (3-DOF at 1 %: the default 30 replicates on 1 and 2 workers)."""
+    from harness.pipeline.trust import N_BOOT
+
+    drop = lambda s: {k: v for k, v in s.items() if k != "wall_time_s"}  # noqa: E731
+    kw = dict(noise=0.01, seed=0, figures=False)
+    one = hr.run("spring_mass_3dof", boot_workers=1, **kw)
+    two = hr.run("spring_mass_3dof", boot_workers=2, **kw)
+    assert one.identification.trust.intervals.n_boot == N_BOOT
+    assert json.dumps(drop(one.scores), default=float) == json.dumps(drop(two.scores),
+                                                                     default=float)
+    none = hr.run("spring_mass_3dof", n_boot=0, **kw)
+    assert none.identification.trust.intervals is None and none.scores["xi_ci90"] is None
+    assert all(m["freq_hz"]["ci90"] is None for m in none.scores["modes"])
+    assert all(m["freq_hz"]["ci90"] is not None for m in one.scores["modes"])
+    assert ([m["freq_hz"]["identified"] for m in none.scores["modes"]]
+            == [m["freq_hz"]["identified"] for m in one.scores["modes"]])

@@ -7,6 +7,7 @@ Gram would lose too much (s_1 / s_order > 1e4) it must be ERA's own.
 """
 
 import numpy as np
+import pytest
 
 import identification as idn
 from identification.uncertainty import _replicate_era
@@ -48,3 +49,22 @@ def test_ill_conditioned_hankel_falls_back_to_era():
     got = _replicate_era(noisy, dt, order, rows, cols, None, 1)
     assert got.svd_method == ref.svd_method
     assert np.array_equal(got.A, ref.A)
+
+
+@pytest.mark.parametrize("shape", [(300, 12), (12, 300), (9, 9), (1, 1)])
+@pytest.mark.parametrize("singular", [False, True])
+def test_permuted_l_is_scipys_lu_bit_for_bit(shape, singular):
+    """The replicates' LU bases (``_permuted_l``: LAPACK getrf through the wrapper that
+    releases the GIL) equal ``scipy.linalg.lu(x, permute_l=True)[0]`` exactly, layout too,
+    so the threaded bootstrap changed no interval."""
+    import scipy.linalg as sla
+
+    from identification.uncertainty import _permuted_l
+
+    x = np.random.default_rng(shape[0] + 7 * shape[1]).standard_normal(shape)
+    if singular:
+        x[:, 0] = 0.0
+    ref = sla.lu(x.copy(), permute_l=True, overwrite_a=True, check_finite=False)[0]
+    got = _permuted_l(x)
+    assert got.shape == ref.shape and got.flags.c_contiguous == ref.flags.c_contiguous
+    assert got.tobytes() == ref.tobytes()
