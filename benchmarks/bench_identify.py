@@ -3,8 +3,11 @@
 (a) ``harness.pipeline.identify.identify`` on the 36-DOF truss at 1 % noise (simulated once
     with MuJoCo, not timed), in units of a thin LAPACK SVD of a random 2700 x 300 matrix
     measured in the same run (issue 12's goal: <= 10 units, set before the bootstrap
-    intervals existed: measured with ``n_boot=0`` and, separately, as called by default);
-    ``harness.run`` of the same without figures (goal <= 45 units).
+    intervals existed: measured with ``n_boot=0`` and, separately, as called by default,
+    its 30 replicates on the default worker threads and on one); ``harness.run`` of the
+    same without figures: with ``n_boot=0`` judged against the goal (<= 45 units, set
+    before the intervals), and with the intervals (default workers and one) reported
+    beside it, not judged.
 (b) ERA peers on the benchmark structure of :mod:`benchmarks.bench_era` (36 modes, 18
     outputs, 2 inputs, 4000 samples), order 72, both Hankel shapes (150 x 150 and
     150 x 900 blocks), exact data and 2 % noise: ``identification.era``; a plain thin-SVD
@@ -89,58 +92,95 @@ def _timed(fn: Callable[[], object]) -> tuple[float, object]:
 def bench_identify(repeats: int, unit: float, run: bool = True) -> list[str]:
     """identify() on the truss at 1 % noise (simulation excluded): without the bootstrap
     (``n_boot=0``, what a sweep trial runs and what issue 12's goal was set on) and as
-    called by default (30 bootstrap replicates for the 90 % intervals); and
-    ``harness.run`` of the same without figures (simulation included)."""
+    called by default (30 bootstrap replicates for the 90 % intervals, on the default
+    worker threads and, for comparison, on one: the serial loop as before); and
+    ``harness.run`` of the same without figures (simulation included): without the
+    bootstrap (``n_boot=0``, like for like with the goal), by default, and on one worker.
+    Wall time, CPU time of the process (all threads) and the 1-min load average."""
+    import os
+
     import scenes
     from harness.pipeline.identify import identify
     from harness.pipeline.run_job import run as harness_run
     from harness.simulation.mujoco_tests import simulate_experiment
+    from identification.uncertainty import default_workers
 
+    workers = default_workers()
     exp = simulate_experiment(scenes.load("planar_truss_36dof"), noise=0.01, seed=0)
     identify(exp, n_boot=0)  # warm-up
+
+    def truss_run(**kw):
+        return harness_run("planar_truss_36dof", noise=0.01, seed=0, figures=False, **kw)
+
+    jobs: dict[str, Callable[[], object]] = {
+        "point": lambda: identify(exp, n_boot=0),
+        "serial": lambda: identify(exp, boot_workers=1),
+        "default": lambda: identify(exp),
+    }
+    if run:
+        jobs |= {"run0": lambda: truss_run(n_boot=0), "run1": lambda: truss_run(boot_workers=1),
+                 "run": lambda: truss_run()}
     # the machines are shared and their load drifts over seconds: each time is taken in
     # units of the mean of the unit measured just before and just after it
-    ratios: dict[str, list[float]] = {"point": [], "default": [], "run": []}
-    secs: dict[str, list[float]] = {"point": [], "default": [], "run": []}
+    ratios: dict[str, list[float]] = {k: [] for k in jobs}
+    secs: dict[str, list[float]] = {k: [] for k in jobs}
+    cpu: dict[str, list[float]] = {k: [] for k in jobs}
+    load: list[float] = []
     out: dict[str, object] = {}
-    jobs = {"point": lambda: identify(exp, n_boot=0), "default": lambda: identify(exp)}
-    if run:
-        jobs["run"] = lambda: harness_run("planar_truss_36dof", noise=0.01, seed=0,
-                                          figures=False)
     for _ in range(repeats):  # interleaved
         for name, job in jobs.items():
             u0 = unit_seconds(3)
+            c0 = time.process_time()
             t, out[name] = _timed(job)
+            cpu[name].append(time.process_time() - c0)
             u = (u0 + unit_seconds(3)) / 2
             secs[name].append(t)
             ratios[name].append(t / u)
+            load.append(os.getloadavg()[0])
+
+    def med(name: str) -> tuple[float, float, float]:
+        return (float(np.median(secs[name])), float(np.median(ratios[name])),
+                float(np.median(cpu[name])))
+
     ident = out["point"]
-    t, r = float(np.median(secs["point"])), float(np.median(ratios["point"]))
+    t, r, c = med("point")
     era = ident.era
     p, m = ident.markov.shape[1:]
     ok = "ok" if r <= IDENTIFY_GOAL_UNITS else "MISS"
-    td, rd = float(np.median(secs["default"])), float(np.median(ratios["default"]))
     from harness.pipeline.scoring import score_typed_experiment
 
     sc = score_typed_experiment(ident, exp)
     macs = np.array([md.mac_cbsi for md in sc.modes])
-    lines = [f"identify(truss, 1 % noise, n_boot=0): {t:.3f} s = {r:.1f} units "
+    lines = [f"identify(truss, 1 % noise, n_boot=0): {t:.3f} s = {r:.1f} units, CPU {c:.2f} s "
              f"(goal <= {IDENTIFY_GOAL_UNITS:g}: {ok}); H(0) {era.rows * p} x {era.cols * m} "
              f"{era.svd_method}, {era.singular_values.size} triplets, order {era.A.shape[0]}, "
              f"{ident.physical.size} physical modes",
              f"  accuracy against the truth: {len(sc.modes)} of {sc.n_exact} modes paired, "
              f"CBSI MAC mean {macs.mean():.5f}, weakest {macs.min():.4f} (an exact SVD: 36, "
-             "0.99061, 0.7627 on this record)",
-             f"identify(truss, 1 % noise) with the default 30 bootstrap replicates: "
-             f"{td:.3f} s = {rd:.1f} units"]
+             "0.99061, 0.7627 on this record)"]
+    same = all(np.array_equal(getattr(out["serial"].trust.intervals, k),
+                              getattr(out["default"].trust.intervals, k), equal_nan=True)
+               for k in ("freq_hz_lo", "freq_hz_hi", "zeta_lo", "xi_lo", "phi_c_hi"))
+    for name, what in (("serial", "1 worker (the serial loop, as before)"),
+                       ("default", f"{workers} worker(s), the default")):
+        t, r, c = med(name)
+        lines.append(f"identify(truss, 1 % noise), 30 bootstrap replicates on {what}: "
+                     f"{t:.3f} s = {r:.1f} units, CPU {c:.2f} s")
+    lines.append(f"  intervals identical on 1 and {workers} worker(s): {same}")
     if run:
-        tr, rr = float(np.median(secs["run"])), float(np.median(ratios["run"]))
-        ok = "ok" if rr <= RUN_GOAL_UNITS else "MISS"
-        lines.append(f"harness.run(truss, 1 % noise, figures=False): {tr:.3f} s = "
-                     f"{rr:.1f} units (goal <= {RUN_GOAL_UNITS:g}: {ok}; simulation "
-                     "and the bootstrap included)")
+        t, r, c = med("run0")
+        ok = "ok" if r <= RUN_GOAL_UNITS else "MISS"
+        lines.append(f"harness.run(truss, 1 % noise, figures=False, n_boot=0): {t:.3f} s = "
+                     f"{r:.1f} units, CPU {c:.2f} s (goal <= {RUN_GOAL_UNITS:g}: {ok}; simulation "
+                     "included, no bootstrap: the goal's like for like)")
+        for name, what in (("run1", "1 worker"), ("run", f"{workers} worker(s), the default")):
+            t, r, c = med(name)
+            lines.append(f"harness.run(truss, 1 % noise, figures=False) with the 90 % intervals "
+                         f"on {what}: {t:.3f} s = {r:.1f} units, CPU {c:.2f} s (not judged "
+                         "against the goal: set before the intervals existed)")
     lines.append(f"(medians of {repeats} interleaved repeats, each against the unit measured "
-                 "just before and after it)")
+                 f"just before and after it; 1-min load average {min(load):.2f}-{max(load):.2f} "
+                 f"on {os.cpu_count()} cores)")
     return lines
 
 
