@@ -206,6 +206,27 @@ def test_replicates_run_concurrently_and_bootstrap_workers_sets_the_default(monk
     assert unc.default_workers() >= 1
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_error_in_a_replicate_is_raised_whatever_the_worker_count(monkeypatch, workers):
+    """A replicate that fails with anything but an IdentificationError (which drops the
+    replicate) ends the bootstrap with that error, on the pool as in the serial loop."""
+    import identification.uncertainty as unc
+
+    real = unc._replicate_era
+    calls = []
+
+    def failing(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("replicate 3 failed")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(unc, "_replicate_era", failing)
+    with pytest.raises(RuntimeError, match="replicate 3 failed"):
+        modal_intervals(_noisy(_exact(), 0.01, 2), DT, 6, {0: 1}, n_boot=8, seed=1,
+                        workers=workers, **KW)
+
+
 @settings(max_examples=60, deadline=None)
 @given(b=st.integers(5, 80), shift=st.floats(-50.0, 50.0), scale=st.floats(1e-9, 1e3),
        lost=st.floats(0.0, 0.5), seed=st.integers(0, 10_000))
