@@ -220,6 +220,7 @@ def identify_periodic(
     n_boot: int = N_BOOT,
     seed: int = 0,
     correction: str = "constrained",
+    boot_workers: int | None = None,
 ) -> PeriodicIdentification:
     """Modes, CBSI, corrected normal modes and full modal damping of a periodic-excitation
     experiment (any output quantity; one test per input for MIMO, see ``h1_estimate``).
@@ -242,6 +243,8 @@ def identify_periodic(
         indefinite mass refuses that subset and the next one is tried. (The pulse route's
         joining of close modes does not apply: this route's subsets are all modes, then the
         lowest-MPC ones.)
+    boot_workers : threads of the bootstrap (default the cores available; see
+        :func:`harness.pipeline.identify.identify`).
 
     Raises
     ------
@@ -281,7 +284,7 @@ def identify_periodic(
     trust = assess(markov, r, pm.indices, cb, pm.mpc, corrected, err,
                    [list(sub)] if sub else [], list(sens), colloc, exp.output_quantity,
                    n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
-                   mass=mass)
+                   mass=mass, boot_workers=boot_workers)
     return PeriodicIdentification(
         frf=fm, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
         damping_range=chain_damping_range(diagram, pm), modes=modes, cbsi=cb,

@@ -195,7 +195,10 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
     seed; ``simulate_s``, ``seconds`` (wall), ``cpu_s`` (this process, all threads),
     ``host``, ``pid`` for the timing summary; ``code``, see :func:`code_fingerprint`).
     BLAS is pinned to one thread: the workers already use every core (with 2 BLAS threads
-    per worker on 2 cores the same SVD varied from 5 ms to 1.6 s, engineering facts).
+    per worker on 2 cores the same SVD varied from 5 ms to 1.6 s, engineering facts). For
+    the same reason a bootstrap a trial asks for (``n_boot`` in ``identify_kw``) runs its
+    replicates one after the other (``boot_workers=1`` unless ``identify_kw`` says
+    otherwise; the intervals are the same).
     """
     from threadpoolctl import threadpool_limits
 
@@ -204,6 +207,7 @@ def run_chunk(scene: Scene, noise: float, seeds: Sequence[int],
 
     t0, c0 = time.perf_counter(), time.process_time()
     simulate_kw = dict(simulate_kw or {})
+    identify_kw = {"boot_workers": 1, **dict(identify_kw or {})}
     with threadpool_limits(limits=1, user_api="blas"):
         sim_error = None
         if clean is not None:
