@@ -8,7 +8,9 @@ columns, ``H(k)[i, j] = markov[1 + k + i + j]``, so ERA needs ``N >= rows + cols
 Only the leading ``order`` singular triplets of H(0) are used, so only those are computed:
 a LAPACK thin SVD when the smaller side of H(0) is short, a randomized block Krylov range
 finder (Musco & Musco 2015; Halko, Martinsson & Tropp 2011 for the randomized frame) when
-it is long, its Krylov blocks in float32 and its last step in float64. On exact data of
+it is long, its Krylov blocks in float32 and its last step in float64 (ERA's own calls
+multiply by H(0) with FFTs of the Markov parameters, :mod:`identification.hankel_fft`,
+in single precision for the Krylov blocks, without forming H(0)). On exact data of
 rank ``order`` both are exact to round-off; on noisy data (a flat noise floor, no gap)
 the Krylov space resolves the leading subspace to an exact SVD's accuracy where power
 iterations converge slowly.
@@ -28,6 +30,7 @@ import scipy.linalg as sla
 
 from ._validate import positive_float, positive_int, real_array
 from .errors import IdentificationError
+from .hankel_fft import FftHankel, fft_hankel
 from .realization import DiscreteRealization
 
 #: Extra columns of the randomized range finder beyond ``order``.
@@ -96,6 +99,108 @@ class HankelSVD:
     method: str
 
 
+class _DenseProducts:
+    """The products :func:`_range_basis` makes with a dense ``a`` (M, N): ``mul32`` /
+    ``rmul32`` with ``a`` cast to float32 (scaled to a unit maximum when its entries are
+    near float32's range), ``mul`` / ``rmul`` with ``a`` itself."""
+
+    def __init__(self, a: np.ndarray):
+        self.a = a
+        self.shape = a.shape
+        self.amax = max(float(a.max()), -float(a.min()))
+        self._a32: np.ndarray | None = None
+
+    @property
+    def a32(self) -> np.ndarray:
+        if self._a32 is None:
+            # float32 overflows above 3e38 and goes subnormal below 1e-38: scale to a unit
+            # maximum when the data are anywhere near either (scaling costs an extra pass,
+            # the plain cast does not).
+            if 1e-30 < self.amax < 1e30:
+                self._a32 = self.a.astype(np.float32)
+            else:
+                self._a32 = (self.a * (1.0 / self.amax)).astype(np.float32)
+        return self._a32
+
+    def mul32(self, x: np.ndarray) -> np.ndarray:
+        return self.a32 @ x
+
+    def rmul32(self, y: np.ndarray) -> np.ndarray:
+        return self.a32.T @ y
+
+    def mul(self, x: np.ndarray) -> np.ndarray:
+        return self.a @ x
+
+    def rmul(self, y: np.ndarray) -> np.ndarray:
+        return self.a.T @ y
+
+
+class _FftProducts:
+    """The same products with the block Hankel H(0) of a Markov sequence (or its transpose,
+    ``transposed``), by FFT (:mod:`identification.hankel_fft`), never formed: in float32
+    the spectra are complex64 (scaled by a power of two, exactly, when the data are near
+    float32's range), in float64 complex128."""
+
+    def __init__(self, markov: np.ndarray, rows: int, cols: int, transposed: bool):
+        t = markov[1 : rows + cols]
+        self.amax = max(float(t.max()), -float(t.min()))
+        _, p, m = markov.shape
+        self.shape = (cols * m, rows * p) if transposed else (rows * p, cols * m)
+        self._args = (markov, rows, cols)
+        self._transposed = transposed
+        self._f32: FftHankel | None = None
+        self._f64: FftHankel | None = None
+
+    def _op(self, single: bool) -> FftHankel:
+        if single:
+            if self._f32 is None:
+                scale = 1.0
+                if not 1e-30 < self.amax < 1e30:
+                    scale = 2.0 ** -np.floor(np.log2(self.amax))
+                self._f32 = fft_hankel(*self._args, dtype=np.float32, scale=scale)
+            return self._f32
+        if self._f64 is None:
+            self._f64 = fft_hankel(*self._args)
+        return self._f64
+
+    def _apply(self, x: np.ndarray, single: bool, left: bool) -> np.ndarray:
+        op = self._op(single)
+        return op.matmul(x) if left != self._transposed else op.rmatmul(x)
+
+    def mul32(self, x: np.ndarray) -> np.ndarray:
+        return self._apply(x, True, True)
+
+    def rmul32(self, y: np.ndarray) -> np.ndarray:
+        return self._apply(y, True, False)
+
+    def mul(self, x: np.ndarray) -> np.ndarray:
+        return self._apply(x, False, True)
+
+    def rmul(self, y: np.ndarray) -> np.ndarray:
+        return self._apply(y, False, False)
+
+
+@dataclass(frozen=True)
+class MarkovHankel:
+    """The block Hankel H(0) of ``rows`` x ``cols`` blocks of ``markov`` (N, p, m), not
+    formed: :func:`leading_svd` of it forms it only for the thin SVD, and otherwise
+    multiplies by it with FFTs (:mod:`identification.hankel_fft`), a few times cheaper
+    than the dense products and without the (rows p, cols m) matrix in memory."""
+
+    markov: np.ndarray
+    rows: int
+    cols: int
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        _, p, m = self.markov.shape
+        return self.rows * p, self.cols * m
+
+    def dense(self) -> np.ndarray:
+        """H(0) itself (:func:`block_hankel`)."""
+        return block_hankel(self.markov, self.rows, self.cols)
+
+
 def _orth(x: np.ndarray) -> np.ndarray:
     """Orthonormal basis of the columns of ``x`` (Householder QR, stable even when ``x``
     is rank deficient, as it is on exact low-rank data)."""
@@ -141,18 +246,11 @@ def _range_basis(
       space is complete after a few blocks (a new block's image is float32 round-off) and
       the iteration stops there.
     """
-    M, N = a.shape
+    ops = a if isinstance(a, (_DenseProducts, _FftProducts)) else _DenseProducts(a)
+    M, N = ops.shape
     k = ell if k is None else min(k, ell)
-    # float32 overflows above 3e38 and goes subnormal below 1e-38: scale to a unit maximum
-    # when the data are anywhere near either (scaling costs an extra pass, the plain cast
-    # does not).
-    amax = max(float(a.max()), -float(a.min()))
-    if amax == 0.0:
+    if ops.amax == 0.0:
         return _orth(np.eye(M, ell)), 0
-    if 1e-30 < amax < 1e30:
-        a32 = a.astype(np.float32)
-    else:
-        a32 = (a * (1.0 / amax)).astype(np.float32)
     b = min(ell, max(_KRYLOV_BLOCK_MIN, int(np.ceil(_KRYLOV_BLOCK_FRAC * ell))))
     max_cols = int(np.ceil(_KRYLOV_MAX_COLS * ell))
     depth = max(1, min(max(max_cols // b, 1), N // b))
@@ -162,15 +260,15 @@ def _range_basis(
     basis = np.empty((M, depth * b), dtype=np.float32)
     images = np.empty((N, depth * b))
     gram = np.empty((depth * b, depth * b))
-    basis[:, :b] = _orth(a32 @ omega)
-    w = a32.T @ basis[:, :b]
+    basis[:, :b] = _orth(ops.mul32(omega))
+    w = ops.rmul32(basis[:, :b])
     images[:, :b] = w
     gram[:b, :b] = images[:, :b].T @ images[:, :b]
     tiny = 1e-30 * float(np.sqrt(np.max(np.diag(gram[:b, :b]))))
     used, prev, last_check = 1, None, None
     exhausted = False
     while used < depth:
-        y = a32 @ w
+        y = ops.mul32(w)
         before = np.linalg.norm(y, axis=0)
         done = basis[:, : used * b]
         for _ in range(2):  # classical block Gram-Schmidt twice: orthogonal to float32 eps
@@ -180,7 +278,7 @@ def _range_basis(
             exhausted = True
             break
         new = _orth(y)
-        w = a32.T @ new
+        w = ops.rmul32(new)
         lo, hi = used * b, (used + 1) * b
         basis[:, lo:hi] = new
         images[:, lo:hi] = w
@@ -204,14 +302,14 @@ def _range_basis(
         # right Ritz vectors scaled by 1 / Ritz value, so a Z is orthonormal to float32
         # rounding and Cholesky QR finishes it in float64)
         z32 = (images[:, :d] @ (vec / np.sqrt(lam)[None, :])).astype(np.float32)
-        x = (a32 @ z32).astype(np.float64)
+        x = ops.mul32(z32).astype(np.float64)
         x /= np.linalg.norm(x, axis=0)[None, :]
         q = _cholesky_orth(x)
         if q is not None:
             return q, used
     lam = np.maximum(lam, lam[0] * 1e-14 + 1e-300)  # round-off directions: kept
     z = images[:, :d] @ (vec / np.sqrt(lam)[None, :])
-    return _orth(a @ z), used
+    return _orth(ops.mul(z)), used
 
 
 def _cholesky_orth(x: np.ndarray) -> np.ndarray | None:
@@ -237,6 +335,8 @@ def _projected_svd(q: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray
     ``eps / _GRAM_SVD_MIN^2`` = 1e-8 relative accuracy) and ``Vt = Ub^T b / s``; else (exact
     data of low rank: values at round-off) from the QR of ``b^T = Qb Rb`` and an SVD of the
     small ``Rb^T``, ``Vt = Vr Qb^T``, exact for every value."""
+    if isinstance(a, (_DenseProducts, _FftProducts)):
+        return _svd_of_projection(q, a.rmul(q).T)
     return _svd_of_projection(q, q.T @ a)
 
 
@@ -259,7 +359,9 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = Fal
 
     Parameters
     ----------
-    h : (M, N) real matrix.
+    h : (M, N) real matrix, or a :class:`MarkovHankel` (H(0) given by its Markov
+        parameters: the randomized method's products are then FFTs, the matrix is
+        formed only for the thin SVD).
     k : number of triplets wanted, ``1 <= k <= min(M, N)``.
     seed : seed of the Gaussian test matrix of the randomized method (results are
         deterministic for a given seed).
@@ -289,12 +391,17 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = Fal
         raise IdentificationError(f"asked for {k} singular values of a {M} x {N} matrix")
     ell = min(small, k + max(_OVERSAMPLE, int(k * _OVERSAMPLE_FRAC)))
     if small <= _THIN_SVD_MAX_SIDE or ell >= small // 2:
+        if isinstance(h, MarkovHankel):
+            h = h.dense()
         U, s, Vt = sla.svd(h, full_matrices=False, lapack_driver="gesdd", check_finite=False)
         return HankelSVD(U, s, Vt, "thin")
     rng = np.random.default_rng(seed)
     # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
     wide = N > M
-    a = h.T if wide else h
+    if isinstance(h, MarkovHankel):
+        a = _FftProducts(h.markov, h.rows, h.cols, transposed=wide)
+    else:
+        a = _DenseProducts(h.T if wide else h)
     q, _ = _range_basis(a, ell, rng, k, focus=signal_only)
     u, s, vt = _projected_svd(q, a)
     if wide:
@@ -537,7 +644,7 @@ def _sized_svd(
     fixed = rows is not None and cols is not None
     while True:
         r, c = _resolve_blocks(n_markov, p, m, guess, rows, cols)
-        h0 = block_hankel(y, r, c)
+        h0 = MarkovHankel(y, r, c)
         small = min(h0.shape)
         svd = _leading_svd_sized(h0, seed, min(small, max(guess, 2)))
         need = suggest_order(svd.s) + _STATES_MARGIN
@@ -660,7 +767,7 @@ def factorize(
         rows, cols, svd = _sized_svd(y, rows, cols, seed)
         return factorization_from_svd(y, dt, rows, cols, svd)
     rows, cols = _resolve_blocks(n_markov, p, m, int(states), rows, cols)
-    h0 = block_hankel(y, rows, cols)
+    h0 = MarkovHankel(y, rows, cols)
     if states > min(h0.shape):
         raise IdentificationError(
             f"{states} states exceed the rank a {h0.shape[0]} x {h0.shape[1]} Hankel can "
@@ -723,7 +830,7 @@ def era(
         return factorization_from_svd(y, dt, rows, cols, svd, states=top).realization(top)
     if method == "era":
         rows, cols = _resolve_blocks(n_markov, p, m, guess, rows, cols)
-        h0 = block_hankel(y, rows, cols)
+        h0 = MarkovHankel(y, rows, cols)
         bases: tuple = (h0,)
     else:
         rows, cols = _resolve_blocks(n_markov, p, m, guess, rows, cols)

@@ -33,10 +33,15 @@ from .errors import IdentificationError
 class _ShortHankel:
     """Hankel of R x C blocks (p x m each, R <= C) as its chunks' spectra.
 
-    ``spec`` (F, p, nc m): chunk q's segment spectrum in columns ``q m : (q + 1) m``.
+    ``spec`` (F, p, nc m): chunk q's segment spectrum in columns ``q m : (q + 1) m``;
+    ``spec_t`` the same transposed, (F, nc m, p), contiguous for the batched products.
+    Complex64 spectra make every product single precision (float32 in, float32 out).
+    The transforms run along the first (time) axis of arrays whose other axes are the
+    columns, so that no product needs a transposed copy of its operand or its result.
     """
 
     spec: np.ndarray
+    spec_t: np.ndarray
     R: int
     C: int
     p: int
@@ -45,33 +50,39 @@ class _ShortHankel:
     nc: int
     L: int
 
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(np.float32 if self.spec.dtype == np.complex64 else np.float64)
+
     def matmul(self, x: np.ndarray) -> np.ndarray:
         """``H @ x``, x (C m, k) -> (R p, k)."""
         k = x.shape[1]
-        xp = np.zeros((self.nc * self.c, self.m, k), dtype=x.dtype)
-        xp[: self.C] = x.reshape(self.C, self.m, k)
-        # (nc, c, m, k), each chunk reversed, time last: (nc, m, k, c)
-        xr = xp.reshape(self.nc, self.c, self.m, k)[:, ::-1].transpose(0, 2, 3, 1)
-        fx = sfft.rfft(xr, n=self.L, axis=-1)  # (nc, m, k, F)
-        fx = fx.reshape(self.nc * self.m, k, -1).transpose(2, 0, 1)  # (F, nc m, k)
-        fy = np.matmul(self.spec, fx).transpose(1, 2, 0)  # (p, k, F)
-        y = sfft.irfft(fy, n=self.L, axis=-1)[..., self.c - 1 : self.c - 1 + self.R]
-        return y.transpose(2, 0, 1).reshape(self.R * self.p, k)
+        nc, c, m = self.nc, self.c, self.m
+        xp = np.zeros((nc * c, m * k), dtype=self.dtype)
+        xp[: self.C] = x.reshape(self.C, m * k)
+        # chunk q, reversed in time: (nc, c, m k), its transform along the time axis
+        fx = sfft.rfft(xp.reshape(nc, c, m * k)[:, ::-1], n=self.L, axis=1)  # (nc, F, m k)
+        fx = fx.transpose(1, 0, 2).reshape(-1, nc * m, k)  # (F, nc m, k)
+        fy = np.matmul(self.spec, fx)  # (F, p, k)
+        y = sfft.irfft(fy, n=self.L, axis=0)[c - 1 : c - 1 + self.R]  # (R, p, k)
+        return y.reshape(self.R * self.p, k)
 
     def rmatmul(self, y: np.ndarray) -> np.ndarray:
         """``H.T @ y``, y (R p, k) -> (C m, k)."""
         k = y.shape[1]
-        yr = y.reshape(self.R, self.p, k)[::-1].transpose(1, 2, 0)  # (p, k, R)
-        fy = sfft.rfft(yr, n=self.L, axis=-1).transpose(2, 0, 1)  # (F, p, k)
-        fz = np.matmul(self.spec.transpose(0, 2, 1), fy)  # (F, nc m, k)
-        z = sfft.irfft(fz.transpose(1, 2, 0), n=self.L, axis=-1)  # (nc m, k, L)
-        z = z[..., self.R - 1 : self.R - 1 + self.c].reshape(self.nc, self.m, k, self.c)
-        z = z.transpose(0, 3, 1, 2).reshape(self.nc * self.c, self.m, k)[: self.C]
-        return z.reshape(self.C * self.m, k)
+        nc, c, m, p, R = self.nc, self.c, self.m, self.p, self.R
+        yr = np.asarray(y, dtype=self.dtype).reshape(R, p * k)[::-1]
+        fy = sfft.rfft(yr, n=self.L, axis=0)  # (F, p k)
+        fz = np.matmul(self.spec_t, fy.reshape(-1, p, k))  # (F, nc m, k)
+        z = sfft.irfft(fz, n=self.L, axis=0)[R - 1 : R - 1 + c]  # (c, nc m, k)
+        z = z.reshape(c, nc, m * k).transpose(1, 0, 2).reshape(nc * c, m * k)[: self.C]
+        return z.reshape(self.C * m, k)
 
 
-def _short_hankel(t: np.ndarray, R: int, C: int) -> _ShortHankel:
-    """The chunked spectra of the Hankel ``[t[i + j]]`` (t (R + C - 1, p, m), R <= C)."""
+def _short_hankel(t: np.ndarray, R: int, C: int, dtype: type = np.float64) -> _ShortHankel:
+    """The chunked spectra of the Hankel ``[t[i + j]]`` (t (R + C - 1, p, m), R <= C), in
+    ``dtype`` (float64 or float32: the spectra are computed in float64 either way and
+    rounded once)."""
     _, p, m = t.shape
     c = int(min(C, max(1, round(np.sqrt(m * C * R / p)))))
     nc = -(-C // c)
@@ -83,8 +94,10 @@ def _short_hankel(t: np.ndarray, R: int, C: int) -> _ShortHankel:
     idx = np.arange(nc)[:, None] * c + np.arange(seg)[None, :]
     segs = tp[idx].transpose(0, 2, 3, 1)  # (nc, p, m, seg)
     spec = sfft.rfft(segs, n=length, axis=-1)  # (nc, p, m, F)
-    spec = np.ascontiguousarray(spec.transpose(3, 1, 0, 2).reshape(-1, p, nc * m))
-    return _ShortHankel(spec=spec, R=R, C=C, p=p, m=m, c=c, nc=nc, L=length)
+    cdt = np.complex64 if np.dtype(dtype) == np.float32 else np.complex128
+    spec = np.ascontiguousarray(spec.transpose(3, 1, 0, 2).reshape(-1, p, nc * m), dtype=cdt)
+    spec_t = np.ascontiguousarray(spec.transpose(0, 2, 1))
+    return _ShortHankel(spec=spec, spec_t=spec_t, R=R, C=C, p=p, m=m, c=c, nc=nc, L=length)
 
 
 @dataclass(frozen=True)
@@ -117,13 +130,18 @@ class FftHankel:
         return self.core.matmul(y) if self.transposed else self.core.rmatmul(y)
 
 
-def fft_hankel(markov: np.ndarray, rows: int, cols: int) -> FftHankel:
+def fft_hankel(markov: np.ndarray, rows: int, cols: int, dtype: type = np.float64,
+               scale: float = 1.0) -> FftHankel:
     """The :class:`FftHankel` of H(0) (block (i, j) = ``markov[1 + i + j]``).
 
     Parameters
     ----------
     markov : (N, p, m) Markov parameters, ``markov[0]`` the direct term (unused).
     rows, cols : block rows and columns.
+    dtype : float64, or float32 for single-precision products (float32 operands and
+        results; a product's round-off is then about ``eps32 log2(L)`` of ``||T||``).
+    scale : the operator is ``scale`` H(0) (float32's range: the caller scales data near
+        3e38 or 1e-38 by a power of two).
 
     Raises
     ------
@@ -137,8 +155,10 @@ def fft_hankel(markov: np.ndarray, rows: int, cols: int) -> FftHankel:
             "fewer block rows/columns or a longer record"
         )
     t = np.asarray(markov[1:need], dtype=float)
+    if scale != 1.0:
+        t = t * scale
     if rows <= cols:
-        core = _short_hankel(t, rows, cols)
+        core = _short_hankel(t, rows, cols, dtype)
     else:
-        core = _short_hankel(t.transpose(0, 2, 1), cols, rows)
+        core = _short_hankel(t.transpose(0, 2, 1), cols, rows, dtype)
     return FftHankel(core=core, rows=rows, cols=cols, p=p, m=m, transposed=rows > cols)

@@ -23,9 +23,9 @@ from ._validate import positive_float
 from .era import (
     EraResult,
     HankelFactorization,
+    MarkovHankel,
     _check_markov,
     _default_blocks,
-    block_hankel,
     factorization_from_svd,
     leading_svd,
 )
@@ -222,7 +222,7 @@ def stabilization(
             f"a {rows} x {cols} block Hankel and its shift need {rows + cols + 1} Markov "
             f"parameters, got {n_markov}: use fewer block rows/columns"
         )
-    h0 = block_hankel(y, rows, cols)
+    h0 = MarkovHankel(y, rows, cols)
     if kmax > min(h0.shape):
         raise IdentificationError(
             f"order {kmax} exceeds the rank a {h0.shape[0]} x {h0.shape[1]} Hankel can have: "

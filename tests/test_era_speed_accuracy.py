@@ -96,3 +96,35 @@ def test_diagram_realizations_equal_realization_unchecked():
         for name in ("A", "B", "C", "D", "observability", "controllability",
                      "singular_values"):
             assert np.array_equal(getattr(new, name), getattr(ref, name)), (order, name)
+
+
+def _system_markov(noise: float, seed: int = 3) -> np.ndarray:
+    y = random_system(seed, 5, m=2).markov(DT, 1000)
+    rng = np.random.default_rng(seed)
+    return y + noise * np.sqrt(np.mean(y[1:] ** 2)) * rng.standard_normal(y.shape)
+
+
+def test_fft_products_give_the_dense_matrix_triplets():
+    """ERA's randomized SVD multiplies by H(0) with FFTs (era.MarkovHankel): on a noise
+    floor its triplets are the dense products' to float32 rounding of the Krylov blocks;
+    on exact data of low rank exact to float64 round-off, and on both the identity ERA
+    relies on (``U^T H = diag(s) Vt`` on the tall side) holds to round-off."""
+    for noise, k in ((0.02, 120), (0.0, 20)):
+        y = _system_markov(noise)
+        for rows, cols in ((200, 700), (450, 400)):  # wide and tall H(0)
+            h = idn.block_hankel(y, rows, cols)
+            via_fft = idn.leading_svd(era_module.MarkovHankel(y, rows, cols), k,
+                                      signal_only=True)
+            dense = idn.leading_svd(h, k, signal_only=True)
+            assert via_fft.method == dense.method == "randomized"
+            sv = sla.svdvals(h)
+            if noise:
+                assert np.max(np.abs(via_fft.s[:10] / sv[:10] - 1)) <= 1e-8
+                assert np.max(np.abs(via_fft.s[:60] / dense.s[:60] - 1)) <= 1e-4
+            else:
+                assert np.max(np.abs(via_fft.s[:10] - sv[:10])) <= 1e-10 * sv[0]
+            if h.shape[0] >= h.shape[1]:
+                res = via_fft.U.T @ h - via_fft.s[:, None] * via_fft.Vt
+            else:
+                res = h @ via_fft.Vt.T - via_fft.U * via_fft.s[None, :]
+            assert np.max(np.abs(res)) <= 1e-12 * sv[0]

@@ -41,3 +41,24 @@ def test_truss_sized_hankel_to_round_off():
 def test_short_record_is_refused():
     with pytest.raises(IdentificationError, match="needs 11 Markov parameters"):
         fft_hankel(np.ones((10, 2, 1)), 5, 6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(rows=st.integers(1, 40), cols=st.integers(1, 40), p=st.integers(1, 5),
+       m=st.integers(1, 4), k=st.integers(1, 6), seed=st.integers(0, 2**31 - 1))
+def test_single_precision_products_are_float32_to_its_round_off(rows, cols, p, m, k, seed):
+    """The float32 operator (complex64 spectra: what ERA's Krylov blocks use) returns
+    float32 within float32 round-off of the exact product, and ``scale`` scales it."""
+    rng = np.random.default_rng(seed)
+    markov = rng.standard_normal((rows + cols, p, m))
+    h = block_hankel(markov, rows, cols)
+    op = fft_hankel(markov, rows, cols, dtype=np.float32)
+    x = rng.standard_normal((cols * m, k)).astype(np.float32)
+    y = rng.standard_normal((rows * p, k)).astype(np.float32)
+    hx, hty = op.matmul(x), op.rmatmul(y)
+    assert hx.dtype == np.float32 and hty.dtype == np.float32
+    scale = np.abs(h).max() * np.sqrt(h.size)
+    assert np.max(np.abs(hx - h @ x)) <= 1e-5 * scale * np.abs(x).max()
+    assert np.max(np.abs(hty - h.T @ y)) <= 1e-5 * scale * np.abs(y).max()
+    half = fft_hankel(markov, rows, cols, dtype=np.float32, scale=0.5)
+    assert np.array_equal(half.matmul(x), 0.5 * hx)  # a power of two scales exactly
