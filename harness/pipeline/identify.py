@@ -356,11 +356,15 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
     else:
         r = idn.era(markov, dt=dt, order=order, rows=rows, cols=cols)
     _refuse_noise_dominated(markov, r)
-    all_modes = idn.complex_modes_discrete(r)
+    # the diagram's level at the chosen order holds this realization's modes, EMAC and
+    # MPC already (the level's realization equals ``r`` entry for entry: one
+    # eigendecomposition of A, not three)
+    level = diagram.at(r.order) if diagram is not None else None
+    all_modes = level.modes if level is not None else idn.complex_modes_discrete(r)
     if all_modes.n_modes == 0:
         raise ExperimentError("ERA found no underdamped modes in the data")
-    emac = idn.emac(r, all_modes)
-    mpc_all = idn.mpc(all_modes.c)
+    emac = level.emac if level is not None else idn.emac(r, all_modes)
+    mpc_all = level.mpc if level is not None else idn.mpc(all_modes.c)
     if diagram is not None:
         pm = physical_modes(diagram, min_count=STABLE_ORDERS, emac_min=0.0)
         keep = _matching(all_modes.lam, pm.modes.lam)
