@@ -212,7 +212,8 @@ def _range_basis(
     focus: bool = False,
 ) -> tuple[np.ndarray, int]:
     """Orthonormal (M, ell) basis Q of the leading range of ``a`` (M, N), M >= N, by a
-    randomized block Krylov method, and the number of Krylov blocks used.
+    randomized block Krylov method, and the number of Krylov blocks used. ``a`` is a
+    matrix or the products with one (``_DenseProducts``, ``_FftProducts``: H(0) by FFT).
 
     The Krylov space ``[a W, (a a^T) a W, ..., (a a^T)^(d-1) a W]`` of a Gaussian start W
     of b columns (Musco & Musco 2015, "randomized block Krylov"; a block Lanczos with full
