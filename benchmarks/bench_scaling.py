@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -65,6 +66,12 @@ class Case:
     methods: str = ""
     #: seconds of one more ``identification.correct`` of the same CBSI model, timed alone
     correct_s: float = float("nan")
+    #: the time unit (:func:`benchmarks.units.unit_seconds`, 3 repeats) measured in the
+    #: child just before its identification, s, and the 1-minute load average then (nan:
+    #: not measured, e.g. a JSON of an earlier run): a row whose unit is far from the
+    #: run's was disturbed by the machine's load
+    unit_s: float = float("nan")
+    load1: float = float("nan")
 
 
 def _rss_mb(field: str) -> float:
@@ -98,6 +105,8 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
     scene = scenes.load("chain", n=n_dof, sensors=sensors, **extra)
     exp = simulate_experiment(scene, method="exact",
                               n_samples=n_samples or None)
+    case_unit = unit_seconds(3)
+    load1 = os.getloadavg()[0]
     with threadpool_limits(limits=1):
         try:
             Path("/proc/self/clear_refs").write_text("5")
@@ -114,7 +123,8 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
         peak = _rss_mb("VmHWM")
     out = {"n_dof": n_dof, "n_sensors": len(scene.sensors), "n_samples": exp.tests[0].y.shape[0],
            "seconds": seconds, "peak_mb": peak, "base_mb": base, "error": err,
-           "n_paired": 0, "order": 0, "hankel": [0, 0], "svd": ""}
+           "n_paired": 0, "order": 0, "hankel": [0, 0], "svd": "",
+           "unit_s": case_unit, "load1": load1}
     if ident is not None:
         sc = score_experiment(ident, exp, 0.0)
         p, m = ident.markov.shape[1:]
@@ -189,7 +199,8 @@ def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float 
     return Case(d["n_dof"], d["n_sensors"], d["n_samples"], d["seconds"], d["peak_mb"],
                 d["base_mb"], d["n_paired"], d["order"], tuple(d["hankel"]), d["svd"], d["error"],
                 d.get("n_reported", -1), d.get("n_corrected", -1), d.get("gate", ""),
-                d.get("methods", ""), d.get("correct_s", float("nan")))
+                d.get("methods", ""), d.get("correct_s", float("nan")),
+                d.get("unit_s", float("nan")), d.get("load1", float("nan")))
 
 
 def exponent(x: list[float], y: list[float]) -> float:
