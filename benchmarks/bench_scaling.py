@@ -212,10 +212,119 @@ def exponent(x: list[float], y: list[float]) -> float:
     return float(np.polyfit(np.log(xa[ok]), np.log(ya[ok]), 1)[0])
 
 
+#: ``identification.era._MANY_OUTPUTS``: from this many outputs the Hankel is wide.
+_MANY_OUTPUTS = 64
+SIZE_ATTR = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}
+
+
+def regime(c: Case) -> tuple:
+    """The SVD method and Hankel layout of a case, the key its cost law holds within
+    (``()`` for a failed case).
+
+    ``identification.era`` picks one of two layouts (``_default_blocks``): with fewer than
+    64 outputs (the chain has one input) a Hankel sized from the order, each side at least
+    10x it, grown towards half the record within 8e6 entries (about 2800 x 2828 here, its
+    block rows varying with the sensors); from 64 outputs a wide one of a few block rows
+    (``_wide_blocks``) whose columns span the whole record unless the 8e6-entry budget
+    caps them. A capped Hankel loses columns as its rows grow, so it follows another law
+    than the whole-record one and is a regime of its own per column count: the cost
+    (~ rows x cols x states) changes with each of these."""
+    if c.error or not c.svd or not c.hankel[0]:
+        return ()
+    rows, cols = c.hankel
+    if c.n_sensors < _MANY_OUTPUTS:
+        return (c.svd, "sized from the order")
+    blocks = max(1, round(rows / c.n_sensors))
+    if blocks + cols >= c.n_samples - 1:
+        return (c.svd, "wide", blocks, "whole record")
+    return (c.svd, "wide", blocks, cols)
+
+
+def regime_label(key: tuple, cases: list[Case]) -> str:
+    """Words for a regime, with the Hankel shapes of its ``cases``, e.g. "thin SVD of a
+    3p x 8188 Hankel, whole record"."""
+    if not key:
+        return "failed"
+
+    def span(v: list[int]) -> str:
+        return f"{min(v)}" if min(v) == max(v) else f"{min(v)}-{max(v)}"
+
+    rows = [c.hankel[0] for c in cases]
+    cols = [c.hankel[1] for c in cases]
+    if key[1] == "sized from the order":
+        return f"{key[0]} SVD of a {span(rows)} x {span(cols)} Hankel"
+    tail = "whole record" if key[3] == "whole record" else "columns capped"
+    return f"{key[0]} SVD of a {key[2]}p x {span(cols)} Hankel, {tail}"
+
+
+@dataclass(frozen=True)
+class Fit:
+    """Exponents of time and peak memory fitted over the cases of one regime."""
+
+    key: tuple
+    label: str
+    cases: tuple[Case, ...]
+    time: float
+    memory: float
+    #: x of the first and last fitted case (DOF, sensors or samples)
+    lo: int
+    hi: int
+
+
+def case_units(c: Case, unit: float) -> float:
+    """The case's time in units: against the unit measured in its own process just
+    before it when there is one, else against the run's."""
+    own = c.unit_s if np.isfinite(c.unit_s) and c.unit_s > 0 else unit
+    return c.seconds / own
+
+
+def fit_regime(cases: list[Case], key: str, unit: float) -> Fit | None:
+    """Fit over one regime only: the regime holding the most successful cases (at least
+    2; a tie goes to the one reaching the larger size). Time in units (:func:`case_units`);
+    ``None`` when no regime has 2 cases."""
+    attr = SIZE_ATTR[key]
+    groups: dict[tuple, list[Case]] = {}
+    for c in cases:
+        if regime(c):
+            groups.setdefault(regime(c), []).append(c)
+    groups = {k: v for k, v in groups.items() if len(v) >= 2}
+    if not groups:
+        return None
+    best = max(groups, key=lambda k: (len(groups[k]), max(getattr(c, attr) for c in groups[k])))
+    cs = sorted(groups[best], key=lambda c: getattr(c, attr))
+    x = [getattr(c, attr) for c in cs]
+    return Fit(best, regime_label(best, cs), tuple(cs),
+               exponent(x, [case_units(c, unit) for c in cs]),
+               exponent(x, [c.peak_mb for c in cs]), x[0], x[-1])
+
+
+def fit_lines(cases: list[Case], key: str, unit: float) -> list[str]:
+    """The printed fit: the exponents, the range and regime fitted, the cases left out."""
+    attr = SIZE_ATTR[key]
+    fit = fit_regime(cases, key, unit)
+    if fit is None:
+        return ["fitted exponents: none (no regime with 2 successful cases)"]
+    out = [f"fitted exponents over {fit.lo}-{fit.hi} {key} ({fit.label}; "
+           f"{len(fit.cases)} cases): time ~ {key}^{fit.time:.2f}, "
+           f"peak memory ~ {key}^{fit.memory:.2f}"]
+    left: dict[tuple, list[Case]] = {}
+    for c in cases:
+        if c not in fit.cases:
+            left.setdefault(regime(c), []).append(c)
+    for k, cs in left.items():
+        out.append(f"  not fitted, {'failed' if not k else 'another regime'}: "
+                   f"{', '.join(str(getattr(c, attr)) for c in cs)} {key}"
+                   + (f" ({regime_label(k, cs)})" if k else ""))
+    return out
+
+
 def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
+    """The sweep's rows; "units" is the time against the unit measured beside the case
+    (:func:`case_units`), "unit s" that unit and "load" the 1-minute load average then."""
     lines = [title, f"{key:>8} {'DOF':>5} {'sensors':>7} {'samples':>7} {'H(0)':>11} {'svd':>10} "
              f"{'order':>5} {'CBSI':>4} {'rep.':>4} {'corr':>4} {'time s':>8} {'units':>7} "
-             f"{'corr s':>6} {'peak MB':>8}  {'gate':<20} {'std/cbsi/corr':<13} error"]
+             f"{'corr s':>6} {'peak MB':>8} {'unit s':>6} {'load':>5}  {'gate':<20} "
+             f"{'std/cbsi/corr':<13} error"]
 
     def num(v: int) -> str:
         return "-" if v < 0 else str(v)
@@ -226,35 +335,82 @@ def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
             f"{val:>8} {c.n_dof:>5} {c.n_sensors:>7} {c.n_samples:>7} "
             f"{c.hankel[0]:>5}x{c.hankel[1]:<5} {c.svd:>10} {c.order:>5} "
             f"{c.n_paired:>4} {num(c.n_reported):>4} {num(c.n_corrected):>4} "
-            f"{c.seconds:>8.2f} {c.seconds / unit:>7.1f} {c.correct_s:>6.2f} "
-            f"{c.peak_mb:>8.0f}  {c.gate:<20} {c.methods:<13} {c.error[:60]}")
+            f"{c.seconds:>8.2f} {case_units(c, unit):>7.1f} {c.correct_s:>6.2f} "
+            f"{c.peak_mb:>8.0f} {c.unit_s:>6.3f} {c.load1:>5.1f}  {c.gate:<20} "
+            f"{c.methods:<13} {c.error[:60]}")
     return lines
 
 
-def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
+def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path, unit: float = float("nan")
+         ) -> Path:
+    """The figure: per sweep, time (units) and peak memory against size on log axes, the
+    fitted regime's cases filled with the fitted line, other regimes hollow (one marker
+    each), failed cases as red crosses; and the pairing."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib import ticker
 
-    fig, axes = plt.subplots(3, len(sweeps), figsize=(4.2 * len(sweeps), 9.5), squeeze=False)
+    markers = ("s", "^", "D", "v", "P", "X")
+    fig, axes = plt.subplots(3, len(sweeps), figsize=(4.6 * len(sweeps), 11.5), squeeze=False)
     for j, (label, (key, cases)) in enumerate(sweeps.items()):
-        attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]
+        attr = SIZE_ATTR[key]
         x = [getattr(c, attr) for c in cases]
-        good = [c for c in cases if not c.error]
-        for i, (what, unit_label) in enumerate((("seconds", "time, s"),
-                                                ("peak_mb", "peak memory, MB"))):
-            y = [getattr(c, what) for c in cases]
+        fit = fit_regime(cases, key, unit)
+        others: dict[tuple, list[Case]] = {}
+        for c in cases:
+            if fit is None or c not in fit.cases:
+                others.setdefault(regime(c), []).append(c)
+        for i, (what, ylabel) in enumerate((("time", "time, units"),
+                                            ("peak_mb", "peak memory, MB"))):
+            def val(c: Case, what: str = what) -> float:
+                return case_units(c, unit) if what == "time" else c.peak_mb
+
             ax = axes[i, j]
-            ax.loglog(x, y, "o-")
-            slope = exponent([getattr(c, attr) for c in good], [getattr(c, what) for c in good])
-            for c, xv, yv in zip(cases, x, y, strict=True):
-                if c.error or _goal_count(c) < 0.95 * c.n_dof:
-                    ax.annotate(f"{_goal_count(c)}/{c.n_dof}", (xv, yv), fontsize=7)
-            ax.set_title(f"{label}: slope {slope:.2f} (failed cases left out)", fontsize=9)
-            ax.set_xlabel(key)
-            ax.set_ylabel(unit_label)
-            ax.grid(True, which="both", alpha=0.3)
+            ok = [k for k, c in enumerate(cases) if np.isfinite(val(c))]
+            if ok:
+                ax.loglog([x[k] for k in ok], [val(cases[k]) for k in ok], "-", color="0.75",
+                          lw=0.8, zorder=1)
+            if fit is not None:
+                fx = [getattr(c, attr) for c in fit.cases]
+                fy = [val(c) for c in fit.cases]
+                slope = fit.time if what == "time" else fit.memory
+                ax.loglog(fx, fy, "o", color="C0", zorder=3,
+                          label=f"fitted: {fit.label}")
+                xs = np.geomspace(fx[0], fx[-1], 20)
+                b = np.mean(np.log(fy) - slope * np.log(fx))
+                ax.loglog(xs, np.exp(b) * xs ** slope, "--", color="C0", lw=1, zorder=2)
+                ax.set_title(f"{label}: {'time' if what == 'time' else 'memory'} ~ "
+                             f"{key}^{slope:.2f} over {fit.lo}-{fit.hi} {key}\n"
+                             f"{fit.label} ({len(fit.cases)} cases)", fontsize=8.5)
+            else:
+                ax.set_title(f"{label}: no regime with 2 cases to fit", fontsize=8.5)
+            for n, (k, cs) in enumerate(others.items()):
+                px = [getattr(c, attr) for c in cs if np.isfinite(val(c))]
+                py = [val(c) for c in cs if np.isfinite(val(c))]
+                if not px:
+                    continue
+                if k:
+                    ax.loglog(px, py, markers[n % len(markers)], mfc="none",
+                              color=f"C{n + 1}", zorder=3,
+                              label=f"not fitted: {regime_label(k, cs)}")
+                else:
+                    ax.loglog(px, py, "x", color="red", zorder=3, label="failed")
+            for c, xv in zip(cases, x, strict=True):
+                if np.isfinite(val(c)) and (c.error or _goal_count(c) < 0.95 * c.n_dof):
+                    last = xv == max(x)
+                    ax.annotate(f"{_goal_count(c)}/{c.n_dof}", (xv, val(c)), fontsize=7,
+                                xytext=(-4 if last else 4, -10), textcoords="offset points",
+                                ha="right" if last else "left")
+            ys = [val(c) for c in cases if np.isfinite(val(c)) and val(c) > 0]
+            if ys:  # room above the points for the legend: they fill the lower 60 %
+                lo, hi = np.log10(min(ys)), np.log10(max(ys))
+                width = max(hi - lo, 0.3)
+                ax.set_ylim(10 ** (lo - 0.12 * width), 10 ** (hi + 0.75 * width))
+            ax.legend(fontsize=6.5, loc="upper left", framealpha=0.9)
+            ax.set_ylabel(ylabel)
+            _log_ticks(ax, x, key, ticker)
         ax = axes[2, j]
         ax.semilogx(x, [100 * _goal_count(c) / c.n_dof for c in cases], "o-",
                     label="reported shapes")
@@ -263,11 +419,12 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
         ax.axhline(95, color="k", lw=0.8, ls="--")
         ax.set_ylim(0, 102)
         ax.legend(fontsize=7, loc="lower left")
-        ax.set_xlabel(key)
+        _log_ticks(ax, x, key, ticker, y=False)
         ax.set_ylabel("exact modes paired, %")
-        ax.set_title(f"{label}: paired (goal 95 %, dashed)", fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-    fig.suptitle("identify() on noise-free chains, one BLAS thread", fontsize=10)
+        ax.set_title(f"{label}: paired (goal 95 %, dashed)", fontsize=8.5)
+    fig.suptitle("identify() on noise-free chains, one BLAS thread, n_boot=0; time in units "
+                 "of a thin SVD of a random 2700 x 300 matrix measured beside each case; "
+                 "exponents fitted within one SVD method and Hankel layout", fontsize=9.5)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.png")
@@ -275,6 +432,21 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path) -> Path:
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def _log_ticks(ax, x: list[int], key: str, ticker, y: bool = True) -> None:
+    """Ticks at the sweep's sizes on x and at 1, 2, 5 x 10^k on a log y, plain numbers,
+    no minor labels (they collide on short ranges)."""
+    ax.set_xticks(sorted(set(x)))
+    ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(ticker.NullFormatter())
+    ax.tick_params(axis="x", labelsize=7)
+    if y:
+        ax.yaxis.set_major_locator(ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(ticker.NullFormatter())
+    ax.set_xlabel(key)
+    ax.grid(True, which="major", alpha=0.3)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -326,19 +498,22 @@ def _report(sweeps: dict[str, tuple[str, list[Case]]], unit: float,
             args: argparse.Namespace) -> int:
     lines = [f"unit: thin SVD of a random 2700 x 300 matrix = {unit:.4f} s (one BLAS thread)"]
     for label, (key, cases) in sweeps.items():
-        attr = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}[key]
-        lines += [""] + table(label, key, cases, unit)
-        good = [c for c in cases if not c.error]
-        x = [getattr(c, attr) for c in good]
-        lines.append(f"fitted exponents (failed cases left out): time ~ {key}^"
-                     f"{exponent(x, [c.seconds for c in good]):.2f}, peak memory ~ {key}^"
-                     f"{exponent(x, [c.peak_mb for c in good]):.2f}")
+        lines += [""] + table(label, key, cases, unit) + fit_lines(cases, key, unit)
+    units = [c.unit_s for _, cs in sweeps.values() for c in cs if np.isfinite(c.unit_s)]
+    if units:
+        lines.append(f"unit beside the cases: {min(units):.4f} .. {max(units):.4f} s "
+                     f"(max/min {max(units) / min(units):.2f}; a row whose unit is far "
+                     "from the others' was disturbed)")
     print("\n".join(lines))
-    if args.plot:
-        print(f"figure: {plot(sweeps, args.plot)}")
     if args.json and not args.from_json:
+        # Before the figure, so that a plotting failure cannot lose a long run's cases.
         data = {k: [c.__dict__ for c in cs] for k, (_, cs) in sweeps.items()}
-        args.json.write_text(json.dumps({"unit_s": unit, "sweeps": data}, indent=1))
+        tmp = args.json.with_suffix(".tmp.json")
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps({"unit_s": unit, "sweeps": data}, indent=1))
+        tmp.replace(args.json)
+    if args.plot:
+        print(f"figure: {plot(sweeps, args.plot, unit)}")
     # Issue 12's goal, counted on the reported shapes (what identify gives the user)
     goal = [(label, c) for label, (_, cs) in sweeps.items() for c in cs
             if c.n_dof == 300 and c.n_sensors == c.n_dof]
