@@ -72,6 +72,10 @@ class Case:
     #: run's was disturbed by the machine's load
     unit_s: float = float("nan")
     load1: float = float("nan")
+    #: CPU seconds (``time.process_time``) of the identification and of the unit beside
+    #: it: the time the fits use, little disturbed by other jobs on the machine
+    cpu_s: float = float("nan")
+    unit_cpu_s: float = float("nan")
 
 
 def _rss_mb(field: str) -> float:
@@ -106,6 +110,7 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
     exp = simulate_experiment(scene, method="exact",
                               n_samples=n_samples or None)
     case_unit = unit_seconds(3)
+    case_unit_cpu = unit_seconds(3, clock=time.process_time)
     load1 = os.getloadavg()[0]
     with threadpool_limits(limits=1):
         try:
@@ -113,18 +118,18 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
         except OSError:
             pass
         base = _rss_mb("VmRSS")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         err = ""
         try:
             ident = identify(exp, n_boot=n_boot)
         except Exception as exc:  # noqa: BLE001 - a failing case is a result, not a crash
             ident, err = None, f"{type(exc).__name__}: {exc}"
-        seconds = time.perf_counter() - t0
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
         peak = _rss_mb("VmHWM")
     out = {"n_dof": n_dof, "n_sensors": len(scene.sensors), "n_samples": exp.tests[0].y.shape[0],
            "seconds": seconds, "peak_mb": peak, "base_mb": base, "error": err,
            "n_paired": 0, "order": 0, "hankel": [0, 0], "svd": "",
-           "unit_s": case_unit, "load1": load1}
+           "unit_s": case_unit, "load1": load1, "cpu_s": cpu, "unit_cpu_s": case_unit_cpu}
     if ident is not None:
         sc = score_experiment(ident, exp, 0.0)
         p, m = ident.markov.shape[1:]
@@ -200,7 +205,8 @@ def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float 
                 d["base_mb"], d["n_paired"], d["order"], tuple(d["hankel"]), d["svd"], d["error"],
                 d.get("n_reported", -1), d.get("n_corrected", -1), d.get("gate", ""),
                 d.get("methods", ""), d.get("correct_s", float("nan")),
-                d.get("unit_s", float("nan")), d.get("load1", float("nan")))
+                d.get("unit_s", float("nan")), d.get("load1", float("nan")),
+                d.get("cpu_s", float("nan")), d.get("unit_cpu_s", float("nan")))
 
 
 def exponent(x: list[float], y: list[float]) -> float:
@@ -272,8 +278,12 @@ class Fit:
 
 
 def case_units(c: Case, unit: float) -> float:
-    """The case's time in units: against the unit measured in its own process just
-    before it when there is one, else against the run's."""
+    """The case's time in units: its CPU time against the unit's CPU time measured in its
+    own process just before it when both were measured (a loaded machine inflates wall
+    times by whatever share of a core the job got), else its wall time against the unit
+    measured beside it, else against the run's."""
+    if np.isfinite(c.cpu_s) and np.isfinite(c.unit_cpu_s) and c.unit_cpu_s > 0:
+        return c.cpu_s / c.unit_cpu_s
     own = c.unit_s if np.isfinite(c.unit_s) and c.unit_s > 0 else unit
     return c.seconds / own
 
@@ -320,9 +330,11 @@ def fit_lines(cases: list[Case], key: str, unit: float) -> list[str]:
 
 def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
     """The sweep's rows; "units" is the time against the unit measured beside the case
-    (:func:`case_units`), "unit s" that unit and "load" the 1-minute load average then."""
+    (:func:`case_units`: CPU time over the unit's CPU time when measured), "cpu s" the
+    CPU time, "unit s" the unit's wall time and "load" the 1-minute load average then."""
     lines = [title, f"{key:>8} {'DOF':>5} {'sensors':>7} {'samples':>7} {'H(0)':>11} {'svd':>10} "
-             f"{'order':>5} {'CBSI':>4} {'rep.':>4} {'corr':>4} {'time s':>8} {'units':>7} "
+             f"{'order':>5} {'CBSI':>4} {'rep.':>4} {'corr':>4} {'time s':>8} {'cpu s':>7} "
+             f"{'units':>7} "
              f"{'corr s':>6} {'peak MB':>8} {'unit s':>6} {'load':>5}  {'gate':<20} "
              f"{'std/cbsi/corr':<13} error"]
 
@@ -335,7 +347,7 @@ def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
             f"{val:>8} {c.n_dof:>5} {c.n_sensors:>7} {c.n_samples:>7} "
             f"{c.hankel[0]:>5}x{c.hankel[1]:<5} {c.svd:>10} {c.order:>5} "
             f"{c.n_paired:>4} {num(c.n_reported):>4} {num(c.n_corrected):>4} "
-            f"{c.seconds:>8.2f} {case_units(c, unit):>7.1f} {c.correct_s:>6.2f} "
+            f"{c.seconds:>8.2f} {c.cpu_s:>7.2f} {case_units(c, unit):>7.1f} {c.correct_s:>6.2f} "
             f"{c.peak_mb:>8.0f} {c.unit_s:>6.3f} {c.load1:>5.1f}  {c.gate:<20} "
             f"{c.methods:<13} {c.error[:60]}")
     return lines
@@ -362,7 +374,7 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path, unit: float = fl
         for c in cases:
             if fit is None or c not in fit.cases:
                 others.setdefault(regime(c), []).append(c)
-        for i, (what, ylabel) in enumerate((("time", "time, units"),
+        for i, (what, ylabel) in enumerate((("time", "identify time, units"),
                                             ("peak_mb", "peak memory, MB"))):
             def val(c: Case, what: str = what) -> float:
                 return case_units(c, unit) if what == "time" else c.peak_mb
@@ -422,8 +434,10 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path, unit: float = fl
         _log_ticks(ax, x, key, ticker, y=False)
         ax.set_ylabel("exact modes paired, %")
         ax.set_title(f"{label}: paired (goal 95 %, dashed)", fontsize=8.5)
-    fig.suptitle("identify() on noise-free chains, one BLAS thread, n_boot=0; time in units "
-                 "of a thin SVD of a random 2700 x 300 matrix measured beside each case; "
+    cpu = all(np.isfinite(c.cpu_s) for _, cs in sweeps.values() for c in cs if not c.error)
+    fig.suptitle("identify() on noise-free chains, one BLAS thread, n_boot=0; time: "
+                 + ("CPU time in units of the CPU time" if cpu else "in units")
+                 + " of a thin SVD of a random 2700 x 300 matrix measured beside each case; "
                  "exponents fitted within one SVD method and Hankel layout", fontsize=9.5)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
