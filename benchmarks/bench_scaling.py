@@ -76,6 +76,11 @@ class Case:
     #: it: the time the fits use, little disturbed by other jobs on the machine
     cpu_s: float = float("nan")
     unit_cpu_s: float = float("nan")
+    #: the SVDs of H(0) in order, "r200+r400+t" (randomized with 200 then 400 states
+    #: asked, then a thin SVD: ``era._leading_svd_sized`` doubles the states until the
+    #: spectrum ends), and their CPU seconds together ("": not recorded)
+    svd_passes: str = ""
+    svd_cpu_s: float = float("nan")
 
 
 def _rss_mb(field: str) -> float:
@@ -109,6 +114,7 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
     scene = scenes.load("chain", n=n_dof, sensors=sensors, **extra)
     exp = simulate_experiment(scene, method="exact",
                               n_samples=n_samples or None)
+    passes = _record_svd_passes()
     case_unit = unit_seconds(3)
     case_unit_cpu = unit_seconds(3, clock=time.process_time)
     load1 = os.getloadavg()[0]
@@ -129,7 +135,10 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
     out = {"n_dof": n_dof, "n_sensors": len(scene.sensors), "n_samples": exp.tests[0].y.shape[0],
            "seconds": seconds, "peak_mb": peak, "base_mb": base, "error": err,
            "n_paired": 0, "order": 0, "hankel": [0, 0], "svd": "",
-           "unit_s": case_unit, "load1": load1, "cpu_s": cpu, "unit_cpu_s": case_unit_cpu}
+           "unit_s": case_unit, "load1": load1, "cpu_s": cpu, "unit_cpu_s": case_unit_cpu,
+           "svd_passes": "+".join(f"{m[0]}{k}" if m == "randomized" else m[0]
+                                  for m, k, _ in passes),
+           "svd_cpu_s": sum(t for _, _, t in passes)}
     if ident is not None:
         sc = score_experiment(ident, exp, 0.0)
         p, m = ident.markov.shape[1:]
@@ -139,6 +148,25 @@ def run_one(n_dof: int, n_sensors: int, n_samples: int, n_boot: int = 0,
         with threadpool_limits(limits=1):
             out["correct_s"] = _time_correction(ident)
     return out
+
+
+def _record_svd_passes() -> list[tuple[str, int, float]]:
+    """Record every ``identification.era.leading_svd`` call of this process (the child's):
+    its method, the states asked and its CPU seconds, appended to the list returned."""
+    import identification.era  # noqa: F401 - the package's ``era`` is the function
+
+    era = sys.modules["identification.era"]
+    passes: list[tuple[str, int, float]] = []
+    inner = era.leading_svd
+
+    def recorded(h, k, *args, **kwargs):
+        c0 = time.process_time()
+        svd = inner(h, k, *args, **kwargs)
+        passes.append((svd.method, int(k), time.process_time() - c0))
+        return svd
+
+    era.leading_svd = recorded
+    return passes
 
 
 def reported_pairing(ident, exp) -> dict:
@@ -206,7 +234,8 @@ def run_case(n_dof: int, n_sensors: int = 0, n_samples: int = 0, timeout: float 
                 d.get("n_reported", -1), d.get("n_corrected", -1), d.get("gate", ""),
                 d.get("methods", ""), d.get("correct_s", float("nan")),
                 d.get("unit_s", float("nan")), d.get("load1", float("nan")),
-                d.get("cpu_s", float("nan")), d.get("unit_cpu_s", float("nan")))
+                d.get("cpu_s", float("nan")), d.get("unit_cpu_s", float("nan")),
+                d.get("svd_passes", ""), d.get("svd_cpu_s", float("nan")))
 
 
 def exponent(x: list[float], y: list[float]) -> float:
@@ -237,13 +266,16 @@ def regime(c: Case) -> tuple:
     (~ rows x cols x states) changes with each of these."""
     if c.error or not c.svd or not c.hankel[0]:
         return ()
+    # The methods of the SVD passes, e.g. "r+r+t" (the states asked left out): a thin SVD
+    # preceded by randomized passes of the doubling costs more than the thin SVD alone.
+    svd = "+".join(p[0] for p in c.svd_passes.split("+")) if c.svd_passes else c.svd[0]
     rows, cols = c.hankel
     if c.n_sensors < _MANY_OUTPUTS:
-        return (c.svd, "sized from the order")
+        return (svd, "sized from the order")
     blocks = max(1, round(rows / c.n_sensors))
     if blocks + cols >= c.n_samples - 1:
-        return (c.svd, "wide", blocks, "whole record")
-    return (c.svd, "wide", blocks, cols)
+        return (svd, "wide", blocks, "whole record")
+    return (svd, "wide", blocks, cols)
 
 
 def regime_label(key: tuple, cases: list[Case]) -> str:
@@ -257,10 +289,18 @@ def regime_label(key: tuple, cases: list[Case]) -> str:
 
     rows = [c.hankel[0] for c in cases]
     cols = [c.hankel[1] for c in cases]
+    names = {"t": "thin", "r": "randomized"}
+    parts = key[0].split("+")
+    if len(parts) == 1:
+        svd = f"{names[parts[0]]} SVD"
+    else:
+        n_r = sum(q == "r" for q in parts)
+        svd = (f"{n_r} randomized SVD{'s' if n_r > 1 else ''}"
+               + (" then a thin one" if parts[-1] == "t" else ""))
     if key[1] == "sized from the order":
-        return f"{key[0]} SVD of a {span(rows)} x {span(cols)} Hankel"
+        return f"{svd} of a {span(rows)} x {span(cols)} Hankel"
     tail = "whole record" if key[3] == "whole record" else "columns capped"
-    return f"{key[0]} SVD of a {key[2]}p x {span(cols)} Hankel, {tail}"
+    return f"{svd} of a {key[2]}p x {span(cols)} Hankel, {tail}"
 
 
 @dataclass(frozen=True)
@@ -334,6 +374,7 @@ def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
     CPU time, "unit s" the unit's wall time and "load" the 1-minute load average then."""
     lines = [title, f"{key:>8} {'DOF':>5} {'sensors':>7} {'samples':>7} {'H(0)':>11} {'svd':>10} "
              f"{'order':>5} {'CBSI':>4} {'rep.':>4} {'corr':>4} {'time s':>8} {'cpu s':>7} "
+             f"{'svd passes':<14} {'svd s':>6} "
              f"{'units':>7} "
              f"{'corr s':>6} {'peak MB':>8} {'unit s':>6} {'load':>5}  {'gate':<20} "
              f"{'std/cbsi/corr':<13} error"]
@@ -347,7 +388,8 @@ def table(title: str, key: str, cases: list[Case], unit: float) -> list[str]:
             f"{val:>8} {c.n_dof:>5} {c.n_sensors:>7} {c.n_samples:>7} "
             f"{c.hankel[0]:>5}x{c.hankel[1]:<5} {c.svd:>10} {c.order:>5} "
             f"{c.n_paired:>4} {num(c.n_reported):>4} {num(c.n_corrected):>4} "
-            f"{c.seconds:>8.2f} {c.cpu_s:>7.2f} {case_units(c, unit):>7.1f} {c.correct_s:>6.2f} "
+            f"{c.seconds:>8.2f} {c.cpu_s:>7.2f} {c.svd_passes or '-':<14} {c.svd_cpu_s:>6.2f} "
+            f"{case_units(c, unit):>7.1f} {c.correct_s:>6.2f} "
             f"{c.peak_mb:>8.0f} {c.unit_s:>6.3f} {c.load1:>5.1f}  {c.gate:<20} "
             f"{c.methods:<13} {c.error[:60]}")
     return lines

@@ -32,11 +32,24 @@ def _dof_sweep() -> list[Case]:
 def test_regimes_follow_the_svd_method_and_hankel_layout():
     cases = _dof_sweep()
     keys = [regime(c) for c in cases]
-    assert keys[0] == keys[1] == ("randomized", "sized from the order")
+    assert keys[0] == keys[1] == ("r", "sized from the order")
     assert len({keys[k] for k in range(2, 6)}) == 1
-    assert keys[2] == ("thin", "wide", 3, "whole record")
+    assert keys[2] == ("t", "wide", 3, "whole record")
     assert keys[6] == ()  # failed
-    assert keys[7] == ("thin", "wide", 3, 5333) != keys[8]
+    assert keys[7] == ("t", "wide", 3, 5333) != keys[8]
+
+
+def test_randomized_passes_before_a_thin_svd_are_another_regime():
+    """The states' doubling may run randomized SVDs before the thin one: not the cost law
+    of a thin SVD alone, so not fitted with it."""
+    from dataclasses import replace
+
+    cases = _dof_sweep()
+    thin, doubled = cases[2], replace(cases[5], svd_passes="r200+t")
+    assert regime(replace(thin, svd_passes="t")) == regime(thin)
+    assert regime(doubled) == ("r+t", "wide", 3, "whole record")
+    fit = fit_regime([*cases[:5], doubled, *cases[6:]], "DOF", unit=0.5)
+    assert (fit.lo, fit.hi) == (100, 200)
 
 
 def test_the_fit_is_over_one_regime_and_says_which():
