@@ -303,6 +303,23 @@ def regime_label(key: tuple, cases: list[Case]) -> str:
     return f"{svd} of a {key[2]}p x {span(cols)} Hankel, {tail}"
 
 
+def regime_short(key: tuple, cases: list[Case]) -> str:
+    """A legend's few words for a regime, e.g. "2 rand.+thin, 3p x 5333 (capped)"."""
+    if not key:
+        return "failed"
+    parts = key[0].split("+")
+    n_r = sum(q == "r" for q in parts)
+    svd = {(0, True): "thin", (1, False): "rand.", (1, True): "rand.+thin"}.get(
+        (n_r, parts[-1] == "t"), f"{n_r} rand." + ("+thin" if parts[-1] == "t" else ""))
+    rows = sorted({c.hankel[0] for c in cases})
+    cols = sorted({c.hankel[1] for c in cases})
+    c_txt = f"{cols[0]}" if len(cols) == 1 else f"{cols[0]}-{cols[-1]}"
+    if key[1] == "sized from the order":
+        r_txt = f"{rows[0]}" if len(rows) == 1 else f"{rows[0]}-{rows[-1]}"
+        return f"{svd}, {r_txt} x {c_txt}"
+    return f"{svd}, {key[2]}p x {c_txt}" + (" (capped)" if key[3] != "whole record" else "")
+
+
 @dataclass(frozen=True)
 class Fit:
     """Exponents of time and peak memory fitted over the cases of one regime."""
@@ -431,7 +448,7 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path, unit: float = fl
                 fy = [val(c) for c in fit.cases]
                 slope = fit.time if what == "time" else fit.memory
                 ax.loglog(fx, fy, "o", color="C0", zorder=3,
-                          label=f"fitted: {fit.label}")
+                          label=f"fitted: {regime_short(fit.key, list(fit.cases))}")
                 xs = np.geomspace(fx[0], fx[-1], 20)
                 b = np.mean(np.log(fy) - slope * np.log(fx))
                 ax.loglog(xs, np.exp(b) * xs ** slope, "--", color="C0", lw=1, zorder=2)
@@ -448,7 +465,7 @@ def plot(sweeps: dict[str, tuple[str, list[Case]]], path: Path, unit: float = fl
                 if k:
                     ax.loglog(px, py, markers[n % len(markers)], mfc="none",
                               color=f"C{n + 1}", zorder=3,
-                              label=f"not fitted: {regime_label(k, cs)}")
+                              label=f"not fitted: {regime_short(k, cs)}")
                 else:
                     ax.loglog(px, py, "x", color="red", zorder=3, label="failed")
             for c, xv in zip(cases, x, strict=True):
