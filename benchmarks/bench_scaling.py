@@ -12,8 +12,12 @@ what the user gets, and what the 95 % goal is counted on) and with every correct
 (whether or not its gates accepted it). Four sweeps: DOF with every DOF a sensor; sensors at a
 fixed DOF; record length at a fixed DOF; DOF for the chain with the root dashpot only
 (``dampers=(0,)``). ``identify`` runs with ``n_boot=0`` unless ``--n-boot``. Exponents are
-least-squares slopes of log(time) and log(memory) against log(size). Times are in units
-of a thin LAPACK SVD of a random 2700 x 300 matrix measured in the parent in the same run.
+least-squares slopes of log(time) and log(memory) against log(size), fitted within one
+regime only (one sequence of SVD passes on one Hankel layout, successful cases:
+:func:`regime`), never across the regime changes. Times are CPU times in units of the CPU
+time of a thin LAPACK SVD of a random 2700 x 300 matrix measured in each case's process
+just before it (the unit, wall, and the load average are recorded beside each case, so a
+disturbed row shows and can be re-run alone with ``--child``).
 
 Run: ``python -m benchmarks.bench_scaling [--quick] [--max-dof N] [--plot PATH]``.
 """
