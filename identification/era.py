@@ -601,7 +601,8 @@ _FLOOR_SPAN = 2.0
 def _spectrum_complete(s: np.ndarray, k: int) -> bool:
     """Whether the ``k`` leading singular values computed show where the signal ends: the
     suggested order plus :data:`_STATES_MARGIN` fits, and the last values are either at
-    round-off (exact data, 1e-10 of the first) or on a flat noise floor (the last quarter
+    round-off (exact data, 1e-10 of the first), past a cliff on a floor near round-off
+    (:func:`_floor_past_cliff`) or on a flat noise floor (the last quarter
     spans less than a factor 1.25: 1.07 on the truss at 1 % noise, 1.6 on a noise-free
     150-DOF chain whose spectrum still decays). A spectrum still decaying has more signal.
 
@@ -615,10 +616,41 @@ def _spectrum_complete(s: np.ndarray, k: int) -> bool:
     suggested = suggest_order(s)
     if suggested + _STATES_MARGIN > k:
         return False
-    if s[-1] <= 1e-10 * s[0]:
+    if s[-1] <= 1e-10 * s[0] or _floor_past_cliff(s, suggested):
         return True
     floor = s[suggested + (k - suggested) // 4]
     return bool(s[(3 * k) // 4] <= 1.25 * s[-1] and floor <= _FLOOR_SPAN * s[-1])
+
+
+#: Decades the suggested order's drop must span for :func:`_floor_past_cliff`.
+_CLIFF_DECADES = 4.0
+
+
+def _floor_past_cliff(s: np.ndarray, suggested: int) -> bool:
+    """Whether the values past a cliff at the suggested order are a floor near round-off
+    rather than a weaker group of modes (exact data whose floor decays too slowly to reach
+    1e-10 of the first soon): the drop at ``suggested`` spans at least
+    :data:`_CLIFF_DECADES`, the values past it span fewer decades than the drop, fall by
+    no step of 2 decades (the cliff :func:`suggest_order` looks for: a weaker group that
+    ends within them) and end within a decade of the round-off floor (1e-9 of the first).
+
+    A weaker group of modes a few decades below the cliff and not yet ended within the
+    values computed stays above 1e-9 of the first, so the states are still doubled until
+    its own cliff shows (tests/test_era.py). The noise-free MuJoCo truss: a 5.1-decade cliff
+    after its 72 states (10^-3.0 to 10^-8.1 of the first), then 1.3 decades down to 3.7e-10
+    at the 200th value, where the 1e-10 test alone doubled to 800 states (1.3e-10 at the
+    400th, 2.6e-11 at the 800th) for the same order: 1.6 s instead of 23-27 s CPU."""
+    if not 0 < suggested < s.size - 1 or s[0] <= 0:
+        return False
+    ls = np.log10(np.maximum(s, np.finfo(float).tiny))
+    cliff = ls[suggested - 1] - ls[suggested]
+    past = ls[suggested:]
+    return bool(
+        cliff >= _CLIFF_DECADES
+        and past[0] - past[-1] < cliff
+        and np.max(past[:-1] - past[1:]) < 2.0
+        and s[-1] <= 1e-9 * s[0]
+    )
 
 
 def _leading_svd_sized(h0: np.ndarray, seed: int, start: int) -> HankelSVD:

@@ -143,6 +143,69 @@ def test_same_realization_as_python_control_up_to_similarity():
     np.testing.assert_allclose(t @ r.B, np.asarray(sysd.B), atol=1e-10 * np.abs(r.B).max())
 
 
+def _two_group_markov(n_strong: int, n_weak: int, weak: float, n_samples: int):
+    """Exact Markov parameters (2 outputs, 2 inputs) of lightly damped modes whose input
+    residues are 1 for ``n_strong`` modes and ``weak`` for ``n_weak`` more, frequencies
+    interleaved (0.05..3 rad per sample, damping ratios 0.2-0.4 %), and the true poles."""
+    rng = np.random.default_rng(0)
+    n = n_strong + n_weak
+    theta = np.sort(rng.uniform(0.05, 3.0, n))
+    rng.shuffle(theta)
+    zeta = rng.uniform(0.002, 0.004, n)
+    radius = np.exp(-zeta * theta)
+    a = sla.block_diag(*[r * np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+                         for r, t in zip(radius, theta, strict=True)])
+    scale = np.repeat(np.where(np.arange(n) < n_strong, 1.0, weak), 2)
+    b = rng.standard_normal((2 * n, 2)) * scale[:, None]
+    c = rng.standard_normal((2, 2 * n))
+    r = idn.DiscreteRealization(a, b, c, np.zeros((2, 2)), DT)
+    return idn.markov_parameters(r, n_samples), np.linalg.eigvals(a)
+
+
+def test_sized_states_find_a_weak_group_below_a_cliff():
+    """Exact data, 20 modes and 120 more 4.4 decades below them (their own cliff, 5.1
+    decades into round-off, at the 280th value): the first 200 states computed (250 with
+    the oversampling) end inside the weak group on a 4.4-decade cliff with 1.4 decades past
+    it, which a cliff rule alone (cliff >= 4 decades, fewer past it) took for a floor and
+    stopped at order 40. The states are doubled until the weak group's end shows, and
+    every pole is found."""
+    y, poles = _two_group_markov(20, 120, 5e-7, 1200)
+    r = idn.era(y, DT)
+    assert r.svd_method == "randomized"
+    ls = np.log10(r.singular_values[:200] / r.singular_values[0])
+    cliff = ls[39] - ls[40]
+    assert cliff >= era_module._CLIFF_DECADES and ls[40] - ls[-1] < cliff  # the trap
+    assert r.singular_values.size > 280
+    assert r.suggested_order == r.order == 280
+    z = np.linalg.eigvals(r.A)
+    err = np.abs(z[:, None] - poles[None, :]).min(axis=0)
+    assert np.max(err) <= 1e-6
+
+
+def _truss_shaped_spectrum(tail_end: float, tail_start: float = 10**-8.1) -> np.ndarray:
+    """200 values shaped as the noise-free MuJoCo truss's (docs/scaling.md): 72 from 1 to
+    10^-3, a cliff (5.1 decades), then a slow decay to ``tail_end``."""
+    return np.concatenate([np.logspace(0, -3.0, 72),
+                           np.logspace(np.log10(tail_start), np.log10(tail_end), 128)])
+
+
+def test_a_floor_near_round_off_past_a_cliff_ends_the_search():
+    """A cliff of 4 decades or more at the suggested order, then fewer decades down to
+    within a decade of round-off, ends the search (the truss: 3.7e-10 at the 200th value,
+    where the 1e-10 test alone doubled the states to 800); the same shape still above 1e-9
+    (a weaker group not yet ended), or with a second cliff past the first, does not."""
+    assert era_module._spectrum_complete(_truss_shaped_spectrum(3.7e-10), 200)
+    weak = _truss_shaped_spectrum(1e-8, tail_start=10**-7.2)  # 4.2 decades, then 0.8
+    assert era_module._floor_past_cliff(weak[:200], 72) is False
+    assert not era_module._spectrum_complete(weak, 200)
+    s = _truss_shaped_spectrum(3.7e-10)
+    s[150:] *= 1e-2  # 2 decades down past the cliff: a group that ends within the values
+    assert not era_module._floor_past_cliff(s, 72)
+    s = _truss_shaped_spectrum(3.7e-10)
+    s[72:] *= 10**1.5  # a 3.6-decade drop is no cliff for this rule
+    assert not era_module._spectrum_complete(s, 200)
+
+
 # ---------------------------------------------------------------------------------------
 # Stabilization diagram
 
