@@ -8,7 +8,6 @@ partner, and identified modes that match no exact mode, are listed as unpaired.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import math
 from collections.abc import Mapping
@@ -41,33 +40,11 @@ class ExactModes:
     pole_hz: np.ndarray | None = None  # (n,) |lambda| / 2 pi of that complex mode, Hz
 
 
-#: Exact modes by the content of (M, D, K, H) (:func:`exact_modes`), most recent last.
-_EXACT_CACHE: dict[bytes, ExactModes] = {}
-_EXACT_CACHE_SIZE = 16
-
-
 def exact_modes(truth: TruthRecord) -> ExactModes:
-    """Exact modes from a truth record's M, D, K and sensor selection H.
-
-    Cached by the content of M, D, K and H (a sweep scores every trial of a scene against
-    the same truth: two eigenproblems, 6 calls and 0.03 s of a truss trial); treat the
-    arrays of the result as read-only."""
-    h = hashlib.sha1()
-    for a in (truth.M, truth.D, truth.K, truth.H):
-        a = np.ascontiguousarray(a, dtype=float)
-        h.update(repr(a.shape).encode())
-        h.update(a.tobytes())
-    key = h.digest()
-    hit = _EXACT_CACHE.get(key)
-    if hit is None:
-        hit = _exact_modes(truth)
-        _EXACT_CACHE[key] = hit
-        while len(_EXACT_CACHE) > _EXACT_CACHE_SIZE:
-            _EXACT_CACHE.pop(next(iter(_EXACT_CACHE)))
-    return hit
-
-
-def _exact_modes(truth: TruthRecord) -> ExactModes:
+    """Exact modes from a truth record's M, D, K and sensor selection H (two
+    eigenproblems). A caller scoring several identifications of one truth (a sweep trial
+    and its alternative corrections) computes them once and passes them on
+    (``score_typed(..., exact=)``)."""
     sensors = tuple(int(i) for i in np.argmax(np.abs(truth.H), axis=1))
     t = compute_truth(truth.M, truth.D, truth.K, sensors)
     phi_s = truth.H @ t.phi
@@ -349,7 +326,7 @@ def score(ident: Identification, truth: TruthRecord, scene: str, noise: float) -
 
 
 def score_typed(ident: Identification, truth: TruthRecord, scene: str,
-                noise: float) -> Scores:
+                noise: float, exact: ExactModes | None = None) -> Scores:
     """The :class:`Scores` of an identification against the truth.
 
     Per paired exact mode: ``exact`` (index in the truth's undamped ordering),
@@ -360,9 +337,10 @@ def score_typed(ident: Identification, truth: TruthRecord, scene: str,
     Frobenius error of the modal damping matrix over the modes paired by both),
     ``xi_error_offdiag`` (the same for the off-diagonal part), ``xi_error_subset`` (the
     block of the modes the correction coupled), ``residuals`` of Eqs. 22 and 29,
-    ``unpaired`` exact and identified modes.
+    ``unpaired`` exact and identified modes. ``exact``: :func:`exact_modes` of ``truth``
+    when the caller has them already.
     """
-    ex = exact_modes(truth)
+    ex = exact_modes(truth) if exact is None else exact
     cb, cm = ident.cbsi, ident.corrected
     f_cb = np.sqrt(cb.omega2)
     pairs_cb = pair_modes(cb.phi_y, f_cb, ex)
@@ -468,13 +446,14 @@ def score_experiment(ident: Identification, exp: Experiment, noise: float | None
 
 
 def score_typed_experiment(ident: Identification, exp: Experiment,
-                           noise: float | None = None) -> Scores:
+                           noise: float | None = None,
+                           exact: ExactModes | None = None) -> Scores:
     """:func:`score_typed` with the truth, scene name and noise read from the experiment."""
     if exp.truth is None:
         raise ValueError("the experiment has no truth record: only simulated data can be scored")
     if noise is None:
         noise = float(exp.truth.noise.get("measurement_rms_fraction", 0.0))
-    return score_typed(ident, exp.truth, exp.scene or "unknown", noise)
+    return score_typed(ident, exp.truth, exp.scene or "unknown", noise, exact)
 
 
 CSV_COLUMNS = ("exact", "freq_exact_hz", "freq_identified_hz", "freq_cbsi_hz", "zeta_exact",

@@ -93,17 +93,22 @@ def _median(values: Sequence[float | None]) -> float | None:
     return float(np.median(v)) if v else None
 
 
-def trial_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[int, ...]]:
-    """:func:`_base_metrics` plus :func:`alternative_metrics` (the side-by-side columns)."""
-    from harness.pipeline.scoring import Scores
+def trial_metrics(ident, exp, scores, exact=None) -> tuple[dict[str, float | None],
+                                                         tuple[int, ...]]:
+    """:func:`_base_metrics` plus :func:`alternative_metrics` (the side-by-side columns);
+    ``exact``: ``exact_modes(exp.truth)`` when the caller has them (computed once here
+    otherwise, for the trial and its alternatives)."""
+    from harness.pipeline.scoring import Scores, exact_modes
 
     sc = scores if isinstance(scores, Scores) else Scores.from_dict(scores)
-    m, coupled = _base_metrics(ident, exp, sc)
-    m.update(alternative_metrics(ident, exp, sc, _base_metrics))
+    ex = exact_modes(exp.truth) if exact is None else exact
+    m, coupled = _base_metrics(ident, exp, sc, ex)
+    m.update(alternative_metrics(ident, exp, sc, _base_metrics, ex))
     return m, coupled
 
 
-def _base_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[int, ...]]:
+def _base_metrics(ident, exp, scores, exact=None) -> tuple[dict[str, float | None],
+                                                         tuple[int, ...]]:
     """The :data:`METRICS` of one scored identification, and the coupled exact modes.
 
     ``scores`` is a :class:`harness.pipeline.scoring.Scores` or its ``scores.json`` dict.
@@ -111,13 +116,15 @@ def _base_metrics(ident, exp, scores) -> tuple[dict[str, float | None], tuple[in
     correction coupled, chosen by the identified MPC) are mapped to exact modes with the
     scorer's own pairing, so the MAC and the Xi-block metrics are over the same modes.
     (The regression's "low-MPC" metrics average instead over the modes whose *exact* MPC
-    is low, :meth:`~harness.pipeline.scoring.Scores.low_mpc_modes`.)
+    is low, :meth:`~harness.pipeline.scoring.Scores.low_mpc_modes`.) ``exact``:
+    ``exact_modes(exp.truth)`` when the caller has them.
     """
     from harness.pipeline.scoring import Scores, exact_modes, pair_modes
 
     sc = scores if isinstance(scores, Scores) else Scores.from_dict(scores)
     cb = ident.cbsi
-    pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), exact_modes(exp.truth))
+    ex = exact_modes(exp.truth) if exact is None else exact
+    pairs = pair_modes(cb.phi_y, np.sqrt(cb.omega2), ex)
     exact_of = {k: e for e, k in pairs.items()}
     coupled = tuple(sorted(exact_of[k] for k in ident.subset if k in exact_of))
     by_exact = sc.by_exact()
@@ -163,7 +170,7 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
     failures in the report rather than disappearing.
     """
     from harness.pipeline.identify import identify
-    from harness.pipeline.scoring import score_typed_experiment
+    from harness.pipeline.scoring import exact_modes, score_typed_experiment
 
     fn = identify if identify_fn is None else identify_fn
     t0 = time.perf_counter()
@@ -171,8 +178,10 @@ def run_trial(exp, noise: float, seed: int, identify_kw: Mapping | None = None,
         # point estimates against the truth: the bootstrap intervals are not what a sweep
         # scores (n_boot=N in identify_kw asks for them)
         ident = fn(exp, **{"n_boot": 0, **dict(identify_kw or {})})
-        scores = score_typed_experiment(ident, exp, noise)
-        metrics, coupled = trial_metrics(ident, exp, scores)
+        # the trial and its alternative corrections are scored against one truth
+        ex = exact_modes(exp.truth)
+        scores = score_typed_experiment(ident, exp, noise, exact=ex)
+        metrics, coupled = trial_metrics(ident, exp, scores, exact=ex)
     except Exception as exc:  # noqa: BLE001 - recorded, see the docstring
         return TrialResult(noise, seed, _empty_metrics(), f"{type(exc).__name__}: {exc}",
                            seconds=time.perf_counter() - t0)

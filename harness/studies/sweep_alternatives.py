@@ -1,4 +1,4 @@
-"""The side-by-side columns of a sweep: each trial's correction made two other ways.
+"""The side-by-side columns of a sweep: each trial's correction made three other ways.
 
 A sweep scores the identification's own correction (``identify``'s default, the
 constrained one below, unless ``correction="paper"`` was asked for). For the same
@@ -11,7 +11,7 @@ identification this module also makes
   generalized mass that is not positive definite an error,
 
 and scores them with the sweep's own metrics, so the report shows them next to each other
-(docs/uncertainty.md section 3 says why these two and what they measured). Milliseconds
+(docs/uncertainty.md section 3 says why these and what they measured). Milliseconds
 per trial: the identification is not repeated.
 """
 
@@ -76,10 +76,12 @@ def alternative_corrections(ident) -> dict[str, tuple]:
     return out
 
 
-def alternative_metrics(ident, exp, scores, base_metrics: Callable) -> dict[str, float | None]:
+def alternative_metrics(ident, exp, scores, base_metrics: Callable,
+                        exact=None) -> dict[str, float | None]:
     """:data:`ALT_METRICS` of one trial: the metrics of :func:`alternative_corrections`,
-    scored like the correction itself (``base_metrics(ident, exp, scores)`` is the sweep's
-    metric function, :func:`harness.studies.sweep._base_metrics`)."""
+    scored like the correction itself (``base_metrics(ident, exp, scores, exact)`` is the
+    sweep's metric function, :func:`harness.studies.sweep._base_metrics`; ``exact`` the
+    trial's ``exact_modes(exp.truth)``, computed by the callee when None)."""
     from harness.pipeline.scoring import score_typed
 
     m: dict[str, float | None] = dict.fromkeys(ALT_METRICS)
@@ -92,8 +94,8 @@ def alternative_metrics(ident, exp, scores, base_metrics: Callable) -> dict[str,
         if model is None:
             continue
         alt = replace(ident, corrected=model, subset=subset, correction_error=None, trust=None)
-        sc = score_typed(alt, exp.truth, scores.scene, scores.noise)
-        base, _ = base_metrics(alt, exp, sc)
+        sc = score_typed(alt, exp.truth, scores.scene, scores.noise, exact)
+        base, _ = base_metrics(alt, exp, sc, exact)
         for k in ("mac_low", "mac_all", "xi_error", "xi_error_subset"):
             m[f"{k}_{name}"] = base[f"{k}_corrected"]
         m[f"mac_low_cbsi_{name}"] = base["mac_low_cbsi"]
