@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.units import unit_seconds
+from identification.era import _MANY_OUTPUTS  # from this many outputs the Hankel is wide
 
 #: (n_dof, n_sensors or 0 for all, n_samples or 0 for the scene's default) per sweep.
 DOF_SWEEP = (25, 50, 100, 150, 200, 300, 500, 1000)
@@ -251,8 +252,7 @@ def exponent(x: list[float], y: list[float]) -> float:
     return float(np.polyfit(np.log(xa[ok]), np.log(ya[ok]), 1)[0])
 
 
-#: ``identification.era._MANY_OUTPUTS``: from this many outputs the Hankel is wide.
-_MANY_OUTPUTS = 64
+
 SIZE_ATTR = {"DOF": "n_dof", "sensors": "n_sensors", "samples": "n_samples"}
 
 

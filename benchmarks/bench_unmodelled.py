@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
             x = mk + noise * rms * np.random.default_rng(0).standard_normal(mk.shape)
             x[0] = mk[0]
             r = idn.era(x, dt=scene.dt, order=2 * scene.n)
-            unit = unit_seconds()
+            unit = unit_seconds(clock=time.process_time)  # the times below are CPU times
             times: dict[str, list[float]] = {"off": [], "on": [], "term": []}
             for _ in range(repeats):
                 for key in ("off", "on", "term"):

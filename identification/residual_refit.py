@@ -63,9 +63,9 @@ MAX_ITER = 10
 
 
 def _standardized_residual(markov: np.ndarray, realization: DiscreteRealization,
-                           sigma: np.ndarray) -> np.ndarray:
+                           sigma: np.ndarray, fit: np.ndarray | None = None) -> np.ndarray:
     n_mk = markov.shape[0]
-    fit = markov_parameters(realization, n_mk)
+    fit = markov_parameters(realization, n_mk) if fit is None else fit
     safe = np.where(sigma > 0, sigma, np.inf)
     return ((markov[1:] - fit[1:]) / safe[None]).reshape(n_mk - 1, -1)
 
@@ -105,13 +105,15 @@ def filter_energy(residual: np.ndarray, dt: float, freqs: np.ndarray, zeta: floa
 
 
 def residual_peaks(markov: np.ndarray, realization: DiscreteRealization, modes: ComplexModes,
-                   sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+                   sigma: np.ndarray, fit: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, float]:
     """Frequencies (Hz) and energies of the residual's peaks beyond the threshold, and
     the threshold (module docstring, step 1); largest first, at most ``MAX_PEAKS``.
 
     ``sigma`` (p, m): the noise sd per channel (``uncertainty.noise_level``); the template
     damping is the median of ``modes``'s. Grid: half the record's frequency resolution,
-    up to 1.05 x the highest mode (below Nyquist)."""
+    up to 1.05 x the highest mode (below Nyquist). ``fit``: the realization's Markov
+    parameters over the record, when the caller has them (computed here otherwise)."""
     n_mk, p, m = markov.shape
     dt = float(realization.dt)
     if modes.n_modes == 0 or n_mk < 8:
@@ -122,7 +124,7 @@ def residual_peaks(markov: np.ndarray, realization: DiscreteRealization, modes: 
     freqs = np.arange(df, top, df)
     if freqs.size < 3:
         return np.zeros(0), np.zeros(0), np.inf
-    e = filter_energy(_standardized_residual(markov, realization, sigma), dt, freqs, zeta)
+    e = filter_energy(_standardized_residual(markov, realization, sigma, fit), dt, freqs, zeta)
     dof = 2 * p * m
     thr = max(PEAK_FLOOR, float(chi2.ppf(1.0 - PEAK_ALPHA / freqs.size, dof)) / dof)
     inner = np.flatnonzero((e[1:-1] > e[:-2]) & (e[1:-1] >= e[2:]) & (e[1:-1] > thr)) + 1
@@ -255,7 +257,9 @@ def refit_with_peaks(markov: np.ndarray, realization: DiscreteRealization,
 
 
 def unmodelled_refit(markov: np.ndarray, realization: DiscreteRealization,
-                     modes: ComplexModes, sigma: np.ndarray) -> ComplexModes | None:
-    """:func:`refit_with_peaks` at :func:`residual_peaks`'s peaks; None without any."""
-    peaks, _, _ = residual_peaks(markov, realization, modes, sigma)
+                     modes: ComplexModes, sigma: np.ndarray,
+                     fit: np.ndarray | None = None) -> ComplexModes | None:
+    """:func:`refit_with_peaks` at :func:`residual_peaks`'s peaks; None without any
+    (``fit`` as in :func:`residual_peaks`)."""
+    peaks, _, _ = residual_peaks(markov, realization, modes, sigma, fit)
     return refit_with_peaks(markov, realization, modes, sigma, peaks)

@@ -229,7 +229,6 @@ def stabilization(
             "use more block rows/columns or lower orders"
         )
     svd = leading_svd(h0, kmax, seed=seed)
-    del h0
     fac = factorization_from_svd(y, dt, rows, cols, svd, states=kmax)
     return diagram_from_factorization(fac, wanted, *tols)
 

@@ -387,7 +387,8 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
             # The power iteration's intermediate bases need only span the product's columns
             # well conditioned, not be orthonormal: the permuted L of an LU (half a QR's
             # flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the last basis
-            # is QR's, so the triplets equal the all-QR ones to 1e-8 on the truss.
+            # is Cholesky QR2's (orthonormal), so the triplets equal the all-QR ones to 1e-8
+            # on the truss.
             return _permuted_l(x)
 
         q = _cholesky_qr2(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power it.
@@ -834,7 +835,7 @@ def modal_intervals(
         raw = complex_modes_discrete(r0)
         if modes is not None:
             raw = raw.subset(np.asarray(modes, dtype=int))
-        refit = unmodelled_refit(markov, r0, raw, sigma)
+        refit = unmodelled_refit(markov, r0, raw, sigma, fit=clean)
         if refit is not None:
             alternatives.append(refit)
     alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity, mass)

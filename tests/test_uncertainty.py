@@ -106,7 +106,7 @@ def test_other_orders_widen_every_interval_and_modes_equal_realizations():
 
 
 @pytest.mark.parametrize("how, era_calls", [("era", 6), ("warm", 0)])
-def test_replicates_on_a_large_hankel_are_eras_own(monkeypatch, how, era_calls):
+def test_replicate_svd_chooses_eras_own_or_the_warm_start(monkeypatch, how, era_calls):
     """On a Hankel too large for a thin SVD (here: the limit patched below the paper
     system's 120 x 120) ``replicate_svd="era"`` identifies every replicate by ERA itself, as
     the nominal is; ``"warm"`` (the default) takes one subspace iteration from the nominal's

@@ -15,6 +15,8 @@ import math
 import sys
 from pathlib import Path
 
+from harness.pipeline.corrections import CORRECTIONS
+
 HELP = ("identify an MCAP experiment file (harness simulation, 'import' or lab data): modal "
         "table, truth-free quality indicators, report and figures")
 
@@ -36,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default all)")
     p.add_argument("--subset", default="auto",
                    help="modes the correction couples: auto, all or a count")
-    p.add_argument("--correction", choices=("constrained", "paper"), default="constrained",
+    p.add_argument("--correction", choices=CORRECTIONS, default="constrained",
                    help="how Eq. 22 is solved: constrained (default: close low-EMAC modes "
                         "joined, generalized mass kept positive definite) or paper (the "
                         "paper's unweighted least squares)")

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from harness.pipeline.corrections import CORRECTIONS
+
 HELP = ("simulate a scene, write and read back the MCAP file, identify (ERA, CBSI, correction), "
         "score against the truth and write a report")
 
@@ -25,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--subset", default="auto",
                    help="modes the correction couples: auto (the modes with MPC < 0.85, at "
                         "most two thirds of the sensor count), all, or a count (default auto)")
-    p.add_argument("--correction", choices=("constrained", "paper"), default="constrained",
+    p.add_argument("--correction", choices=CORRECTIONS, default="constrained",
                    help="how Eq. 22 is solved: constrained (default: close low-EMAC modes "
                         "joined, generalized mass kept positive definite) or paper (the "
                         "paper's unweighted least squares)")

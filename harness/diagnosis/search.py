@@ -466,7 +466,7 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                 if (passes and not noise and large_model and linear is None
                         and registry.family(c.effect.kind) == "structural"):
                     held_ok.append((float(change), c, trial))
-                # (a large model's linear part is held whatever is asked: fit())
+                # (fit() holds a large model's linear part unless linear="modal")
                 if ((linear == "none" or (linear is None and large_model)) and not passes
                         and registry.family(c.effect.kind) == "structural"):
                     # inconclusive held: frequencies and damping free, from the held fit's

@@ -27,6 +27,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 from harness.errors import HarnessError
+from identification.uncertainty import default_workers  # one per core this process may use
 
 #: One progress type everywhere: called with one human-readable line.
 Progress = Callable[[str], None]
@@ -53,14 +54,6 @@ def as_progress(progress: Progress | bool | None) -> Progress:
     if not callable(progress):
         raise HarnessError(f"progress must be a callable taking one line, got {progress!r}")
     return progress
-
-
-def default_workers() -> int:
-    """One worker per core this process may use (2 on the project's machine)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
 
 
 @dataclass(frozen=True)
