@@ -44,8 +44,8 @@ def alternative_corrections(ident) -> dict[str, tuple]:
     * ``paper``: the auto groups without the join, the paper's solve (``mass="raise"``).
     """
     import identification as idn
+    from harness.pipeline.identify import _auto_groups, _run_correction
     from identification.correction import first_order_weights
-    from identification.mode_selection import auto_subset
     from identification.uncertainty import noise_level
 
     cb = ident.cbsi
@@ -58,21 +58,12 @@ def alternative_corrections(ident) -> dict[str, tuple]:
     except idn.IdentificationError:
         model = None
     out["weighted"] = (model, tuple(ident.subset))
-    om = np.sqrt(cb.omega2)
     keep = np.asarray(ident.physical)
-    joined = auto_subset(ident.mpc[keep], ident.emac[keep], om, cb.xi / (2 * om), len(sens),
-                         join_close=True)
-    try:
-        model = idn.correct(cb, sensors=sens, modes=joined, mass="shrink") if joined else None
-    except idn.IdentificationError:
-        model = None
-    out["constrained"] = (model, tuple(sorted(i for g in joined for i in g)))
-    plain = auto_subset(ident.mpc[keep], ident.emac[keep], om, cb.xi / (2 * om), len(sens))
-    try:
-        model = idn.correct(cb, sensors=sens, modes=plain) if plain else None
-    except idn.IdentificationError:
-        model = None
-    out["paper"] = (model, tuple(sorted(i for g in plain for i in g)))
+    for name in ("constrained", "paper"):
+        # the pipeline's own auto groups and solve for that choice (identify.recorrect's)
+        g = _auto_groups(cb, ident.mpc[keep], ident.emac[keep], len(sens), name)
+        out[name] = (_run_correction(cb, sens, g, name)[0],
+                     tuple(sorted(i for grp in g for i in grp)))
     return out
 
 
