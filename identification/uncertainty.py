@@ -84,6 +84,7 @@ from .errors import IdentificationError
 from .hankel_fft import fft_hankel
 from .indicators import mac, mpc
 from .modal import ComplexModes, _eig_modes, complex_modes_discrete
+from .modal_refinement import ModalRefinement, refine_modes
 from .output_quantity import to_displacement
 from .realization import DiscreteRealization, markov_parameters
 from .residual_refit import unmodelled_refit
@@ -170,6 +171,9 @@ class Nominal:
     cbsi: CbsiModel | None
     corrected: CorrectedModel | None
     correction_error: str | None
+    #: the Markov parameters of the refined model (``refine=True``), else None: the
+    #: realization's are the nominal model's
+    fit: np.ndarray | None = None
 
 
 def noise_level(markov: np.ndarray, realization: DiscreteRealization,
@@ -233,19 +237,25 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
                            weights: CorrectionWeights | None = None,
                            seed: int = 0, output_quantity: str = "displacement",
                            realization: DiscreteRealization | None = None,
-                           mass: str = "raise") -> Nominal:
+                           mass: str = "raise", refine: bool = False) -> Nominal:
     """ERA at ``order`` (or the given ``realization`` of the same data) -> the complex
     modes ``modes`` (indices, default all) -> CBSI -> the correction of ``groups`` (CBSI
-    mode indices; None: no correction; ``mass`` as in :func:`identification.correct`)."""
+    mode indices; None: no correction; ``mass`` as in :func:`identification.correct`).
+    ``refine``: the modes of ``groups`` replaced by their maximum-likelihood estimates
+    (:func:`refined_group_modes`) before CBSI."""
     r = realization if realization is not None else era(markov, dt=dt, order=order,
                                                         rows=rows, cols=cols, seed=seed)
     cm = complex_modes_discrete(r)
     if modes is not None:
         cm = cm.subset(np.asarray(modes, dtype=int))
+    fit = None
+    if refine and groups:
+        ref = refined_group_modes(markov, r, cm, sorted(i for g in groups for i in g))
+        cm, fit = ref.modes, ref.fit
     cm = _displacement(cm, output_quantity)
     if not collocated:
         # no driving point: no mass normalization, only frequency, damping and MPC
-        return Nominal(r, cm, None, None, None)
+        return Nominal(r, cm, None, None, None, fit)
     cb = cbsi(cm, collocated=collocated)
     corrected, err = None, None
     if groups:
@@ -254,7 +264,18 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
                                 mass=mass)
         except IdentificationError as exc:
             err = str(exc)
-    return Nominal(r, cm, cb, corrected, err)
+    return Nominal(r, cm, cb, corrected, err, fit)
+
+
+def refined_group_modes(markov: np.ndarray, realization: DiscreteRealization,
+                        modes: ComplexModes, indices: list[int]) -> ModalRefinement:
+    """The maximum-likelihood estimates of ``modes[indices]`` on ``markov``
+    (:func:`identification.modal_refinement.refine_modes`, weighted by the noise level of
+    the realization's residual); ``modes`` are ``realization``'s, in the measured
+    quantity. Its ``modes`` are the input ones where the refinement keeps them."""
+    fit = markov_parameters(realization, markov.shape[0])
+    return refine_modes(markov, realization.dt, modes, indices, fit,
+                        noise_level(markov, realization, fit))
 
 
 #: Extra triplets beyond the order in the replicates' warm-started SVD.
@@ -630,6 +651,7 @@ def modal_intervals(
     replicate_svd: str = "warm",
     unmodelled: bool = False,
     workers: int | None = None,
+    refine: bool = False,
 ) -> ModalIntervals:
     """Intervals of frequency, damping, MPC, CBSI shapes and Xi, corrected Xi and shapes.
 
@@ -678,6 +700,10 @@ def modal_intervals(
         noise floor), the modes refitted with a pole at each peak
         (:func:`identification.residual_refit.unmodelled_refit`) are one more alternative
         estimate, treated as ``other_orders`` are. Off by default; the harness turns it on.
+    refine : the modes of ``groups`` refined by maximum likelihood
+        (:func:`refined_group_modes`) in the nominal and in every replicate, so that the
+        intervals are those of the refined estimator. The ``other_orders`` and unmodelled
+        alternatives are not refined (their shifts can only widen an interval).
 
     Returns
     -------
@@ -708,9 +734,11 @@ def modal_intervals(
     nom = nominal_identification(markov, dt, order, collocated, rows=rows, cols=cols,
                                  modes=modes, sensors=sensors, groups=groups, weights=weights,
                                  output_quantity=output_quantity, realization=realization,
-                                 mass=mass)
+                                 mass=mass, refine=refine)
     r0 = nom.realization
-    clean = markov_parameters(r0, markov.shape[0])
+    # the replicates re-simulate the nominal model: the refined one where it was refined
+    era_fit = markov_parameters(r0, markov.shape[0])
+    clean = era_fit if nom.fit is None else nom.fit
     sigma = noise_level(markov, r0, clean)
     cb0, cm0, co0 = nom.cbsi, nom.modes, nom.corrected
     n = cm0.n_modes
@@ -732,6 +760,7 @@ def modal_intervals(
     start = _warm_start(r0, r0.rows, r0.cols, seed)
     # a large Hankel: the warm start unless ERA's own SVD is asked for (see REPLICATE_SVDS)
     cold = start is not None and replicate_svd == "era"
+    coupled = sorted(i for g in (groups or []) for i in g)
     def one(b: int, noisy: np.ndarray) -> bool:
         # replicate b into row b of the sample arrays (rows are disjoint: threads may run
         # replicates side by side); True when its correction ran
@@ -745,6 +774,14 @@ def modal_intervals(
             return False
         match = pair_to_nominal(cm.lam, cm.c, cm0.lam, cm0.c)
         ok = match >= 0
+        if refine and groups and np.all(ok[coupled]):
+            # the replicate's own maximum-likelihood estimates of the coupled modes (the
+            # refinement keeps the modes' order, so ``match`` still holds)
+            try:
+                modes_b = refined_group_modes(noisy, rb, modes_b, match[coupled].tolist()).modes
+                cm = _displacement(modes_b, output_quantity)
+            except IdentificationError:
+                return False
         # A nominal mode unpaired among the stable ones may be there with its damping
         # estimate across zero: its frequency, damping and MPC are this replicate's draw.
         # Second stage only, so it never displaces a stable pair; CBSI and the correction
@@ -792,7 +829,6 @@ def modal_intervals(
         xc[b, cb_ok] = cb.xi[cb_ok]
         py[b][:, cb_ok] = cb.phi_y[:, cb_ok]
         h2[b][:, cb_ok] = cb.h2[:, cb_ok]
-        coupled = [i for g in (groups or []) for i in g]
         if co0 is None or not np.all(cb_ok[coupled]):
             return False
         try:
@@ -835,7 +871,7 @@ def modal_intervals(
         raw = complex_modes_discrete(r0)
         if modes is not None:
             raw = raw.subset(np.asarray(modes, dtype=int))
-        refit = unmodelled_refit(markov, r0, raw, sigma, fit=clean)
+        refit = unmodelled_refit(markov, r0, raw, sigma, fit=era_fit)
         if refit is not None:
             alternatives.append(refit)
     alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity, mass)
