@@ -122,12 +122,15 @@ def _other_orders(noisy: np.ndarray, dt: float, r, spread: int) -> tuple:
 
 
 def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
-        margin: int = 0, spread: int = 0, unmodelled: bool = False) -> dict:
+        margin: int = 0, spread: int = 0, unmodelled: bool = False,
+        refine: bool = False) -> dict:
     """One cell; ``margin`` extra states in the nominal ERA and the replicates (the
     reported modes are then the n nominal modes nearest the exact poles, as the harness
     keeps its physical modes out of a stabilized order above 2n); ``spread``: the
     model-order term over the orders order + 2, ..., order + spread (0: none);
-    ``unmodelled``: the unmodelled-dynamics term (the residual peaks' refit)."""
+    ``unmodelled``: the unmodelled-dynamics term (the residual peaks' refit);
+    ``refine``: the grouped modes refined by maximum likelihood, in the nominal and in the
+    replicates (``identify(..., refine="ml")``)."""
     scene = scenes.load(name)
     mk, nom0, groups, tr = _exact(scene)
     n = scene.n
@@ -150,7 +153,8 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
                 hit = _exact_index(cm.lam, cm.c, lam_t, c_t)
                 keep = np.flatnonzero(hit >= 0)
             nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
-                                         groups=groups, realization=r, modes=keep)
+                                         groups=groups, realization=r, modes=keep,
+                                         refine=refine)
             if nom.cbsi.n_modes != n:
                 groups_t = None  # a lost mode: the group's indices no longer apply
                 nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
@@ -160,7 +164,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
             iv = modal_intervals(noisy, scene.dt, order, scene.collocated, groups=groups_t,
                                  n_boot=boot, seed=10_000 + t, realization=r, modes=keep,
                                  other_orders=_other_orders(noisy, scene.dt, r, spread),
-                                 unmodelled=unmodelled)
+                                 unmodelled=unmodelled, refine=refine and bool(groups_t))
         except idn.IdentificationError:
             fails += 1
             continue
@@ -211,6 +215,8 @@ def main() -> None:
     ap.add_argument("--bias", action="store_true", help="print the estimand's bias only")
     ap.add_argument("--spread", type=int, default=0,
                     help="model-order term over this many extra states (even; 0: none)")
+    ap.add_argument("--refine", action="store_true",
+                    help="the grouped modes refined by maximum likelihood (refine='ml')")
     ap.add_argument("--unmodelled", action="store_true",
                     help="the unmodelled-dynamics term (residual peaks, refit)")
     a = ap.parse_args()
@@ -226,7 +232,7 @@ def main() -> None:
         for name in a.scenes:
             for noise in a.noise:
                 r = run(name, noise, a.trials, a.boot, margin=a.margin, spread=a.spread,
-                         unmodelled=a.unmodelled)
+                         unmodelled=a.unmodelled, refine=a.refine)
                 cov = " | ".join(
                     f"{c:.2f} ±{e:.2f} ({m})" if m else "n/a"
                     for c, e, m in (r["coverage"][k] for k in KEYS))

@@ -15,7 +15,7 @@ import math
 import sys
 from pathlib import Path
 
-from harness.pipeline.corrections import CORRECTIONS
+from harness.pipeline.corrections import CORRECTIONS, REFINEMENTS
 
 HELP = ("identify an MCAP experiment file (harness simulation, 'import' or lab data): modal "
         "table, truth-free quality indicators, report and figures")
@@ -42,6 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="how Eq. 22 is solved: constrained (default: close low-EMAC modes "
                         "joined, generalized mass kept positive definite) or paper (the "
                         "paper's unweighted least squares)")
+    p.add_argument("--refine", choices=REFINEMENTS, default="none",
+                   help="the coupled modes before CBSI: none (default, ERA's) or ml (their "
+                        "maximum-likelihood estimates on the Markov parameters; truss at 5 %% "
+                        "noise: coupled-block Xi error 0.035 -> 0.014, docs/uncertainty.md)")
 
 
 def _f(x: float | None, spec: str) -> str:
@@ -182,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
     print("identifying: ERA -> complex modes -> CBSI -> correction", file=sys.stderr,
           flush=True)
     ident = identify(exp, order=args.order, sensors=parse_sensors(args.sensors, exp.outputs),
-                     subset=parse_subset(args.subset), correction=args.correction)
+                     subset=parse_subset(args.subset), correction=args.correction,
+                     refine=args.refine)
     s = summary(ident)
     scores = None
     if exp.truth is not None:

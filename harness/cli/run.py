@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness.pipeline.corrections import CORRECTIONS
+from harness.pipeline.corrections import CORRECTIONS, REFINEMENTS
 
 HELP = ("simulate a scene, write and read back the MCAP file, identify (ERA, CBSI, correction), "
         "score against the truth and write a report")
@@ -31,6 +31,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="how Eq. 22 is solved: constrained (default: close low-EMAC modes "
                         "joined, generalized mass kept positive definite) or paper (the "
                         "paper's unweighted least squares)")
+    p.add_argument("--refine", choices=REFINEMENTS, default="none",
+                   help="the coupled modes before CBSI: none (default, ERA's) or ml (their "
+                        "maximum-likelihood estimates on the Markov parameters; truss at 5 %% "
+                        "noise: coupled-block Xi error 0.035 -> 0.014, docs/uncertainty.md)")
     p.add_argument("--out", type=Path, default=Path("runs/latest"),
                    help="output folder (default runs/latest)")
 
@@ -67,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     result = run_job(sc, noise=args.noise, seed=args.seed,
                      sensors=parse_sensors(args.sensors, sc.output_names), out=args.out,
                      order=args.order, subset=parse_subset(args.subset), progress=True,
-                     correction=args.correction)
+                     correction=args.correction,
+                     refine=args.refine)
     print(modal_table(result.scores, result.experiment))
     print()
     print(f"report: {result.files['report']}")

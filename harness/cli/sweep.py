@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from harness.pipeline.corrections import REFINEMENTS
+
 HELP = ("Monte Carlo over noise seeds: error statistics of the standard technique, CBSI and "
         "the correction per noise level, on a local Dask cluster or a given scheduler")
 
@@ -41,6 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="ERA block rows passed to identify (default: ERA's)")
     p.add_argument("--cols", default=None,
                    help="ERA block columns passed to identify (default: ERA's)")
+    p.add_argument("--refine", choices=REFINEMENTS, default="none",
+                   help="refine passed to identify: none (default) or ml (maximum-likelihood "
+                        "estimates of the coupled modes before CBSI)")
 
 
 def _int(name: str, text: str | None, minimum: int) -> int | None:
@@ -81,6 +86,9 @@ def run(args: argparse.Namespace) -> int:
     identify_kw = {k: v for k, v in (("order", _int("--order", args.order, 2)),
                                      ("rows", _int("--rows", args.rows, 1)),
                                      ("cols", _int("--cols", args.cols, 1))) if v is not None}
+    if args.refine != "none":
+        # only when asked: a sweep folder written without it resumes with the same config
+        identify_kw["refine"] = args.refine
     out = args.out if args.out is not None else \
         Path("runs") / f"sweep-{args.scene.strip().replace(':', '_')}"
     command = "modal-harness " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \

@@ -33,6 +33,7 @@ from harness.data.experiment import Experiment, ExperimentError
 from harness.pipeline.corrections import (  # CORRECTIONS: re-exported for old callers
     CORRECTIONS,  # noqa: F401
     check_correction,
+    check_refine,
     correction_mass,
 )
 from harness.pipeline.markov import Periodic, markov_estimate
@@ -278,6 +279,7 @@ def identify(
     seed: int = 0,
     correction: str = "constrained",
     boot_workers: int | None = None,
+    refine: str = "none",
 ) -> Identification:
     """Identify normal modes and the full modal damping matrix from an experiment.
 
@@ -318,6 +320,15 @@ def identify(
         may use, ``os.sched_getaffinity``). The intervals are bit-identical whatever it is;
         a caller that already runs in parallel (a sweep's workers) passes 1
         (docs/uncertainty.md, "The parallel bootstrap").
+    refine : "none" (default): the correction reads ERA's modes. "ml": the modes of the
+        correction's groups are first replaced by their maximum-likelihood estimates on the
+        Markov parameters, the other modes held at ERA's
+        (:func:`identification.modal_refinement.refine_modes`; pulse/OKID route only).
+        On the truss at 5 % noise it brings the coupled-block Xi error from 0.035 to 0.014
+        (median of 49 trials; the Cramer-Rao bound of the record is 0.013) and the
+        coupled shapes' MAC from 0.989 to 0.999 (docs/uncertainty.md, "The Cramer-Rao
+        bound of the Xi goal"). The bootstrap replicates (``n_boot``) refine theirs too,
+        so the intervals are the refined estimator's.
 
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
@@ -330,16 +341,20 @@ def identify(
     from threadpoolctl import threadpool_limits
 
     check_correction(correction)
+    check_refine(refine)
+    if refine != "none" and periodic is not None and order is None:
+        raise ExperimentError("refine='ml' is for the pulse/OKID route: the periodic route "
+                              "(periodic= without order=) does not refine; pass refine='none'")
     with threadpool_limits(limits=1, user_api="blas"):
         return _identify(exp, order, sensors, subset, rows, cols, n_markov, emac_min,
-                         periodic, n_boot, seed, correction, boot_workers)
+                         periodic, n_boot, seed, correction, boot_workers, refine)
 
 
 def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
               subset: str | int | list[int], rows: int | None, cols: int | None,
               n_markov: int | None, emac_min: float, periodic: Periodic | None,
               n_boot: int, seed: int, correction: str,
-              boot_workers: int | None = None) -> Identification:
+              boot_workers: int | None = None, refine: str = "none") -> Identification:
     colloc = collocated_indices(exp)
     if periodic is not None and order is None:
         return _identify_periodic(exp, periodic, sensors, subset, n_markov, n_boot, seed,
@@ -377,14 +392,8 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         raise ExperimentError(
             f"no mode is {what}: the data are too noisy or the order range is wrong"
         )
-    modes = all_modes.subset(keep)
-    if exp.output_quantity != "displacement":
-        # CBSI reads displacement shapes; per mode c_d = c / lam^k (k = 1 velocity, 2 accel.)
-        try:
-            modes = idn.to_displacement(modes, exp.output_quantity)
-        except idn.IdentificationError as exc:
-            raise ExperimentError(str(exc)) from exc
-        notes.append(f"{exp.output_quantity} outputs converted to displacement before CBSI")
+    measured = all_modes.subset(keep)
+    modes = _displacement_modes(measured, exp.output_quantity, notes)
     cb = idn.cbsi(modes, collocated=colloc)
     p = markov.shape[1]
     sens = list(range(p)) if sensors is None else list(sensors)
@@ -398,6 +407,12 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         groups = [subset_modes(mpc_kept, emac[keep], len(sens), subset)]
     sub = np.sort(np.concatenate(groups)) if groups else np.zeros(0, dtype=int)
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
+    if refine == "ml" and sub.size:
+        refined = _refined_modes(markov, r, measured, sub, notes)
+        if refined is not None:
+            # CBSI is per mode: only the refined modes' CBSI shapes change
+            modes = _displacement_modes(refined, exp.output_quantity, [])
+            cb = idn.cbsi(modes, collocated=colloc)
     corrected, err = _run_correction(cb, sens, [g.tolist() for g in groups], correction)
     if not groups:
         notes.append("no correction: no complex mode to couple")
@@ -408,7 +423,8 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
     trust = assess(markov, r, keep, cb, mpc_kept, corrected, err,
                    [g.tolist() for g in groups], sens, colloc, exp.output_quantity,
                    n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
-                   mass=correction_mass(correction), boot_workers=boot_workers)
+                   mass=correction_mass(correction), boot_workers=boot_workers,
+                   refine=refine == "ml")
     return Identification(
         markov=markov,
         era=r,
@@ -428,6 +444,36 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         trust=trust,
         groups=tuple(tuple(int(i) for i in g) for g in groups),
     )
+
+
+def _displacement_modes(modes: idn.ComplexModes, output_quantity: str,
+                        notes: list[str]) -> idn.ComplexModes:
+    """The modes with displacement output shapes, which CBSI reads (per mode c_d = c /
+    lam^k, k = 1 velocity, 2 acceleration)."""
+    if output_quantity == "displacement":
+        return modes
+    try:
+        out = idn.to_displacement(modes, output_quantity)
+    except idn.IdentificationError as exc:
+        raise ExperimentError(str(exc)) from exc
+    notes.append(f"{output_quantity} outputs converted to displacement before CBSI")
+    return out
+
+
+def _refined_modes(markov: np.ndarray, r: idn.EraResult, modes: idn.ComplexModes,
+                   indices: np.ndarray, notes: list[str]) -> idn.ComplexModes | None:
+    """The maximum-likelihood estimates of ``modes[indices]`` (measured quantity), or None
+    (with a note why) where the refinement kept ERA's."""
+    from identification.uncertainty import refined_group_modes
+
+    res = refined_group_modes(markov, r, modes, [int(i) for i in indices])
+    if not res.converged:
+        notes.append(f"refine='ml' kept ERA's modes {list(res.refined)}: {res.reason}")
+        return None
+    notes.append(f"refine='ml': modes {list(res.refined)} refined by maximum likelihood "
+                 f"(weighted residual {res.cost_start:.4f} -> {res.cost:.4f}, "
+                 f"{res.n_evaluations} evaluations)")
+    return res.modes
 
 
 def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] | None,

@@ -60,6 +60,7 @@ def run(
     correction: str = "constrained",
     n_boot: int | None = None,
     boot_workers: int | None = None,
+    refine: str = "none",
 ) -> RunResult:
     """Run one end-to-end test of the identification on a scene.
 
@@ -72,8 +73,9 @@ def run(
     out : folder for ``data.mcap``, ``scores.json``, ``scores.csv``, ``report.md`` and
         ``figures/*.png``; None keeps everything in memory (the MCAP round trip is skipped).
         It is replaced as a whole when the run succeeds and left as it was when it fails.
-    order, subset, correction : see :func:`harness.pipeline.identify.identify`
-        (``correction="paper"``: the paper's unweighted solve of Eq. 22).
+    order, subset, correction, refine : see :func:`harness.pipeline.identify.identify`
+        (``correction="paper"``: the paper's unweighted solve of Eq. 22; ``refine="ml"``:
+        maximum-likelihood estimates of the coupled modes before CBSI).
     progress : a callback taking one line per step (:data:`harness.runner.Progress`), or
         True to print the steps on stderr.
     figures : draw ``figures/*.png`` (about 0.8 s of a truss run); the report lists those
@@ -87,13 +89,13 @@ def run(
     sc = scenes.load(scene) if isinstance(scene, str) else scene
     if out is None:
         return _run(sc, noise, seed, sensors, None, order, subset, progress, figures,
-                    correction, n_boot, boot_workers)
+                    correction, n_boot, boot_workers, refine)
     out = Path(out)
     # built in a hidden sibling and renamed onto ``out`` at the end: a failing run leaves
     # the previous one whole, never new data beside an old report
     with replaced_folder(out) as tmp:
         res = _run(sc, noise, seed, sensors, tmp, order, subset, progress, figures,
-                   correction, n_boot, boot_workers)
+                   correction, n_boot, boot_workers, refine)
     files = {k: out / v.relative_to(tmp) for k, v in res.files.items()}
     return dataclasses.replace(res, files=files)
 
@@ -136,7 +138,7 @@ def replaced_folder(out: Path):
 def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Path | None,
          order: int | None, subset: str | int | list[int], progress: Progress | bool,
          figures: bool, correction: str = "constrained", n_boot: int | None = None,
-         boot_workers: int | None = None) -> RunResult:
+         boot_workers: int | None = None, refine: str = "none") -> RunResult:
     t0 = time.perf_counter()
     _log(progress, f"[1/4] simulating {sc.name} ({sc.n} DOF, {sc.n_samples} samples, "
                    f"noise {noise:g}, seed {seed})")
@@ -149,7 +151,7 @@ def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Pat
     _log(progress, "[3/4] identifying: ERA -> complex modes -> CBSI -> correction")
     boot = {} if n_boot is None else {"n_boot": int(n_boot)}
     ident = identify(exp, order=order, sensors=sensors, subset=subset, seed=seed,
-                     correction=correction, boot_workers=boot_workers, **boot)
+                     correction=correction, boot_workers=boot_workers, refine=refine, **boot)
     scores = score_experiment(ident, exp, noise)
     scores["seed"] = int(seed)
     scores["wall_time_s"] = round(time.perf_counter() - t0, 3)

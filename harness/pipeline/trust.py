@@ -130,6 +130,7 @@ def assess(
     other_orders: tuple = (),
     mass: str = "raise",
     boot_workers: int | None = None,
+    refine: bool = False,
 ) -> Trust:
     """Intervals, gates, methods and verdict of one identification.
 
@@ -153,6 +154,8 @@ def assess(
     boot_workers : threads of the bootstrap (default the cores available; 1 where the
         caller already runs in parallel); the intervals do not depend on it
         (:func:`identification.uncertainty.modal_intervals`, ``workers``).
+    refine : ``cbsi`` holds the maximum-likelihood estimates of the grouped modes
+        (``identify(..., refine="ml")``): the replicates refine theirs the same way.
     """
     iv = None
     if n_boot:
@@ -163,7 +166,7 @@ def assess(
                                  level=LEVEL, output_quantity=output_quantity,
                                  realization=era, other_orders=other_orders, mass=mass,
                                  unmodelled=UNMODELLED,
-                                 workers=boot_workers)
+                                 workers=boot_workers, refine=refine)
         except idn.IdentificationError:
             iv = None
     allowance = 0.0
