@@ -179,8 +179,9 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         try:
             return np.linalg.solve(lhs, rhs[..., None])[..., 0].T  # (2K, p)
         except np.linalg.LinAlgError:
-            return np.linalg.lstsq(lhs.reshape(-1, lhs.shape[-1]), rhs.reshape(-1),
-                                   rcond=None)[0][:, None].repeat(p, 1)
+            # two refined poles met (singular columns): the minimum-norm columns, so the
+            # search can step back out
+            return (np.linalg.pinv(lhs) @ rhs[..., None])[..., 0].T
 
     def residual(x: np.ndarray) -> np.ndarray:
         a = columns(x)

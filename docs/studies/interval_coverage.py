@@ -41,7 +41,8 @@ from identification.uncertainty import (
     pair_to_nominal,
 )
 
-KEYS = ("freq", "zeta", "mpc", "xi_cbsi", "phi_cbsi", "xi_corrected")
+KEYS = ("freq", "zeta", "mpc", "xi_cbsi", "phi_cbsi", "xi_corrected", "freq_group",
+        "zeta_group")
 
 
 def _exact(scene):
@@ -136,6 +137,9 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
     n = scene.n
     lam_t = tr.eigenvalues
     c_t = _exact_shapes(nom0, tr)
+    # the exact modes of the correction's groups: the "_group" columns are over them alone
+    in_group = _exact_index(nom0.modes.lam, nom0.modes.c, lam_t, c_t)[
+        [i for g in (groups or []) for i in g]]
     rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0, keepdims=True))
     per: dict[str, list[tuple[int, int]]] = {k: [] for k in KEYS}
     lost = unresolved = fails = corr_failed = 0
@@ -184,6 +188,10 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
         ):
             ok = np.isfinite(lo) & np.isfinite(hi)
             per[key].append((int(np.sum((lo <= x) & (x <= hi) & ok)), int(np.sum(ok))))
+            if key in ("freq", "zeta"):
+                ok = ok & np.isin(kk, in_group)
+                per[f"{key}_group"].append((int(np.sum((lo <= x) & (x <= hi) & ok)),
+                                            int(np.sum(ok))))
         if groups_t and nom0.corrected is not None:
             if nom.corrected is None:
                 corr_failed += 1
