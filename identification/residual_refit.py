@@ -17,7 +17,8 @@ Replicates re-simulated from the nominal model cannot show that bias. Two steps 
    the Hankel SVD does not, so it sees modes below the Hankel's noise floor.
 2. **refit** (:func:`refit_with_peaks`): the Markov parameters are fitted by the nominal
    poles plus one pole per peak, by separable least squares (Golub & Pereyra 1973,
-   variable projection; Kaufman's Jacobian, a damped Gauss-Newton), freeing the poles of
+   variable projection; Kaufman's Jacobian, Levenberg-Marquardt steps by
+   :func:`identification.levenberg_marquardt.levenberg_marquardt`), freeing the poles of
    the peaks and of the ``FREE_NEIGHBOURS`` nominal modes on each side of every peak and
    keeping the others at the nominal values (their columns projected out); residues are
    per channel (linear given the poles), each mode's shapes their rank-one part.
@@ -39,6 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.stats import chi2
 
+from .levenberg_marquardt import levenberg_marquardt
 from .modal import ComplexModes
 from .realization import DiscreteRealization, markov_parameters
 
@@ -58,7 +60,7 @@ FREE_NEIGHBOURS = 2
 #: per basis column): beyond, the weak modes the refit is about carry nothing but noise.
 DECAY = 8.0
 REFIT_DECAY = 6.0
-#: Damped Gauss-Newton iterations of the refit.
+#: Levenberg-Marquardt iterations of the refit.
 MAX_ITER = 10
 
 
@@ -205,28 +207,19 @@ def refit_with_peaks(markov: np.ndarray, realization: DiscreteRealization,
         grad = -np.sum((u.T @ r_mat) * v.T, axis=1).reshape(2 * nf, 2).sum(axis=1)
         return hess, grad
 
+    def evaluate(x: np.ndarray):
+        q, qty, coef = factor(x)
+        res = residual(q, qty)
+        return float(res @ res), (q, coef, res)
+
+    def normal(x: np.ndarray, state) -> tuple[np.ndarray, np.ndarray]:
+        q, coef, res = state
+        return normal_equations(x, q, coef, res)
+
     try:
         with np.errstate(all="ignore"):
-            q, qty, coef = factor(x)
-            res = residual(q, qty)
-            cost, mu = float(res @ res), 1e-3
-            for _ in range(MAX_ITER):
-                hess, grad = normal_equations(x, q, coef, res)
-                diag = np.diag(hess).copy()
-                improved = False
-                while mu < 1e6:
-                    xn = np.clip(x + np.linalg.solve(hess + mu * np.diag(diag), -grad), lo, hi)
-                    qn, qtyn, coefn = factor(xn)
-                    rn = residual(qn, qtyn)
-                    cn = float(rn @ rn)
-                    if cn < cost:
-                        small = cost - cn < 1e-8 * cost
-                        x, q, qty, coef, res, cost = xn, qn, qtyn, coefn, rn, cn
-                        mu, improved = max(mu / 3, 1e-9), True
-                        break
-                    mu *= 4
-                if not improved or small:
-                    break
+            x, _, _ = levenberg_marquardt(evaluate, normal, x, max_iter=MAX_ITER, ftol=1e-8,
+                                          max_tries=None, mu_max=1e6, bounds=(lo, hi))
             lam_f = lam.copy()
             lam_f[free] = scale * (x[:nf] + 1j * x[nf:])
             full = np.linalg.lstsq(_basis(lam_f, dt, k), y, rcond=None)[0]

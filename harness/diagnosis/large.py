@@ -19,10 +19,10 @@ does too.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
-import scipy.linalg
+
+# re-exported: harness.diagnosis.large.levenberg_marquardt was where it lived
+from identification.levenberg_marquardt import levenberg_marquardt
 
 from .model import ModalModel, state_matrices
 
@@ -192,62 +192,6 @@ def match_modes(mm0: ModalModel, lam_t: np.ndarray, R_t: np.ndarray, tied: dict[
 
     v, _, _ = levenberg_marquardt(evaluate, normal, lay.pack(mm0), max_iter=max_nfev)
     return lay.unpack(v)
-
-
-def levenberg_marquardt(evaluate, normal, v: np.ndarray, *, max_iter: int,
-                        ftol: float = 1e-10, max_tries: int = 12, mu: float = 1e-3,
-                        down: float = 3.0, up: float = 4.0, feasible=None):
-    """Minimize a least-squares cost by Levenberg-Marquardt steps on the normal equations
-    ``(H + mu diag(H)) dv = -g`` (Marquardt's scaling; ``H = J^T J``, ``g = J^T r``).
-
-    ``evaluate(v) -> (cost, state)``; ``normal(v, state) -> (H, g)`` at an accepted point
-    (``state`` carries what the cost computed: the residual, or Gram matrices). A step
-    that lowers the cost is taken and ``mu`` divided by ``down``; one that does not, or
-    that ``feasible(v)`` refuses, multiplies it by ``up``, at most ``max_tries`` times per
-    iteration. Stops after ``max_iter`` iterations, when no step is accepted, or when one
-    lowers the cost by at most ``ftol`` of it. Returns (v, state, iterations).
-
-    Why not ``scipy.optimize.least_squares``: its trust-region step takes an SVD of the
-    Jacobian every iteration; for the truss' 2664 x 1350 one that was 4 s of an iteration's
-    4.7 s. The normal equations cost one product and one Cholesky (the residual is a
-    modal mismatch, well conditioned after the diagonal scaling). :func:`match_modes` and
-    :func:`vp_fit` (whose ``H`` is the projected Gauss-Newton matrix of the poles, formed
-    from Gram matrices, never from a Jacobian) share it."""
-    cost, state = evaluate(v)
-    it = 0
-    while it < max_iter:
-        it += 1
-        H, g = normal(v, state)
-        dg = np.diag(H).copy()
-        dg[dg <= 0] = 1.0
-        s = 1 / np.sqrt(dg)
-        Hs = H * np.outer(s, s)  # unit diagonal: mu is relative to each column's size
-        accepted = done = False
-        for _ in range(max_tries):
-            try:
-                with warnings.catch_warnings():
-                    # a gauge direction the residues do not see makes J^T J singular; the
-                    # damping mu I keeps the step finite and small along it
-                    warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-                    step = -s * scipy.linalg.solve(Hs + mu * np.eye(len(s)), s * g,
-                                                   assume_a="pos")
-            except (np.linalg.LinAlgError, ValueError):
-                mu *= up
-                continue
-            if feasible is not None and not feasible(v + step):
-                mu *= up
-                continue
-            cost_try, state_try = evaluate(v + step)
-            if cost_try < cost:
-                done = cost - cost_try <= ftol * cost
-                v, state, cost = v + step, state_try, cost_try
-                mu = max(mu / down, 1e-9)
-                accepted = True
-                break
-            mu *= up
-        if not accepted or done:
-            break
-    return v, state, it
 
 
 def merge_split_modes(mm: ModalModel, *, tol: float = 0.01, mac: float = 0.98
