@@ -103,4 +103,23 @@ def levenberg_marquardt(evaluate: Callable[[np.ndarray], tuple[float, Any]],
     return v, state, it
 
 
-__all__ = ["levenberg_marquardt"]
+def from_residual(fun: Callable[[np.ndarray], np.ndarray],
+                  jac: Callable[[np.ndarray], np.ndarray]
+                  ) -> tuple[Callable[[np.ndarray], tuple[float, np.ndarray]],
+                             Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]:
+    """(evaluate, normal) of :func:`levenberg_marquardt` for the residual ``fun(v)`` (m,)
+    and its Jacobian ``jac(v)`` (m, n): the cost ``|r|^2`` (the state is ``r``) and the
+    normal equations ``(J^T J, J^T r)``."""
+
+    def evaluate(v: np.ndarray) -> tuple[float, np.ndarray]:
+        r = np.asarray(fun(v), float)
+        return float(r @ r), r
+
+    def normal(v: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        J = np.asarray(jac(v), float)
+        return J.T @ J, J.T @ r
+
+    return evaluate, normal
+
+
+__all__ = ["from_residual", "levenberg_marquardt"]

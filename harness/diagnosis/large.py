@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-# re-exported: harness.diagnosis.large.levenberg_marquardt was where it lived
-from identification.levenberg_marquardt import levenberg_marquardt
+from identification.levenberg_marquardt import from_residual
+from identification.levenberg_marquardt import levenberg_marquardt as _levenberg_marquardt
 
 from .model import ModalModel, state_matrices
 
@@ -182,16 +182,37 @@ def match_modes(mm0: ModalModel, lam_t: np.ndarray, R_t: np.ndarray, tied: dict[
             return np.zeros((n_res, v.size))
         return J
 
-    def evaluate(v):
-        r = fun(v)
-        return float(r @ r), r
-
-    def normal(v, r):
-        J = jac(v)
-        return J.T @ J, J.T @ r
-
-    v, _, _ = levenberg_marquardt(evaluate, normal, lay.pack(mm0), max_iter=max_nfev)
+    v, _, _ = _levenberg_marquardt(*from_residual(fun, jac), lay.pack(mm0), max_iter=max_nfev)
     return lay.unpack(v)
+
+
+def levenberg_marquardt(fun, jac, v: np.ndarray, **kw):
+    """:func:`identification.levenberg_marquardt.levenberg_marquardt`, which lived here,
+    in either form this name has had.
+
+    * ``levenberg_marquardt(evaluate, normal, v, *, max_iter, ...) -> (v, state,
+      iterations)``: the routine itself (``evaluate(v) -> (cost, state)``,
+      ``normal(v, state) -> (J^T J, J^T r)``; the form since the 2026-12-22 first session).
+    * ``levenberg_marquardt(fun, jac, v, *, max_iter, ftol=1e-10, max_tries=12) -> (v,
+      iterations)``: the form before, minimizing ``|fun(v)|^2`` with the Jacobian
+      ``jac(v)`` (its steps are the routine's: damping 1e-3, /3 after a step taken, x4
+      after one refused; a failed linear solve multiplies it by 4 too, where this form
+      used 10).
+
+    The two are told apart by ``fun(v)``, computed once: a (cost, state) tuple is the
+    first form, a residual array the second.
+    """
+    first = fun(v)
+    pending = [first]
+
+    def once(x):
+        # the routine's first call is at v: its value is the one computed here
+        return pending.pop() if pending and x is v else fun(x)
+
+    if isinstance(first, tuple):
+        return _levenberg_marquardt(once, jac, v, **kw)
+    v, _, it = _levenberg_marquardt(*from_residual(once, jac), v, **kw)
+    return v, it
 
 
 def merge_split_modes(mm: ModalModel, *, tol: float = 0.01, mac: float = 0.98
@@ -346,9 +367,10 @@ def vp_fit(y: np.ndarray, u: np.ndarray, weight: np.ndarray, dt: float, lam0: np
         lam = unpack(v)
         return bool(np.all(lam.real < 0) and np.all(lam.imag > 0))
 
-    v, (_, xs, sse), it = levenberg_marquardt(evaluate, normal, pack(np.asarray(lam0, complex)),
-                                         max_iter=max_iter, ftol=rtol, max_tries=10,
-                                         down=10.0, up=10.0, feasible=stable)
+    v, (_, xs, sse), it = _levenberg_marquardt(evaluate, normal,
+                                               pack(np.asarray(lam0, complex)),
+                                               max_iter=max_iter, ftol=rtol, max_tries=10,
+                                               down=10.0, up=10.0, feasible=stable)
     lam = unpack(v)
     c = as_imr(xs)
     R = np.transpose(c[:, :, 0] + 1j * c[:, :, 1], (1, 0, 2))  # (n, p, m)
