@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import identification as idn
 from identification.levenberg_marquardt import from_residual
 from identification.levenberg_marquardt import levenberg_marquardt as _levenberg_marquardt
 
@@ -215,6 +216,40 @@ def levenberg_marquardt(fun, jac, v: np.ndarray, **kw):
     return v, it
 
 
+def split_groups(freq: np.ndarray, shapes: np.ndarray, strength: np.ndarray,
+                 candidates: np.ndarray, tol: float, mac_min: float) -> list[list[int]]:
+    """The modes ``candidates`` in groups of one split mode, strongest group first: each
+    mode, strongest first, joins the first group whose head (its strongest mode) is within
+    ``tol`` of its frequency (relative to the head's) and whose output shape it shares
+    (:func:`identification.mac` >= ``mac_min``); otherwise it heads a new group.
+
+    Parameters
+    ----------
+    freq : (n,) natural frequencies (any unit: ``tol`` is relative).
+    shapes : (p, n) output shapes, real or complex.
+    strength : (n,) amplitude of each mode (|c| |b|, or |phi_y| |phi_u|).
+    candidates : indices of the modes to group.
+
+    Returns
+    -------
+    Groups of indices, each its head first and the rest by decreasing strength. The one
+    pairing rule of the large start (:func:`merge_split_modes`) and the pulse start's
+    stabilization orders (:func:`harness.diagnosis.linear._merged_poles`).
+    """
+    order = candidates[np.argsort(-strength[candidates])]
+    groups: list[list[int]] = []
+    for i in order:
+        for g in groups:
+            j = g[0]
+            if abs(freq[i] - freq[j]) <= tol * freq[j] and \
+                    float(idn.mac(shapes[:, i], shapes[:, j])) >= mac_min:
+                g.append(int(i))
+                break
+        else:
+            groups.append([int(i)])
+    return groups
+
+
 def merge_split_modes(mm: ModalModel, *, tol: float = 0.01, mac: float = 0.98
                       ) -> tuple[ModalModel, tuple[tuple[float, float], ...]]:
     """(``mm`` with each split mode merged into its stronger copy, (frequency kept,
@@ -231,19 +266,13 @@ def merge_split_modes(mm: ModalModel, *, tol: float = 0.01, mac: float = 0.98
     dropped with its rows and columns of Xi; the fit that follows refits the rest."""
     w = np.sqrt(np.abs(mm.omega2))
     strength = np.linalg.norm(mm.phi_y, axis=0) * np.linalg.norm(mm.phi_u, axis=0)
+    groups = split_groups(w, mm.phi_y, strength, np.arange(mm.n), tol, mac)
     keep = np.ones(mm.n, bool)
     merged = []
-    for i in np.argsort(-strength):
-        if not keep[i]:
-            continue
-        for j in range(mm.n):
-            if j == i or not keep[j] or strength[j] > strength[i]:
-                continue
-            a, b = mm.phi_y[:, i], mm.phi_y[:, j]
-            m_ij = (a @ b) ** 2 / ((a @ a) * (b @ b) + 1e-300)
-            if abs(w[j] - w[i]) <= tol * w[i] and m_ij >= mac:
-                keep[j] = False
-                merged.append((float(w[i] / (2 * np.pi)), float(w[j] / (2 * np.pi))))
+    for g in groups:
+        for j in sorted(g[1:]):
+            keep[j] = False
+            merged.append((float(w[g[0]] / (2 * np.pi)), float(w[j] / (2 * np.pi))))
     if keep.all():
         return mm, ()
     k = np.flatnonzero(keep)
@@ -451,4 +480,4 @@ def fit_with_effects(d, mm: ModalModel, effects, fit_held, *, cycles: int = 8,
 
 __all__ = ["LARGE_PARAMS", "channel_weights", "complex_modes_of", "fit_linear",
            "fit_with_effects", "levenberg_marquardt", "match_modes", "merge_split_modes",
-           "mode_weights", "supported", "vp_fit"]
+           "mode_weights", "split_groups", "supported", "vp_fit"]

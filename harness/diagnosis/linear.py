@@ -12,6 +12,7 @@ from harness.config.diagnosis import DEFAULT, DiagnosisConfig
 from harness.data.experiment import Experiment
 from harness.pipeline.markov import Periodic
 
+from .large import split_groups
 from .model import ModalModel
 
 
@@ -303,18 +304,7 @@ def _merged_poles(level, config: DiagnosisConfig):
     zeta = md.damping_ratio
     ok = np.flatnonzero((zeta > 0) & (zeta < ZETA_MAX))
     w = np.linalg.norm(md.c, axis=0) * np.linalg.norm(md.b, axis=1)
-    order = ok[np.argsort(-w[ok])]
-    groups: list[list[int]] = []
-    for i in order:
-        fi = abs(md.lam[i])
-        for g in groups:
-            j = g[0]
-            if abs(fi - abs(md.lam[j])) <= config.split_tol * abs(md.lam[j]) and \
-                    float(idn.mac(md.c[:, i], md.c[:, j])) >= config.split_mac:
-                g.append(int(i))
-                break
-        else:
-            groups.append([int(i)])
+    groups = split_groups(np.abs(md.lam), md.c, w, ok, config.split_tol, config.split_mac)
     lam = np.array([np.sum(w[g] * md.lam[g]) / np.sum(w[g]) for g in groups], complex)
     head = [g[0] for g in groups]
     gain = np.array([np.sum(w[g]) / w[g[0]] for g in groups])
