@@ -36,15 +36,15 @@ def test_a_mode_the_model_lacks_is_added_as_one_physical_mode(chain_record, monk
     coupling (its residues real, the output-side oscillator of before) NRMSE stayed 0.0136."""
     import harness.diagnosis.search as search
 
-    real = search.initial_model
+    real = search.initial_starts
 
     def lacking_the_highest(exp, order, **kw):
-        mm = real(exp, order, **kw)
+        mm, starts = real(exp, order, **kw)
         keep = np.sort(np.argsort(mm.omega2)[:-1])
         return ModalModel(mm.omega2[keep], mm.Xi[np.ix_(keep, keep)], mm.phi_y[:, keep],
-                          mm.phi_u[:, keep])
+                          mm.phi_u[:, keep]), starts
 
-    monkeypatch.setattr(search, "initial_model", lacking_the_highest)
+    monkeypatch.setattr(search, "initial_starts", lacking_the_highest)
     dg = diagnose(chain_record)
     f_true, shapes, drive = _truth_modes(chain_record)
     assert [e.kind for e in dg.effects] == ["unmodeled_mode"], dg.trials

@@ -30,28 +30,58 @@ def initial_model(exp: Experiment, order: int | None, periodic: Periodic | None 
     Before both: a structure with more modes than that start can hold starts from every
     mode the identification finds (:func:`every_mode_start`).
     """
+    return initial_starts(exp, order, periodic, config=config)[0]
+
+
+@dataclass(frozen=True)
+class PulseStarts:
+    """The two starts of a pulse record, where their modes differ (:func:`same_modes`):
+    the strongest-p one (:func:`_strongest_modes`) and the stabilization one
+    (:func:`stable_start`)."""
+
+    strongest: ModalModel
+    stable: ModalModel
+
+    def other(self, chosen: ModalModel) -> ModalModel | None:
+        """The start ``chosen`` is not (the stabilization start where ``chosen`` has the
+        strongest-p start's frequencies and Xi, else the strongest-p start), or None where
+        it is not physical."""
+        same = (chosen.n == self.strongest.n
+                and np.array_equal(chosen.omega2, self.strongest.omega2)
+                and np.array_equal(chosen.Xi, self.strongest.Xi))
+        other = self.stable if same else self.strongest
+        return None if _unstable(other) else other
+
+
+def initial_starts(exp: Experiment, order: int | None, periodic: Periodic | None = None, *,
+                   config: DiagnosisConfig = DEFAULT) -> tuple[ModalModel, PulseStarts | None]:
+    """(:func:`initial_model`'s start, both pulse starts where it chose between two that
+    differ, else None): the diagnosis fits from the other one
+    (:meth:`PulseStarts.other`, what :func:`alternative_start` returns) when the fit from
+    the first bends a mode, without identifying the record again."""
     if order is None and periodic is None:
         every = every_mode_start(exp, config=config)
         if every is not None:
-            return every
+            return every, None
     strongest = _strongest_modes(exp, order, periodic, config)
     if order is not None or periodic is not None:
-        return strongest
+        return strongest, None
     start = stable_start(exp, config=config).model
     # where the two agree mode for mode the strongest-p start is kept: the figures measured
     # with it stay (the README's bias + delay example converges from it to a delay of
     # 0.0292 s for 0.03; from the stabilization start, to 0.0273)
     if same_modes(strongest, start, config.start_freq_tol):
-        return strongest
+        return strongest, None
     # where they differ, the stabilization start, unless it predicts the record as
     # identified far worse (config.start_sse_ratio): a split pole predicts a nonlinear
     # record better than the one mode it stands for (dry friction on the chain: weighted
     # SSE 54.9 against 64.7), so the better prediction is no test; but dry friction on the
     # 3-DOF moves its heavily damped poles with the order, the stabilization start's
     # correction fails, and it predicts 40x worse (527 against 13)
-    if _start_sse(exp, start) <= config.start_sse_ratio * _start_sse(exp, strongest):
-        return start
-    return strongest
+    chosen = (start if _start_sse(exp, start) <= config.start_sse_ratio * _start_sse(exp, strongest)
+              else strongest)
+    pulse = all(t.excitation == "pulse" for t in exp.tests)
+    return chosen, PulseStarts(strongest, start) if pulse else None
 
 
 def alternative_start(exp: Experiment, chosen: ModalModel, *,
@@ -60,7 +90,9 @@ def alternative_start(exp: Experiment, chosen: ModalModel, *,
     stabilization start), or None where the two have the same modes
     (:func:`same_modes`), the other is not physical, or the record is not one
     :func:`initial_model` checks both starts on (pulse tests, no ``order``; a structure
-    that takes :func:`every_mode_start`).
+    that takes :func:`every_mode_start`). The diagnosis has both starts from
+    :func:`initial_starts` and takes it from there (:meth:`PulseStarts.other`); this
+    makes them again.
 
     Why: where the starts differ, neither their predictions as identified nor their fits'
     SSEs say which start the output-error fit converges from. Dry friction at q2 of the
@@ -84,10 +116,7 @@ def alternative_start(exp: Experiment, chosen: ModalModel, *,
         return None
     if same_modes(strongest, start, config.start_freq_tol):
         return None
-    same = (chosen.n == strongest.n and np.array_equal(chosen.omega2, strongest.omega2)
-            and np.array_equal(chosen.Xi, strongest.Xi))
-    other = start if same else strongest
-    return None if _unstable(other) else other
+    return PulseStarts(strongest, start).other(chosen)
 
 
 def every_mode_start(exp: Experiment, *, config: DiagnosisConfig = DEFAULT
@@ -487,5 +516,6 @@ def periodic_model(exp: Experiment, periodic: Periodic, order: int | None = None
     return mm, (note,)
 
 
-__all__ = ["StableStart", "alternative_start", "every_mode_start", "initial_model",
-           "periodic_linear_modes", "periodic_model", "same_modes", "second_order", "stable_start"]
+__all__ = ["PulseStarts", "StableStart", "alternative_start", "every_mode_start",
+           "initial_model", "initial_starts", "periodic_linear_modes", "periodic_model",
+           "same_modes", "second_order", "stable_start"]

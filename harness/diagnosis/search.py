@@ -25,7 +25,7 @@ from harness.pipeline.markov import Periodic
 
 from .fit import Fit, evaluate, fit, fit_modal_intervals, fit_periodic_linear, layout
 from .large import LARGE_PARAMS, merge_split_modes
-from .linear import alternative_start, initial_model, periodic_model
+from .linear import initial_starts, periodic_model
 from .records import Data, periodic_data, pulse_data
 from .report import Diagnosis, FoundEffect
 from .simulate import simulate_model
@@ -264,9 +264,11 @@ def diagnose(exp: Experiment, *, order: int | None = None,
 
 def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: str | None,
            config: DiagnosisConfig):
-    """(data, initial model, notes) of a pulse or a periodic record."""
+    """(data, initial model, notes, both pulse starts or None) of a pulse or a periodic
+    record (:func:`harness.diagnosis.linear.initial_starts`)."""
     if periodic is None:
-        d, mm0 = pulse_data(exp, hold), initial_model(exp, order, config=config)
+        d = pulse_data(exp, hold)
+        mm0, starts = initial_starts(exp, order, config=config)
         notes: tuple[str, ...] = ()
         if layout(d, mm0).size() > LARGE_PARAMS:
             mm0, merged = merge_split_modes(mm0)
@@ -279,7 +281,7 @@ def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: 
                      "projection and matched as a second-order model with a full Xi "
                      "(harness.diagnosis.large); candidate effects are fitted with it held, "
                       "structural ones then jointly with it when that is inconclusive",)
-        return d, mm0, notes
+        return d, mm0, notes, starts
     if any(t.excitation == "pulse" for t in exp.tests):
         raise ValueError("periodic= (--period) is for periodic excitation, but the file "
                          "holds pulse tests: drop --period to diagnose them as pulses")
@@ -295,7 +297,7 @@ def _start(exp: Experiment, order: int | None, periodic: Periodic | None, hold: 
                  f"{int(d.lines.sum())} lines in {periodic.band_hz[0]:g}-"
                  f"{periodic.band_hz[1]:g} Hz")
               + "; noise floor: the spread over periods; noise test: F",)
-    return d, fit_periodic_linear(d, mm0, config=config), notes
+    return d, fit_periodic_linear(d, mm0, config=config), notes, None
 
 
 def _unphysical(mm) -> str | None:
@@ -323,7 +325,7 @@ def _public(e: FittedEffect, outputs: Sequence[str], d: Data, std: dict,
 def _diagnose(exp: Experiment, order: int | None, max_effects: int,
               periodic: Periodic | None, hold: str | None, config: DiagnosisConfig,
               progress: Progress | None) -> Diagnosis:
-    d, mm0, notes = _start(exp, order, periodic, hold, config)
+    d, mm0, notes, starts = _start(exp, order, periodic, hold, config)
     notes += (f"input hold between samples: {d.hold}",)
     if progress:
         # the first fit can take minutes on a large model (a 36-DOF truss: 513 parameters on
@@ -332,8 +334,8 @@ def _diagnose(exp: Experiment, order: int | None, max_effects: int,
                  f"{d.y_scored.size} residuals")
     f = fit(d, mm0, config=config)
     bent = _unphysical(f.model)
-    alt = (alternative_start(exp, mm0, config=config)
-           if bent and periodic is None and order is None else None)
+    # the other pulse start (linear.alternative_start's), from the starts made already
+    alt = starts.other(mm0) if bent and starts is not None else None
     if alt is not None:
         # the other pulse start, where the two differ: dry friction at q2 of the 3-DOF
         # (seed 2) bent a mode from the strongest-p start; from the stabilization start
