@@ -265,6 +265,36 @@ def test_library_errors_name_no_flag():
         assert "--" not in str(info.value)
 
 
+def test_the_background_run_returns_raises_and_times_like_a_future():
+    """The shared run the client starts while the workers start (sweep._Background): a
+    Future whose result() waits for the call and returns its value or raises its
+    exception; ``seconds`` is the call's time, set once the result is there; the thread is
+    a daemon (a Ctrl-C does not wait for it)."""
+    import threading
+    import time
+
+    gate = threading.Event()
+
+    def slow(x):
+        assert threading.current_thread().daemon
+        gate.wait(10)
+        time.sleep(0.05)
+        return 2 * x
+
+    bg = sw._Background(slow, 21)
+    assert not bg.done() and bg.seconds == 0.0
+    gate.set()
+    assert bg.result(timeout=30) == 42 and bg.seconds >= 0.05
+
+    def bad():
+        raise KeyError("no scene")
+
+    failed = sw._Background(bad)
+    with pytest.raises(KeyError, match="no scene"):
+        failed.result(timeout=30)
+    assert failed.seconds > 0.0
+
+
 def test_sigint_prints_one_line_and_no_traceback(tmp_path):
     """Ctrl-C reaches the whole process group: only the client reports it."""
     import os

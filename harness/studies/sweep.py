@@ -32,6 +32,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -376,31 +377,29 @@ _TRIAL_MODULES = ("harness.pipeline.identify", "harness.pipeline.scoring",
 _LOCAL_KINDS = ("dask-local", "processes")
 
 
-class _Background:
-    """``fn(*args)`` in a daemon thread of this process, started at once; ``result()``
-    waits for it and returns its value or raises its exception. MuJoCo's rollout
-    releases the GIL, so a local cluster starts meanwhile. A daemon thread: a Ctrl-C
-    does not wait for it."""
+class _Background(Future):
+    """``fn(*args)`` in a daemon thread of this process, started at once, as a
+    :class:`concurrent.futures.Future`: ``result()`` waits for it and returns its value or
+    raises its exception; ``seconds`` is the call's wall time, set before the result is.
+    MuJoCo's rollout releases the GIL, so a local cluster starts meanwhile. A daemon
+    thread, not a ``ThreadPoolExecutor``'s: the interpreter joins an executor's threads at
+    exit, so a Ctrl-C would wait for the simulation."""
 
     def __init__(self, fn: Callable, *args) -> None:
-        self._out: dict[str, object] = {}
+        super().__init__()
         self.seconds = 0.0
-        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
-        self._thread.start()
+        threading.Thread(target=self._run, args=(fn, args), daemon=True).start()
 
     def _run(self, fn: Callable, args: tuple) -> None:
         t0 = time.perf_counter()
         try:
-            self._out["value"] = fn(*args)
-        except BaseException as exc:  # noqa: BLE001 - re-raised by result()
-            self._out["error"] = exc
-        self.seconds = time.perf_counter() - t0
-
-    def result(self):
-        self._thread.join()
-        if "error" in self._out:
-            raise self._out["error"]
-        return self._out["value"]
+            value = fn(*args)
+        except BaseException as exc:  # noqa: BLE001 - raised by result()
+            self.seconds = time.perf_counter() - t0
+            self.set_exception(exc)
+        else:
+            self.seconds = time.perf_counter() - t0
+            self.set_result(value)
 
 
 def parse_noise_levels(text: str) -> tuple[float, ...]:
