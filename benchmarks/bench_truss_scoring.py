@@ -5,12 +5,13 @@ trial fit of nonlinear simulations) in the same run, with the ranking of both.
 
 The record: the truss with a cubic spring at node7_y (k3 = 3e16), pulses of 1 and 3 N at
 each input, 1 % noise, seed 1 (as ``tests/test_diagnose_large.py``); the linear model: the
-every-mode start, split modes merged, fitted by the modal route. The new path scores the
-whole round. The old path is timed kind by kind: every record-wide kind except the
-relative ones in full, the per-channel kinds at ``--channels`` (their mean times the 18
-channels), the relative kinds by ``--relative`` of the four (their mean times four; the
-four cost 55-65 s each in a full old round), so the old round's total is an estimate from
-measured parts, printed with them.
+diagnosis' own start (``harness.diagnosis.search._start``: the every-mode start, split
+modes merged), fitted by the modal route. The new path scores the whole round. The old
+path is timed kind by kind: every record-wide kind except the relative ones in full, the
+per-channel kinds at ``--channels`` (their mean times the 18 channels), the relative kinds
+by ``--relative`` of the four (their mean times four; the four cost 55-65 s each in a
+full old round), so the old round's total is an estimate from measured parts, printed
+with them.
 
 Run: ``PYTHONPATH=. python -m benchmarks.bench_truss_scoring`` (about 3 min of CPU for the fit
 and the new round, plus ~25 s per old per-channel friction and ~60 s per relative kind).
@@ -27,11 +28,9 @@ from threadpoolctl import threadpool_limits
 
 import harness
 import scenes
+from harness.config.diagnosis import DEFAULT
 from harness.diagnosis.fit import fit
-from harness.diagnosis.large import merge_split_modes
-from harness.diagnosis.linear import initial_model
-from harness.diagnosis.records import pulse_data
-from harness.diagnosis.search import Context, score_candidates
+from harness.diagnosis.search import Context, _start, score_candidates
 from harness.effects import registry
 
 
@@ -45,11 +44,12 @@ def main() -> None:
         exp = harness.simulate_experiment(scenes.load("planar_truss_36dof"), noise=0.01,
                                           seed=1, amplitudes=(1.0, 3.0),
                                           effects=("cubic_stiffness:node7_y:k3=3e16",))
-        d = pulse_data(exp)
-        mm, merged = merge_split_modes(initial_model(exp, None))
+        # the diagnosis' own start (data, every-mode start with split modes merged, notes)
+        d, mm, notes, _ = _start(exp, None, None, None, DEFAULT)
+        merged = [n for n in notes if n.startswith("split modes merged")] or ["none merged"]
         t = time.process_time()
         f = fit(d, mm)
-        print(f"linear fit: {mm.n} modes (merged {merged}), {time.process_time() - t:.1f} s CPU")
+        print(f"linear fit: {mm.n} modes ({merged[0]}), {time.process_time() - t:.1f} s CPU")
         t = time.process_time()
         cands, _ = score_candidates(d, f)
         new = time.process_time() - t
