@@ -19,10 +19,11 @@ does too.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
-import scipy.linalg
+
+import identification as idn
+from identification.levenberg_marquardt import from_residual
+from identification.levenberg_marquardt import levenberg_marquardt as _levenberg_marquardt
 
 from .model import ModalModel, state_matrices
 
@@ -182,72 +183,71 @@ def match_modes(mm0: ModalModel, lam_t: np.ndarray, R_t: np.ndarray, tied: dict[
             return np.zeros((n_res, v.size))
         return J
 
-    def evaluate(v):
-        r = fun(v)
-        return float(r @ r), r
-
-    def normal(v, r):
-        J = jac(v)
-        return J.T @ J, J.T @ r
-
-    v, _, _ = levenberg_marquardt(evaluate, normal, lay.pack(mm0), max_iter=max_nfev)
+    v, _, _ = _levenberg_marquardt(*from_residual(fun, jac), lay.pack(mm0), max_iter=max_nfev)
     return lay.unpack(v)
 
 
-def levenberg_marquardt(evaluate, normal, v: np.ndarray, *, max_iter: int,
-                        ftol: float = 1e-10, max_tries: int = 12, mu: float = 1e-3,
-                        down: float = 3.0, up: float = 4.0, feasible=None):
-    """Minimize a least-squares cost by Levenberg-Marquardt steps on the normal equations
-    ``(H + mu diag(H)) dv = -g`` (Marquardt's scaling; ``H = J^T J``, ``g = J^T r``).
+def levenberg_marquardt(fun, jac, v: np.ndarray, **kw):
+    """:func:`identification.levenberg_marquardt.levenberg_marquardt`, which lived here,
+    in either form this name has had.
 
-    ``evaluate(v) -> (cost, state)``; ``normal(v, state) -> (H, g)`` at an accepted point
-    (``state`` carries what the cost computed: the residual, or Gram matrices). A step
-    that lowers the cost is taken and ``mu`` divided by ``down``; one that does not, or
-    that ``feasible(v)`` refuses, multiplies it by ``up``, at most ``max_tries`` times per
-    iteration. Stops after ``max_iter`` iterations, when no step is accepted, or when one
-    lowers the cost by at most ``ftol`` of it. Returns (v, state, iterations).
+    * ``levenberg_marquardt(evaluate, normal, v, *, max_iter, ...) -> (v, state,
+      iterations)``: the routine itself (``evaluate(v) -> (cost, state)``,
+      ``normal(v, state) -> (J^T J, J^T r)``; the form since the 2026-12-22 first session).
+    * ``levenberg_marquardt(fun, jac, v, *, max_iter, ftol=1e-10, max_tries=12) -> (v,
+      iterations)``: the form before, minimizing ``|fun(v)|^2`` with the Jacobian
+      ``jac(v)`` (its steps are the routine's: damping 1e-3, /3 after a step taken, x4
+      after one refused; a failed linear solve multiplies it by 4 too, where this form
+      used 10).
 
-    Why not ``scipy.optimize.least_squares``: its trust-region step takes an SVD of the
-    Jacobian every iteration; for the truss' 2664 x 1350 one that was 4 s of an iteration's
-    4.7 s. The normal equations cost one product and one Cholesky (the residual is a
-    modal mismatch, well conditioned after the diagonal scaling). :func:`match_modes` and
-    :func:`vp_fit` (whose ``H`` is the projected Gauss-Newton matrix of the poles, formed
-    from Gram matrices, never from a Jacobian) share it."""
-    cost, state = evaluate(v)
-    it = 0
-    while it < max_iter:
-        it += 1
-        H, g = normal(v, state)
-        dg = np.diag(H).copy()
-        dg[dg <= 0] = 1.0
-        s = 1 / np.sqrt(dg)
-        Hs = H * np.outer(s, s)  # unit diagonal: mu is relative to each column's size
-        accepted = done = False
-        for _ in range(max_tries):
-            try:
-                with warnings.catch_warnings():
-                    # a gauge direction the residues do not see makes J^T J singular; the
-                    # damping mu I keeps the step finite and small along it
-                    warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-                    step = -s * scipy.linalg.solve(Hs + mu * np.eye(len(s)), s * g,
-                                                   assume_a="pos")
-            except (np.linalg.LinAlgError, ValueError):
-                mu *= up
-                continue
-            if feasible is not None and not feasible(v + step):
-                mu *= up
-                continue
-            cost_try, state_try = evaluate(v + step)
-            if cost_try < cost:
-                done = cost - cost_try <= ftol * cost
-                v, state, cost = v + step, state_try, cost_try
-                mu = max(mu / down, 1e-9)
-                accepted = True
+    The two are told apart by ``fun(v)``, computed once: a (cost, state) tuple is the
+    first form, a residual array the second.
+    """
+    first = fun(v)
+    pending = [first]
+
+    def once(x):
+        # the routine's first call is at v: its value is the one computed here
+        return pending.pop() if pending and x is v else fun(x)
+
+    if isinstance(first, tuple):
+        return _levenberg_marquardt(once, jac, v, **kw)
+    v, _, it = _levenberg_marquardt(*from_residual(once, jac), v, **kw)
+    return v, it
+
+
+def split_groups(freq: np.ndarray, shapes: np.ndarray, strength: np.ndarray,
+                 candidates: np.ndarray, tol: float, mac_min: float) -> list[list[int]]:
+    """The modes ``candidates`` in groups of one split mode, strongest group first: each
+    mode, strongest first, joins the first group whose head (its strongest mode) is within
+    ``tol`` of its frequency (relative to the head's) and whose output shape it shares
+    (:func:`identification.mac` >= ``mac_min``); otherwise it heads a new group.
+
+    Parameters
+    ----------
+    freq : (n,) natural frequencies (any unit: ``tol`` is relative).
+    shapes : (p, n) output shapes, real or complex.
+    strength : (n,) amplitude of each mode (|c| |b|, or |phi_y| |phi_u|).
+    candidates : indices of the modes to group.
+
+    Returns
+    -------
+    Groups of indices, each its head first and the rest by decreasing strength. The one
+    pairing rule of the large start (:func:`merge_split_modes`) and the pulse start's
+    stabilization orders (:func:`harness.diagnosis.linear._merged_poles`).
+    """
+    order = candidates[np.argsort(-strength[candidates])]
+    groups: list[list[int]] = []
+    for i in order:
+        for g in groups:
+            j = g[0]
+            if abs(freq[i] - freq[j]) <= tol * freq[j] and \
+                    float(idn.mac(shapes[:, i], shapes[:, j])) >= mac_min:
+                g.append(int(i))
                 break
-            mu *= up
-        if not accepted or done:
-            break
-    return v, state, it
+        else:
+            groups.append([int(i)])
+    return groups
 
 
 def merge_split_modes(mm: ModalModel, *, tol: float = 0.01, mac: float = 0.98
@@ -266,19 +266,13 @@ def merge_split_modes(mm: ModalModel, *, tol: float = 0.01, mac: float = 0.98
     dropped with its rows and columns of Xi; the fit that follows refits the rest."""
     w = np.sqrt(np.abs(mm.omega2))
     strength = np.linalg.norm(mm.phi_y, axis=0) * np.linalg.norm(mm.phi_u, axis=0)
+    groups = split_groups(w, mm.phi_y, strength, np.arange(mm.n), tol, mac)
     keep = np.ones(mm.n, bool)
     merged = []
-    for i in np.argsort(-strength):
-        if not keep[i]:
-            continue
-        for j in range(mm.n):
-            if j == i or not keep[j] or strength[j] > strength[i]:
-                continue
-            a, b = mm.phi_y[:, i], mm.phi_y[:, j]
-            m_ij = (a @ b) ** 2 / ((a @ a) * (b @ b) + 1e-300)
-            if abs(w[j] - w[i]) <= tol * w[i] and m_ij >= mac:
-                keep[j] = False
-                merged.append((float(w[i] / (2 * np.pi)), float(w[j] / (2 * np.pi))))
+    for g in groups:
+        for j in sorted(g[1:]):
+            keep[j] = False
+            merged.append((float(w[g[0]] / (2 * np.pi)), float(w[j] / (2 * np.pi))))
     if keep.all():
         return mm, ()
     k = np.flatnonzero(keep)
@@ -402,9 +396,10 @@ def vp_fit(y: np.ndarray, u: np.ndarray, weight: np.ndarray, dt: float, lam0: np
         lam = unpack(v)
         return bool(np.all(lam.real < 0) and np.all(lam.imag > 0))
 
-    v, (_, xs, sse), it = levenberg_marquardt(evaluate, normal, pack(np.asarray(lam0, complex)),
-                                         max_iter=max_iter, ftol=rtol, max_tries=10,
-                                         down=10.0, up=10.0, feasible=stable)
+    v, (_, xs, sse), it = _levenberg_marquardt(evaluate, normal,
+                                               pack(np.asarray(lam0, complex)),
+                                               max_iter=max_iter, ftol=rtol, max_tries=10,
+                                               down=10.0, up=10.0, feasible=stable)
     lam = unpack(v)
     c = as_imr(xs)
     R = np.transpose(c[:, :, 0] + 1j * c[:, :, 1], (1, 0, 2))  # (n, p, m)
@@ -485,4 +480,4 @@ def fit_with_effects(d, mm: ModalModel, effects, fit_held, *, cycles: int = 8,
 
 __all__ = ["LARGE_PARAMS", "channel_weights", "complex_modes_of", "fit_linear",
            "fit_with_effects", "levenberg_marquardt", "match_modes", "merge_split_modes",
-           "mode_weights", "supported", "vp_fit"]
+           "mode_weights", "split_groups", "supported", "vp_fit"]
