@@ -327,24 +327,20 @@ def _cholesky_orth(x: np.ndarray) -> np.ndarray | None:
     return sla.solve_triangular(r, x.T, trans="T", lower=False, check_finite=False).T
 
 
-def _projected_svd(q: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _projected_svd(q: np.ndarray, a: np.ndarray | _DenseProducts | _FftProducts
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Triplets ``U, s, Vt`` of the projection ``b = Q^T a`` rotated back, ``U = Q Ub``: so
-    ``U^T a = diag(s) Vt`` holds exactly (to float64 round-off) whatever Q is.
+    ``U^T a = diag(s) Vt`` holds exactly (to float64 round-off) whatever Q is. ``a`` is a
+    matrix or the products with one (``b`` is then ``(a^T Q)^T``, one float64 pass: the
+    randomized SVD's last step and the bootstrap replicate's, :mod:`identification.
+    uncertainty`).
 
     When every singular value of b is above ``_GRAM_SVD_MIN`` of the largest (a noise
     floor), they come from ``eigh(b b^T)`` (ell x ell; squaring costs them at most
     ``eps / _GRAM_SVD_MIN^2`` = 1e-8 relative accuracy) and ``Vt = Ub^T b / s``; else (exact
     data of low rank: values at round-off) from the QR of ``b^T = Qb Rb`` and an SVD of the
     small ``Rb^T``, ``Vt = Vr Qb^T``, exact for every value."""
-    if isinstance(a, (_DenseProducts, _FftProducts)):
-        return _svd_of_projection(q, a.rmul(q).T)
-    return _svd_of_projection(q, q.T @ a)
-
-
-def _svd_of_projection(q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray]:
-    """:func:`_projected_svd` given the projection ``b = Q^T a`` itself (a caller that
-    applies ``a`` without forming it, e.g. the bootstrap's FFT Hankel products)."""
+    b = a.rmul(q).T if isinstance(a, (_DenseProducts, _FftProducts)) else q.T @ a
     lam, ub = sla.eigh(b @ b.T, driver="evd", check_finite=False)
     if lam[0] > _GRAM_SVD_MIN**2 * lam[-1]:
         lam, ub = lam[::-1], ub[:, ::-1]

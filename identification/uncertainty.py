@@ -74,14 +74,15 @@ from .correction import CorrectedModel, CorrectionWeights, correct
 from .era import (
     _THIN_SVD_MAX_SIDE,
     HankelSVD,
+    _DenseProducts,
+    _FftProducts,
     _orth,
-    _svd_of_projection,
+    _projected_svd,
     block_hankel,
     era,
     factorization_from_svd,
 )
 from .errors import IdentificationError
-from .hankel_fft import fft_hankel
 from .indicators import mac, mpc
 from .modal import ComplexModes, _eig_modes, complex_modes_discrete
 from .output_quantity import to_displacement
@@ -358,6 +359,9 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
     more than half the side, ERA's thin SVD as before.
     """
     wide = cols * noisy.shape[2] > rows * noisy.shape[1]
+    # the products with the tall side of H(0) (its transpose when H(0) is wide), as ERA's
+    # randomized SVD makes them (era._DenseProducts, era._FftProducts)
+    ops: _DenseProducts | _FftProducts
     if start is None:
         h = block_hankel(noisy, rows, cols)
         a = h.T if wide else h
@@ -368,33 +372,21 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
             gram, subset_by_index=[side - kk, side - 1], driver="evr", check_finite=False)
         if w is None or not w[-order] > 1e-8 * w[-1]:
             return era(noisy, dt=dt, order=order, rows=rows, cols=cols, seed=seed)
-
-        def a_mul(x: np.ndarray) -> np.ndarray:
-            return a @ x
-
-        def at_mul(y: np.ndarray) -> np.ndarray:
-            return a.T @ y
-
-        q = _orth(a_mul(v[:, ::-1]))
+        ops = _DenseProducts(a)
+        q = _orth(ops.mul(v[:, ::-1]))
     else:
-        # The products by FFT (identification.hankel_fft): the Hankel is never formed, and
-        # a product costs about a third of the dense one on the truss (2826 x 2816, 114
-        # columns).
-        hf = fft_hankel(noisy, rows, cols)
-        a_mul, at_mul = (hf.rmatmul, hf.matmul) if wide else (hf.matmul, hf.rmatmul)
-
-        def lu_basis(x: np.ndarray) -> np.ndarray:
-            # The power iteration's intermediate bases need only span the product's columns
-            # well conditioned, not be orthonormal: the permuted L of an LU (half a QR's
-            # flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the last basis
-            # is Cholesky QR2's (orthonormal), so the triplets equal the all-QR ones to 1e-8
-            # on the truss.
-            return _permuted_l(x)
-
-        q = _cholesky_qr2(a_mul(lu_basis(at_mul(lu_basis(a_mul(start))))))  # one power it.
-    # the projection (q^T H, from H^T q by FFT) and its triplets as ERA's own last step:
-    # from its Gram matrix on a noise floor, else by QR (era._projected_svd)
-    u, sv, vt = _svd_of_projection(q, at_mul(q).T)
+        # The products by FFT (identification.hankel_fft), in float64: the Hankel is never
+        # formed, and a product costs about a third of the dense one on the truss (2826 x
+        # 2816, 114 columns). The power iteration's intermediate bases need only span the
+        # product's columns well conditioned, not be orthonormal: the permuted L of an LU
+        # (half a QR's flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the
+        # last basis is Cholesky QR2's (orthonormal), so the triplets equal the all-QR ones
+        # to 1e-8 on the truss.
+        ops = _FftProducts(noisy, rows, cols, transposed=wide)
+        q = _cholesky_qr2(ops.mul(_permuted_l(ops.rmul(_permuted_l(ops.mul(start))))))
+    # the projection q^T a (from a^T q) and its triplets by ERA's own last step: from its
+    # Gram matrix on a noise floor, else by QR
+    u, sv, vt = _projected_svd(q, ops)
     how = "gram" if start is None else "warm"
     svd = HankelSVD(vt.T, sv, u.T, how) if wide else HankelSVD(u, sv, vt, how)
     return factorization_from_svd(noisy, dt, rows, cols, svd, states=order).realization(order)
