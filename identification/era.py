@@ -137,9 +137,9 @@ class _DenseProducts:
 
 class _FftProducts:
     """The same products with the block Hankel H(0) of a Markov sequence (or its transpose,
-    ``transposed``), by FFT (:mod:`identification.hankel_fft`), never formed: in float32
-    the spectra are complex64 (scaled by a power of two, exactly, when the data are near
-    float32's range), in float64 complex128."""
+    ``transposed``), by FFT (:mod:`identification.hankel_fft`), never formed: in float64
+    the spectra are complex128, in float32 the same spectra rounded to complex64 (scaled by
+    a power of two, exactly, when the data are near float32's range)."""
 
     def __init__(self, markov: np.ndarray, rows: int, cols: int, transposed: bool):
         t = markov[1 : rows + cols]
@@ -152,16 +152,18 @@ class _FftProducts:
         self._f64: FftHankel | None = None
 
     def _op(self, single: bool) -> FftHankel:
-        if single:
-            if self._f32 is None:
-                scale = 1.0
-                if not 1e-30 < self.amax < 1e30:
-                    scale = 2.0 ** -np.floor(np.log2(self.amax))
-                self._f32 = fft_hankel(*self._args, dtype=np.float32, scale=scale)
-            return self._f32
+        # one transform of the Markov parameters: the float32 spectra are the float64 ones
+        # rounded (FftHankel.single)
         if self._f64 is None:
             self._f64 = fft_hankel(*self._args)
-        return self._f64
+        if not single:
+            return self._f64
+        if self._f32 is None:
+            scale = 1.0
+            if not 1e-30 < self.amax < 1e30:
+                scale = 2.0 ** -np.floor(np.log2(self.amax))
+            self._f32 = self._f64.single(scale)
+        return self._f32
 
     def _apply(self, x: np.ndarray, single: bool, left: bool) -> np.ndarray:
         op = self._op(single)

@@ -21,7 +21,7 @@ few blocks of ~n columns; this is what it uses. Round-off is that of the FFT, ab
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.fft as sfft
@@ -79,10 +79,9 @@ class _ShortHankel:
         return z.reshape(self.C * m, k)
 
 
-def _short_hankel(t: np.ndarray, R: int, C: int, dtype: type = np.float64) -> _ShortHankel:
+def _short_hankel(t: np.ndarray, R: int, C: int) -> _ShortHankel:
     """The chunked spectra of the Hankel ``[t[i + j]]`` (t (R + C - 1, p, m), R <= C), in
-    ``dtype`` (float64 or float32: the spectra are computed in float64 either way and
-    rounded once)."""
+    float64 (complex128 spectra; :meth:`FftHankel.single` rounds them to complex64)."""
     _, p, m = t.shape
     c = int(min(C, max(1, round(np.sqrt(m * C * R / p)))))
     nc = -(-C // c)
@@ -94,8 +93,7 @@ def _short_hankel(t: np.ndarray, R: int, C: int, dtype: type = np.float64) -> _S
     idx = np.arange(nc)[:, None] * c + np.arange(seg)[None, :]
     segs = tp[idx].transpose(0, 2, 3, 1)  # (nc, p, m, seg)
     spec = sfft.rfft(segs, n=length, axis=-1)  # (nc, p, m, F)
-    cdt = np.complex64 if np.dtype(dtype) == np.float32 else np.complex128
-    spec = np.ascontiguousarray(spec.transpose(3, 1, 0, 2).reshape(-1, p, nc * m), dtype=cdt)
+    spec = np.ascontiguousarray(spec.transpose(3, 1, 0, 2).reshape(-1, p, nc * m))
     spec_t = np.ascontiguousarray(spec.transpose(0, 2, 1))
     return _ShortHankel(spec=spec, spec_t=spec_t, R=R, C=C, p=p, m=m, c=c, nc=nc, L=length)
 
@@ -129,6 +127,14 @@ class FftHankel:
         y = np.asarray(y)
         return self.core.matmul(y) if self.transposed else self.core.rmatmul(y)
 
+    def single(self, scale: float = 1.0) -> FftHankel:
+        """``scale`` times this operator in single precision: its spectra (times ``scale``, a
+        power of two for float32's range) rounded once to complex64, without transforming
+        the Markov parameters again."""
+        spec = (self.core.spec if scale == 1.0 else self.core.spec * scale).astype(np.complex64)
+        core = replace(self.core, spec=spec, spec_t=np.ascontiguousarray(spec.transpose(0, 2, 1)))
+        return replace(self, core=core)
+
 
 def fft_hankel(markov: np.ndarray, rows: int, cols: int, dtype: type = np.float64,
                scale: float = 1.0) -> FftHankel:
@@ -158,7 +164,8 @@ def fft_hankel(markov: np.ndarray, rows: int, cols: int, dtype: type = np.float6
     if scale != 1.0:
         t = t * scale
     if rows <= cols:
-        core = _short_hankel(t, rows, cols, dtype)
+        core = _short_hankel(t, rows, cols)
     else:
-        core = _short_hankel(t.transpose(0, 2, 1), cols, rows, dtype)
-    return FftHankel(core=core, rows=rows, cols=cols, p=p, m=m, transposed=rows > cols)
+        core = _short_hankel(t.transpose(0, 2, 1), cols, rows)
+    op = FftHankel(core=core, rows=rows, cols=cols, p=p, m=m, transposed=rows > cols)
+    return op.single() if np.dtype(dtype) == np.float32 else op

@@ -62,3 +62,21 @@ def test_single_precision_products_are_float32_to_its_round_off(rows, cols, p, m
     assert np.max(np.abs(hty - h.T @ y)) <= 1e-5 * scale * np.abs(y).max()
     half = fft_hankel(markov, rows, cols, dtype=np.float32, scale=0.5)
     assert np.array_equal(half.matmul(x), 0.5 * hx)  # a power of two scales exactly
+
+
+@pytest.mark.parametrize("magnitude", [1.0, 1e35, 1e-35])
+@pytest.mark.parametrize("rows, cols", [(30, 50), (50, 30)])
+def test_single_from_the_float64_spectra_is_the_scaled_transform(magnitude, rows, cols):
+    """ERA's float32 products round its float64 spectra (one transform,
+    ``FftHankel.single``): the same complex64 spectra, bit for bit, as transforming the
+    Markov parameters scaled by the power of two (``fft_hankel(..., scale=)``), far from
+    float32's range or near it."""
+    rng = np.random.default_rng(3)
+    markov = magnitude * rng.standard_normal((rows + cols, 3, 2))
+    scale = 2.0 ** -np.floor(np.log2(np.abs(markov[1:]).max()))
+    direct = fft_hankel(markov, rows, cols, dtype=np.float32, scale=scale)
+    rounded = fft_hankel(markov, rows, cols).single(scale)
+    assert rounded.core.spec.dtype == np.complex64
+    assert np.array_equal(rounded.core.spec, direct.core.spec)
+    assert np.array_equal(rounded.core.spec_t, direct.core.spec_t)
+    assert rounded.core.spec_t.flags.c_contiguous
