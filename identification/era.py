@@ -24,6 +24,7 @@ those patches with it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg as sla
@@ -186,8 +187,9 @@ class _FftProducts:
 class MarkovHankel:
     """The block Hankel H(0) of ``rows`` x ``cols`` blocks of ``markov`` (N, p, m), not
     formed: :func:`leading_svd` of it forms it only for the thin SVD, and otherwise
-    multiplies by it with FFTs (:mod:`identification.hankel_fft`), a few times cheaper
-    than the dense products and without the (rows p, cols m) matrix in memory."""
+    multiplies by it with FFTs (:mod:`identification.hankel_fft`, :attr:`products`), a few
+    times cheaper than the dense products and without the (rows p, cols m) matrix in
+    memory."""
 
     markov: np.ndarray
     rows: int
@@ -201,6 +203,15 @@ class MarkovHankel:
     def dense(self) -> np.ndarray:
         """H(0) itself (:func:`block_hankel`)."""
         return block_hankel(self.markov, self.rows, self.cols)
+
+    @cached_property
+    def products(self) -> _FftProducts:
+        """The products with the tall side of H(0) (H(0), or its transpose when it is wide)
+        by FFT, as :func:`leading_svd` makes them: built on first use and kept, so that the
+        passes of :func:`_leading_svd_sized` over the same Hankel transform its Markov
+        parameters once."""
+        rows_p, cols_m = self.shape
+        return _FftProducts(self.markov, self.rows, self.cols, transposed=cols_m > rows_p)
 
 
 def _orth(x: np.ndarray) -> np.ndarray:
@@ -398,7 +409,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = Fal
     # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
     wide = N > M
     if isinstance(h, MarkovHankel):
-        a = _FftProducts(h.markov, h.rows, h.cols, transposed=wide)
+        a = h.products
     else:
         a = _DenseProducts(h.T if wide else h)
     q, _ = _range_basis(a, ell, rng, k, focus=signal_only)

@@ -74,6 +74,7 @@ from .correction import CorrectedModel, CorrectionWeights, correct
 from .era import (
     _THIN_SVD_MAX_SIDE,
     HankelSVD,
+    MarkovHankel,
     _DenseProducts,
     _FftProducts,
     _orth,
@@ -382,7 +383,7 @@ def _replicate_era(noisy: np.ndarray, dt: float, order: int, rows: int, cols: in
         # (half a QR's flops; Halko et al. 2011, sec. 4.5) spans them as QR does, and the
         # last basis is Cholesky QR2's (orthonormal), so the triplets equal the all-QR ones
         # to 1e-8 on the truss.
-        ops = _FftProducts(noisy, rows, cols, transposed=wide)
+        ops = MarkovHankel(noisy, rows, cols).products
         q = _cholesky_qr2(ops.mul(_permuted_l(ops.rmul(_permuted_l(ops.mul(start))))))
     # the projection q^T a (from a^T q) and its triplets by ERA's own last step: from its
     # Gram matrix on a noise floor, else by QR

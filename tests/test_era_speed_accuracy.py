@@ -128,3 +128,29 @@ def test_fft_products_give_the_dense_matrix_triplets():
             else:
                 res = h @ via_fft.Vt.T - via_fft.U * via_fft.s[None, :]
             assert np.max(np.abs(res)) <= 1e-12 * sv[0]
+
+
+def test_doubling_passes_transform_the_markov_parameters_once(monkeypatch):
+    """``_leading_svd_sized`` doubles the states over one MarkovHankel; its passes share
+    the Hankel's FFT spectra (one transform of the Markov parameters, however many
+    passes) and the last pass's triplets are a fresh Hankel's, bit for bit."""
+    transforms, passes = [], []
+    real_fft, real_svd = era_module.fft_hankel, era_module.leading_svd
+
+    def counted_fft(*args, **kw):
+        transforms.append(args[1:3])
+        return real_fft(*args, **kw)
+
+    def counted_svd(h, k, *args, **kw):
+        passes.append(k)
+        return real_svd(h, k, *args, **kw)
+
+    monkeypatch.setattr(era_module, "fft_hankel", counted_fft)
+    monkeypatch.setattr(era_module, "leading_svd", counted_svd)
+    y = _system_markov(0.02)
+    svd = era_module._leading_svd_sized(era_module.MarkovHankel(y, 450, 400), 0, 8)
+    assert svd.method == "randomized" and len(passes) >= 3
+    assert transforms == [(450, 400)]
+    fresh = real_svd(era_module.MarkovHankel(y, 450, 400), passes[-1], signal_only=True)
+    for name in ("U", "s", "Vt"):
+        assert np.array_equal(getattr(svd, name), getattr(fresh, name)), name
