@@ -204,6 +204,42 @@ def test_one_periodic_route_for_identify_measured_and_diagnosis():
     assert shrunk.corrected.definiteness.m_positive_definite
 
 
+@pytest.mark.parametrize("rule", ["all", 2])
+def test_periodic_identify_with_a_subset_rule_runs_the_route_once(monkeypatch, rule):
+    """identify(exp, periodic=..., subset="all" or a count) picks the subset among the
+    route's own physical modes, with no probe run of the route: one FRF estimate and one
+    ERA at the chosen order (the one reported), the subset the rule's on those modes."""
+    import harness.pipeline.periodic as periodic_module
+    import identification as idn
+    from harness.pipeline.identify import identify, subset_modes
+    from harness.pipeline.markov import Periodic
+
+    calls = {"frf": 0, "era": 0}
+    real_frf, real_era = periodic_module.markov_from_periodic, idn.era
+
+    def counted_frf(*args, **kw):
+        calls["frf"] += 1
+        return real_frf(*args, **kw)
+
+    def counted_era(*args, **kw):
+        calls["era"] += 1
+        return real_era(*args, **kw)
+
+    monkeypatch.setattr(periodic_module, "markov_from_periodic", counted_frf)
+    monkeypatch.setattr(idn, "era", counted_era)
+    exp = ms.f16_import(F16, periods=3)
+    per = Periodic(period=ms.F16_PERIOD, discard_periods=1, band_hz=(2.0, 15.0),
+                   markov_dt=0.02)
+    ident = identify(exp, periodic=per, subset=rule, n_boot=0)
+    assert calls == {"frf": 1, "era": 1}
+    want = subset_modes(ident.mpc[ident.physical], ident.emac[ident.physical],
+                        len(ident.sensors), rule).tolist()
+    if ident.corrected is not None:
+        assert list(ident.subset) == want
+    else:
+        assert f"modes {want}" in ident.correction_error
+
+
 def test_periodic_route_refuses_pulse_tests_and_missing_collocation():
     import dataclasses
 

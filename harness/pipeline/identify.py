@@ -435,24 +435,21 @@ def _identify_periodic(exp: Experiment, periodic: Periodic, sensors: list[int] |
                        seed: int, correction: str,
                        boot_workers: int | None = None) -> Identification:
     """:func:`identify` through the periodic route, its stages in :class:`Identification`."""
-    from harness.pipeline.periodic import identify_periodic
+    from harness.pipeline.periodic import PERIODIC_RULE, _correction_stage, _physical_stage
 
+    found = _physical_stage(exp, periodic, PERIODIC_RULE, 0, n_markov, sensors)
     chosen = None
     if isinstance(subset, (list, tuple, np.ndarray)):
         chosen = [int(i) for i in subset]
     elif subset != "auto":
-        # the physical modes decide what "all" or a count means: identify once, then pick
-        # among them exactly as the pulse/OKID route does
-        probe = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, n_boot=0,
-                                  correction=correction)
-        chosen = subset_modes(probe.physical.mpc, probe.physical.emac, len(probe.sensors),
+        # the physical modes decide what "all" or a count means: pick among them exactly as
+        # the pulse/OKID route does (no subset changes them: the route runs once)
+        chosen = subset_modes(found.physical.mpc, found.physical.emac, len(found.sensors),
                               subset).tolist()
-    res = identify_periodic(exp, periodic, n_markov=n_markov, sensors=sensors, subset=chosen,
-                            n_boot=n_boot, seed=seed, correction=correction,
-                            boot_workers=boot_workers)
+    res, r = _correction_stage(exp, periodic, PERIODIC_RULE, found, chosen, n_boot, seed,
+                               correction, boot_workers)
     pm, diagram = res.physical, res.diagram
     level = diagram.at(pm.order)
-    r = idn.era(res.markov, dt=res.dt, order=pm.order, rows=diagram.rows, cols=diagram.cols)
     err = None if res.corrected is not None else "; ".join(
         f"modes {list(sub)}: {e}" for sub, e in res.attempts)
     notes = (f"Markov parameters from the FRF route at dt {res.dt:g} s", *res.notes)

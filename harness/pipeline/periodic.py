@@ -251,6 +251,32 @@ def identify_periodic(
     ExperimentError
         No collocated pair, pulse tests, no physical mode in the band.
     """
+    found = _physical_stage(exp, periodic, rule, first_period, n_markov, sensors)
+    return _correction_stage(exp, periodic, rule, found, subset, n_boot, seed, correction,
+                             boot_workers)[0]
+
+
+@dataclass(frozen=True)
+class _Physical:
+    """What :func:`identify_periodic` finds before the correction (no subset changes it):
+    the FRF route's result, the Markov parameters ERA saw, the stabilization diagram, its
+    physical modes (measured quantity) and in displacement, their CBSI model, the
+    collocated pairs {input index: output index} and the correction's sensors."""
+
+    fm: FrfMarkov
+    markov: np.ndarray
+    diagram: StabilizationDiagram
+    physical: PhysicalModes
+    modes: idn.ComplexModes
+    cbsi: idn.CbsiModel
+    colloc: dict[int, int]
+    sensors: tuple[int, ...]
+
+
+def _physical_stage(exp: Experiment, periodic: Periodic, rule: StabilityRule,
+                    first_period: int, n_markov: int | None,
+                    sensors: Sequence[int] | None) -> _Physical:
+    """Steps 1-3 of the route up to CBSI (the parameters are :func:`identify_periodic`'s)."""
     if not exp.collocated:
         raise ExperimentError("the experiment declares no collocated input/output pair: CBSI "
                               "needs one to mass-normalize the modes (set 'collocated' in the "
@@ -275,6 +301,20 @@ def identify_periodic(
     except idn.IdentificationError as exc:
         raise ExperimentError(str(exc)) from exc
     sens = tuple(range(len(exp.outputs))) if sensors is None else tuple(int(s) for s in sensors)
+    return _Physical(fm=fm, markov=markov, diagram=diagram, physical=pm, modes=modes, cbsi=cb,
+                     colloc=colloc, sensors=sens)
+
+
+def _correction_stage(
+    exp: Experiment, periodic: Periodic, rule: StabilityRule, found: _Physical,
+    subset: Sequence[int] | None, n_boot: int, seed: int, correction: str,
+    boot_workers: int | None,
+) -> tuple[PeriodicIdentification, idn.EraResult]:
+    """The correction of ``subset`` (None: :func:`correct_with_fallback`'s tries) and the
+    trust of what :func:`_physical_stage` found; also the ERA realization at the chosen
+    order that the trust assessed (:func:`harness.pipeline.identify.identify` reports it)."""
+    fm, markov, diagram, pm, cb = found.fm, found.markov, found.diagram, found.physical, found.cbsi
+    sens = found.sensors
     mass = correction_mass(correction)
     corrected, sub, attempts = correct_with_fallback(cb, sens, pm.mpc, subset, mass=mass)
     notes = _notes(fm, markov, diagram, pm, rule, periodic, sens, sub, attempts, corrected)
@@ -282,14 +322,14 @@ def identify_periodic(
     err = None if corrected is not None else "; ".join(
         f"modes {list(s)}: {e}" for s, e in attempts) or None
     trust = assess(markov, r, pm.indices, cb, pm.mpc, corrected, err,
-                   [list(sub)] if sub else [], list(sens), colloc, exp.output_quantity,
+                   [list(sub)] if sub else [], list(sens), found.colloc, exp.output_quantity,
                    n_boot=n_boot, seed=seed, other_orders=higher_orders(diagram, r.order),
                    mass=mass, boot_workers=boot_workers)
     return PeriodicIdentification(
         frf=fm, markov=markov, dt=fm.dt, period=fm.period, diagram=diagram, physical=pm,
-        damping_range=chain_damping_range(diagram, pm), modes=modes, cbsi=cb,
+        damping_range=chain_damping_range(diagram, pm), modes=found.modes, cbsi=cb,
         corrected=corrected, subset=sub, attempts=attempts, sensors=sens, notes=notes,
-        trust=trust)
+        trust=trust), r
 
 
 def _notes(fm: FrfMarkov, markov: np.ndarray, diagram: StabilizationDiagram,
