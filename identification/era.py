@@ -24,6 +24,7 @@ those patches with it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg as sla
@@ -137,9 +138,9 @@ class _DenseProducts:
 
 class _FftProducts:
     """The same products with the block Hankel H(0) of a Markov sequence (or its transpose,
-    ``transposed``), by FFT (:mod:`identification.hankel_fft`), never formed: in float32
-    the spectra are complex64 (scaled by a power of two, exactly, when the data are near
-    float32's range), in float64 complex128."""
+    ``transposed``), by FFT (:mod:`identification.hankel_fft`), never formed: in float64
+    the spectra are complex128, in float32 the same spectra rounded to complex64 (scaled by
+    a power of two, exactly, when the data are near float32's range)."""
 
     def __init__(self, markov: np.ndarray, rows: int, cols: int, transposed: bool):
         t = markov[1 : rows + cols]
@@ -152,16 +153,18 @@ class _FftProducts:
         self._f64: FftHankel | None = None
 
     def _op(self, single: bool) -> FftHankel:
-        if single:
-            if self._f32 is None:
-                scale = 1.0
-                if not 1e-30 < self.amax < 1e30:
-                    scale = 2.0 ** -np.floor(np.log2(self.amax))
-                self._f32 = fft_hankel(*self._args, dtype=np.float32, scale=scale)
-            return self._f32
+        # one transform of the Markov parameters: the float32 spectra are the float64 ones
+        # rounded (FftHankel.single)
         if self._f64 is None:
             self._f64 = fft_hankel(*self._args)
-        return self._f64
+        if not single:
+            return self._f64
+        if self._f32 is None:
+            scale = 1.0
+            if not 1e-30 < self.amax < 1e30:
+                scale = 2.0 ** -np.floor(np.log2(self.amax))
+            self._f32 = self._f64.single(scale)
+        return self._f32
 
     def _apply(self, x: np.ndarray, single: bool, left: bool) -> np.ndarray:
         op = self._op(single)
@@ -184,8 +187,9 @@ class _FftProducts:
 class MarkovHankel:
     """The block Hankel H(0) of ``rows`` x ``cols`` blocks of ``markov`` (N, p, m), not
     formed: :func:`leading_svd` of it forms it only for the thin SVD, and otherwise
-    multiplies by it with FFTs (:mod:`identification.hankel_fft`), a few times cheaper
-    than the dense products and without the (rows p, cols m) matrix in memory."""
+    multiplies by it with FFTs (:mod:`identification.hankel_fft`, :attr:`products`), a few
+    times cheaper than the dense products and without the (rows p, cols m) matrix in
+    memory."""
 
     markov: np.ndarray
     rows: int
@@ -199,6 +203,15 @@ class MarkovHankel:
     def dense(self) -> np.ndarray:
         """H(0) itself (:func:`block_hankel`)."""
         return block_hankel(self.markov, self.rows, self.cols)
+
+    @cached_property
+    def products(self) -> _FftProducts:
+        """The products with the tall side of H(0) (H(0), or its transpose when it is wide)
+        by FFT, as :func:`leading_svd` makes them: built on first use and kept, so that the
+        passes of :func:`_leading_svd_sized` over the same Hankel transform its Markov
+        parameters once."""
+        rows_p, cols_m = self.shape
+        return _FftProducts(self.markov, self.rows, self.cols, transposed=cols_m > rows_p)
 
 
 def _orth(x: np.ndarray) -> np.ndarray:
@@ -327,24 +340,20 @@ def _cholesky_orth(x: np.ndarray) -> np.ndarray | None:
     return sla.solve_triangular(r, x.T, trans="T", lower=False, check_finite=False).T
 
 
-def _projected_svd(q: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _projected_svd(q: np.ndarray, a: np.ndarray | _DenseProducts | _FftProducts
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Triplets ``U, s, Vt`` of the projection ``b = Q^T a`` rotated back, ``U = Q Ub``: so
-    ``U^T a = diag(s) Vt`` holds exactly (to float64 round-off) whatever Q is.
+    ``U^T a = diag(s) Vt`` holds exactly (to float64 round-off) whatever Q is. ``a`` is a
+    matrix or the products with one (``b`` is then ``(a^T Q)^T``, one float64 pass: the
+    randomized SVD's last step and the bootstrap replicate's, :mod:`identification.
+    uncertainty`).
 
     When every singular value of b is above ``_GRAM_SVD_MIN`` of the largest (a noise
     floor), they come from ``eigh(b b^T)`` (ell x ell; squaring costs them at most
     ``eps / _GRAM_SVD_MIN^2`` = 1e-8 relative accuracy) and ``Vt = Ub^T b / s``; else (exact
     data of low rank: values at round-off) from the QR of ``b^T = Qb Rb`` and an SVD of the
     small ``Rb^T``, ``Vt = Vr Qb^T``, exact for every value."""
-    if isinstance(a, (_DenseProducts, _FftProducts)):
-        return _svd_of_projection(q, a.rmul(q).T)
-    return _svd_of_projection(q, q.T @ a)
-
-
-def _svd_of_projection(q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray]:
-    """:func:`_projected_svd` given the projection ``b = Q^T a`` itself (a caller that
-    applies ``a`` without forming it, e.g. the bootstrap's FFT Hankel products)."""
+    b = a.rmul(q).T if isinstance(a, (_DenseProducts, _FftProducts)) else q.T @ a
     lam, ub = sla.eigh(b @ b.T, driver="evd", check_finite=False)
     if lam[0] > _GRAM_SVD_MIN**2 * lam[-1]:
         lam, ub = lam[::-1], ub[:, ::-1]
@@ -400,7 +409,7 @@ def leading_svd(h: np.ndarray, k: int, seed: int = 0, *, signal_only: bool = Fal
     # Work from the short side: the range finder runs on h or h.T, whichever has fewer columns.
     wide = N > M
     if isinstance(h, MarkovHankel):
-        a = _FftProducts(h.markov, h.rows, h.cols, transposed=wide)
+        a = h.products
     else:
         a = _DenseProducts(h.T if wide else h)
     q, _ = _range_basis(a, ell, rng, k, focus=signal_only)
