@@ -207,10 +207,10 @@ def mode_methods(
         the correction mixes the modes of a close group, so a group's CBSI shapes can be
         uncertain (one mode's amplitude leaks into its neighbour's) while its corrected
         shapes are not (truss at 1 %, seed 0: the
-        24.27 Hz mode, MPC 0.52, CBSI shape uncertainty 0.14 against the limit 0.1, is
-        reported with the standard shape, MAC 0.971, where its corrected shape has 0.9999;
-        its correction succeeds in only 20 of 30 replicates there, so its corrected shape
-        has no interval and the CBSI rule stays).
+        24.27 Hz mode, MPC 0.52, has CBSI shape uncertainty 0.14 against the limit 0.1 and
+        corrected shape uncertainty 0.089, so it is reported with its corrected shape, MAC
+        0.9999, not the standard one, 0.971). Where the correction succeeds in too few
+        replicates for the corrected shape to have an interval, the CBSI rule stays.
 
     Returns
     -------

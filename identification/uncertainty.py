@@ -252,8 +252,13 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
         cm = cm.subset(np.asarray(modes, dtype=int))
     fit = None
     if refine and groups:
-        ref = refined_group_modes(markov, r, cm, sorted(i for g in groups for i in g))
-        cm, fit = ref.modes, ref.fit
+        try:
+            ref = refined_group_modes(markov, r, cm, sorted(i for g in groups for i in g))
+            cm, fit = ref.modes, ref.fit
+        except IdentificationError:
+            # groups that are not modes of this realization: the correction below records
+            # the error, as it does without the refinement
+            pass
     cm = _displacement(cm, output_quantity)
     if not collocated:
         # no driving point: no mass normalization, only frequency, damping and MPC
@@ -298,6 +303,33 @@ def corrected_owner(corrected: CorrectedModel | None) -> np.ndarray:
     owner = np.empty(corrected.T.shape[1], dtype=int)
     owner[cols] = rows
     return owner
+
+
+def _pair_corrected(co: CorrectedModel, co0: CorrectedModel, owner0: np.ndarray,
+                    coupled: list[int]) -> np.ndarray | None:
+    """For each nominal corrected mode, its replicate corrected mode; None when a coupled
+    one has no partner. Both models correct CBSI models in the nominal's mode order, so an
+    uncoupled corrected mode is its CBSI mode in both (paired by that owner); only the
+    coupled ones, which T mixes within their group, are paired by frequency and shape.
+    Pairing every corrected mode that way threw a replicate's whole correction away when
+    one far, noisy uncoupled mode missed its partner (truss at 5 %, seed 0: 21 of 30
+    replicates, so the corrected quantities had no interval)."""
+    owner = corrected_owner(co)
+    by_owner = {int(o): j for j, o in enumerate(owner)}
+    mixed = {int(i) for i in coupled}
+    pm = np.array([by_owner.get(int(o), -1) if int(o) not in mixed else -1 for o in owner0])
+    free0 = np.array([i for i, o in enumerate(owner0) if int(o) in mixed], dtype=int)
+    free = np.array([j for j, o in enumerate(owner) if int(o) in mixed], dtype=int)
+    if free0.size:
+        if free.size == 0:
+            return None
+        sub = pair_to_nominal(np.sqrt(co.omega2[free]).astype(complex), co.phi_y[:, free],
+                              np.sqrt(co0.omega2[free0]).astype(complex),
+                              co0.phi_y[:, free0])
+        if np.any(sub < 0):
+            return None
+        pm[free0] = free[sub]
+    return None if np.any(pm < 0) else pm
 
 
 def _warm_start(r0: DiscreteRealization, rows: int, cols: int, seed: int) -> np.ndarray | None:
@@ -828,9 +860,8 @@ def modal_intervals(
             co = correct(cb, sensors=sensors, modes=groups, weights=weights, mass=mass)
         except IdentificationError:
             return False
-        pm = pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
-                             np.sqrt(co0.omega2).astype(complex), co0.phi_y)
-        if np.any(pm < 0):
+        pm = _pair_corrected(co, co0, owner0, coupled)
+        if pm is None:
             return False
         s = np.sign(np.sum(co.phi_y[:, pm] * co0.phi_y, axis=0))
         s = np.where(s == 0, 1.0, s)

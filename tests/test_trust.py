@@ -55,6 +55,18 @@ def test_truss_reported_shapes_at_least_as_good_as_the_standard_technique(truss_
     assert {m["method"] for m in s["modes"]} >= {"standard"}
 
 
+def test_truss_close_group_reports_its_corrected_shapes(truss_1pct):
+    """Truss at 1 %, seed 0: the 24.27/24.39/24.71 Hz group's corrected shapes have
+    intervals (every replicate's correction pairs: a far uncoupled mode that misses its
+    partner no longer discards it) and are reported (MAC 0.9999, 0.9994, 0.9999; the
+    standard technique's 0.971, 0.951, 0.993). Before the mend 10 of 30 replicates were
+    discarded and the 24.27 Hz mode was reported with its standard shape."""
+    group = [m for m in truss_1pct["modes"] if 24.0 < m["freq_hz"]["exact"] < 25.0]
+    assert len(group) == 3
+    assert [m["method"] for m in group] == ["corrected"] * 3
+    assert min(m["mac"]["reported"] for m in group) > 0.999
+
+
 def test_truss_intervals_contain_most_exact_damping_ratios(truss_1pct):
     """90 % intervals: on one record most exact complex-mode damping ratios lie inside
     (coverage over Monte Carlo trials is docs/uncertainty.md's table; here a loose

@@ -124,14 +124,16 @@ def _other_orders(noisy: np.ndarray, dt: float, r, spread: int) -> tuple:
 
 def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
         margin: int = 0, spread: int = 0, unmodelled: bool = False,
-        refine: bool = False) -> dict:
+        refine: bool = False, mass: str = "raise") -> dict:
     """One cell; ``margin`` extra states in the nominal ERA and the replicates (the
     reported modes are then the n nominal modes nearest the exact poles, as the harness
     keeps its physical modes out of a stabilized order above 2n); ``spread``: the
     model-order term over the orders order + 2, ..., order + spread (0: none);
     ``unmodelled``: the unmodelled-dynamics term (the residual peaks' refit);
     ``refine``: the grouped modes refined by maximum likelihood, in the nominal and in the
-    replicates (``identify(..., refine="ml")``)."""
+    replicates (``identify(..., refine="ml")``); ``mass``: the correction's generalized-mass
+    rule, nominal and replicates ("shrink" is the pipeline's default correction,
+    "constrained"; "raise" the paper's, this study's default since its first tables)."""
     scene = scenes.load(name)
     mk, nom0, groups, tr = _exact(scene)
     n = scene.n
@@ -158,7 +160,7 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
                 keep = np.flatnonzero(hit >= 0)
             nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
                                          groups=groups, realization=r, modes=keep,
-                                         refine=refine)
+                                         refine=refine, mass=mass)
             if nom.cbsi.n_modes != n:
                 groups_t = None  # a lost mode: the group's indices no longer apply
                 nom = nominal_identification(noisy, scene.dt, order, scene.collocated,
@@ -168,7 +170,8 @@ def run(name: str, noise: float, trials: int, boot: int, seed0: int = 0,
             iv = modal_intervals(noisy, scene.dt, order, scene.collocated, groups=groups_t,
                                  n_boot=boot, seed=10_000 + t, realization=r, modes=keep,
                                  other_orders=_other_orders(noisy, scene.dt, r, spread),
-                                 unmodelled=unmodelled, refine=refine and bool(groups_t))
+                                 unmodelled=unmodelled, refine=refine and bool(groups_t),
+                                 mass=mass)
         except idn.IdentificationError:
             fails += 1
             continue
@@ -223,6 +226,9 @@ def main() -> None:
     ap.add_argument("--bias", action="store_true", help="print the estimand's bias only")
     ap.add_argument("--spread", type=int, default=0,
                     help="model-order term over this many extra states (even; 0: none)")
+    ap.add_argument("--mass", choices=("raise", "shrink"), default="raise",
+                    help="generalized-mass rule of the correction (shrink: the pipeline's "
+                         "default, raise: the paper's)")
     ap.add_argument("--refine", action="store_true",
                     help="the grouped modes refined by maximum likelihood (refine='ml')")
     ap.add_argument("--unmodelled", action="store_true",
@@ -240,7 +246,7 @@ def main() -> None:
         for name in a.scenes:
             for noise in a.noise:
                 r = run(name, noise, a.trials, a.boot, margin=a.margin, spread=a.spread,
-                         unmodelled=a.unmodelled, refine=a.refine)
+                         unmodelled=a.unmodelled, refine=a.refine, mass=a.mass)
                 cov = " | ".join(
                     f"{c:.2f} ±{e:.2f} ({m})" if m else "n/a"
                     for c, e, m in (r["coverage"][k] for k in KEYS))
