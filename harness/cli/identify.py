@@ -197,6 +197,9 @@ def run(args: argparse.Namespace) -> int:
     print(data_units_line(exp))
     print("frequencies Hz, damping ratios, MPC and EMAC dimensionless")
     print(table(s))
+    for note in ident.notes:
+        if note.startswith("refine="):  # what --refine did (or why it kept ERA's modes)
+            print(note)
     if args.out is not None:
         print(f"writing {args.out}", file=sys.stderr, flush=True)
         files = _write(args.out, exp, ident, s, scores, args.file)
