@@ -40,7 +40,8 @@ from .modal import ComplexModes
 
 #: The search stops when no step changes the weighted cost by this fraction.
 TOLERANCE = 1e-10
-#: At most this many cost evaluations per refined unknown.
+#: At most this many steps' evaluations per refined unknown (scipy's count for MINPACK's
+#: LM, which leaves out the finite-difference Jacobian's own evaluations).
 MAX_EVALUATIONS_PER_UNKNOWN = 60
 
 
@@ -55,7 +56,8 @@ class ModalRefinement:
     refined : indices into ``modes`` of the refined modes.
     cost_start, cost : mean squared weighted residual (about 1 for a model that fits to
         the noise level), at the nominal modes and at the refined ones.
-    n_evaluations : cost evaluations the search used.
+    n_evaluations : residual evaluations the search used, its finite-difference Jacobians'
+        included.
     converged : the search met its tolerance and every refined pole stayed stable and
         nearest to its own nominal pole; when False, ``modes`` are the nominal ones.
     reason : why the nominal modes were kept ("" when ``converged``).
@@ -89,6 +91,14 @@ def _modal_response(c: np.ndarray, g: np.ndarray, lam: np.ndarray, dt: float,
 def _discrete_rows(modes: ComplexModes, dt: float) -> np.ndarray:
     z = np.exp(modes.lam * dt)
     return modes.b * ((z - 1) / modes.lam)[:, None]
+
+
+def modal_markov(modes: ComplexModes, dt: float, n: int) -> np.ndarray:
+    """(n, p, m) Markov parameters of the modes alone (ZOH pulse response; ``Y_0`` = the
+    modes' direct term), for a model known by its modes only (a stabilization level)."""
+    out = _modal_response(modes.c, _discrete_rows(modes, dt), modes.lam, dt, n)
+    out[0] = modes.d
+    return out
 
 
 def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: list[int],
@@ -147,6 +157,10 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
             f"refine must list distinct mode indices in 0..{modes.n_modes - 1}, got {refine!r}")
     lam0 = modes.lam[idx]
     g_all = _discrete_rows(modes, dt)[idx]                   # (K, m)
+    if not np.all(np.isfinite(g_all)) or np.any(np.max(np.abs(g_all), axis=1) == 0):
+        raise IdentificationError(
+            "a mode to refine has no finite, nonzero input row (no input excites it): "
+            "leave it out of refine")
     held = fit - _modal_response(modes.c[:, idx], g_all, lam0, dt, n)
     w = 1.0 / sigma                                          # (p, m)
     data = ((markov - held)[1:] * w).transpose(2, 0, 1)      # (m, N - 1, p), weighted
@@ -183,7 +197,10 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
             # search can step back out
             return (np.linalg.pinv(lhs) @ rhs[..., None])[..., 0].T
 
+    calls = [0]
+
     def residual(x: np.ndarray) -> np.ndarray:
+        calls[0] += 1
         a = columns(x)
         coef = solve(a)
         model = np.einsum("jka,as->jks", a, coef) * w.T[:, None, :]
@@ -203,20 +220,21 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
                             ftol=TOLERANCE, gtol=TOLERANCE,
                             max_nfev=MAX_EVALUATIONS_PER_UNKNOWN * x0.size)
     except (np.linalg.LinAlgError, ValueError) as exc:
-        return nominal(f"the search failed: {exc}", 0, cost_start)
+        return nominal(f"the search failed: {exc}", calls[0], cost_start)
     cost = float(np.mean(sol.fun ** 2))
+    nfev = calls[0]
     if not sol.success:
-        return nominal(f"the search did not converge: {sol.message}", sol.nfev, cost)
+        return nominal(f"the search did not converge: {sol.message}", nfev, cost)
     lam, g = unpack(sol.x)
     if np.any(lam.real >= 0):
-        return nominal("a refined pole is not stable", sol.nfev, cost)
+        return nominal("a refined pole is not stable", nfev, cost)
     others = np.delete(modes.lam, idx)
     for r, lr in enumerate(lam):
         own = abs(lr - lam0[r])
         rivals = np.concatenate([np.delete(lam0, r), others])
         if rivals.size and own >= np.min(np.abs(rivals - lr)):
             return nominal(f"the refined pole {lr:.4g} rad/s is nearer another mode than "
-                           "its own", sol.nfev, cost)
+                           "its own", nfev, cost)
     coef = solve(columns(sol.x))
     c_new = (coef[:n_k] + 1j * coef[n_k:]).T                # (p, K)
     z = np.exp(lam * dt)
@@ -224,12 +242,12 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
     lam_all[idx] = lam
     b_all[idx] = g * (lam / (z - 1))[:, None]
     c_all[:, idx] = c_new
-    if np.any(np.diff(np.abs(lam_all)) < 0):
-        return nominal("the refined modes change the modes' frequency order", sol.nfev, cost)
+    if np.any(np.argsort(np.abs(lam_all), kind="stable")
+              != np.argsort(np.abs(modes.lam), kind="stable")):
+        return nominal("the refined modes change the modes' frequency order", nfev, cost)
     refined = ComplexModes(lam=lam_all, b=b_all, c=c_all, d=modes.d, excluded=modes.excluded)
     model = held + _modal_response(c_new, g, lam, dt, n)
-    return ModalRefinement(refined, tuple(idx), cost_start, cost, int(sol.nfev), True, "",
-                           model)
+    return ModalRefinement(refined, tuple(idx), cost_start, cost, nfev, True, "", model)
 
 
-__all__ = ["ModalRefinement", "refine_modes"]
+__all__ = ["ModalRefinement", "modal_markov", "refine_modes"]

@@ -86,7 +86,7 @@ from .era import (
 from .errors import IdentificationError
 from .indicators import mac, mpc
 from .modal import ComplexModes, _eig_modes, complex_modes_discrete
-from .modal_refinement import ModalRefinement, refine_modes
+from .modal_refinement import ModalRefinement, modal_markov, refine_modes
 from .output_quantity import to_displacement
 from .realization import DiscreteRealization, markov_parameters
 from .residual_refit import unmodelled_refit
@@ -173,9 +173,15 @@ class Nominal:
     cbsi: CbsiModel | None
     corrected: CorrectedModel | None
     correction_error: str | None
-    #: the Markov parameters of the refined model (``refine=True``), else None: the
-    #: realization's are the nominal model's
+    #: the Markov parameters of the refined model (``refine=True`` and the refinement
+    #: converged), else None: the realization's are the nominal model's
     fit: np.ndarray | None = None
+
+    @property
+    def refined(self) -> bool:
+        """Whether the nominal's group modes are the refined ones (the replicates and the
+        alternatives are then refined too)."""
+        return self.fit is not None
 
 
 def noise_level(markov: np.ndarray, realization: DiscreteRealization,
@@ -250,11 +256,12 @@ def nominal_identification(markov: np.ndarray, dt: float, order: int, collocated
     cm = complex_modes_discrete(r)
     if modes is not None:
         cm = cm.subset(np.asarray(modes, dtype=int))
-    fit = None
+    fit = None  # the refused or failed refinement keeps ERA's modes and their model
     if refine and groups:
         try:
             ref = refined_group_modes(markov, r, cm, sorted(i for g in groups for i in g))
-            cm, fit = ref.modes, ref.fit
+            if ref.converged:
+                cm, fit = ref.modes, ref.fit
         except IdentificationError:
             # groups that are not modes of this realization: the correction below records
             # the error, as it does without the refinement
@@ -283,6 +290,31 @@ def refined_group_modes(markov: np.ndarray, realization: DiscreteRealization,
     fit = markov_parameters(realization, markov.shape[0])
     return refine_modes(markov, realization.dt, modes, indices, fit,
                         noise_level(markov, realization, fit))
+
+
+def _refined_alternative(alternative: DiscreteRealization | ComplexModes,
+                         markov: np.ndarray, dt: float, nominal: ComplexModes,
+                         coupled: list[int], sigma: np.ndarray,
+                         output_quantity: str) -> DiscreteRealization | ComplexModes:
+    """An alternative estimate (another order's realization or modes, the unmodelled
+    refit) with its modes of the nominal's ``coupled`` modes refined as the nominal's were,
+    so that the interval compares like with like; the alternative as it is where a coupled
+    mode is missing from it or the refinement does not run."""
+    try:
+        cm = (alternative if isinstance(alternative, ComplexModes)
+              else complex_modes_discrete(alternative))
+        disp = _displacement(cm, output_quantity)
+    except IdentificationError:
+        return alternative
+    match = pair_to_nominal(disp.lam, disp.c, nominal.lam, nominal.c)
+    if not coupled or np.any(match[coupled] < 0):
+        return alternative
+    fit = (modal_markov(cm, dt, markov.shape[0]) if isinstance(alternative, ComplexModes)
+           else markov_parameters(alternative, markov.shape[0]))
+    try:
+        return refine_modes(markov, dt, cm, match[coupled].tolist(), fit, sigma).modes
+    except IdentificationError:
+        return alternative
 
 
 #: Extra triplets beyond the order in the replicates' warm-started SVD.
@@ -727,8 +759,8 @@ def modal_intervals(
         estimate, treated as ``other_orders`` are. Off by default; the harness turns it on.
     refine : the modes of ``groups`` refined by maximum likelihood
         (:func:`refined_group_modes`) in the nominal and in every replicate, so that the
-        intervals are those of the refined estimator. The ``other_orders`` and unmodelled
-        alternatives are not refined (their shifts can only widen an interval).
+        intervals are those of the refined estimator; the ``other_orders`` and unmodelled
+        alternatives have their modes of the groups refined the same way.
 
     Returns
     -------
@@ -761,6 +793,8 @@ def modal_intervals(
                                  output_quantity=output_quantity, realization=realization,
                                  mass=mass, refine=refine)
     r0 = nom.realization
+    # the replicates estimate as the nominal was estimated: refined only where it was
+    refine = nom.refined
     # the replicates re-simulate the nominal model: the refined one where it was refined
     era_fit = markov_parameters(r0, markov.shape[0])
     clean = era_fit if nom.fit is None else nom.fit
@@ -801,12 +835,16 @@ def modal_intervals(
         ok = match >= 0
         if refine and groups and np.all(ok[coupled]):
             # the replicate's own maximum-likelihood estimates of the coupled modes (the
-            # refinement keeps the modes' order, so ``match`` still holds)
+            # refinement keeps the modes' order, so ``match`` still holds); a replicate the
+            # refinement refuses is no draw of the refined estimator: left out
             try:
-                modes_b = refined_group_modes(noisy, rb, modes_b, match[coupled].tolist()).modes
-                cm = _displacement(modes_b, output_quantity)
+                ref_b = refined_group_modes(noisy, rb, modes_b, match[coupled].tolist())
             except IdentificationError:
                 return False
+            if not ref_b.converged:
+                return False
+            modes_b = ref_b.modes
+            cm = _displacement(modes_b, output_quantity)
         # A nominal mode unpaired among the stable ones may be there with its damping
         # estimate across zero: its frequency, damping and MPC are this replicate's draw.
         # Second stage only, so it never displaces a stable pair; CBSI and the correction
@@ -898,6 +936,9 @@ def modal_intervals(
         refit = unmodelled_refit(markov, r0, raw, sigma, fit=era_fit)
         if refit is not None:
             alternatives.append(refit)
+    if refine and groups:
+        alternatives = [_refined_alternative(a, markov, dt, cm0, coupled, sigma,
+                                             output_quantity) for a in alternatives]
     alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity, mass)
            for a in alternatives]
 

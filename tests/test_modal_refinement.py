@@ -4,8 +4,8 @@ Properties: on exact data the refinement recovers the exact modes from a perturb
 leaves an exact start where it is; on noisy data it estimates the close pair's damping
 better than ERA (its purpose: ERA's scatter is about 3x the Cramer-Rao bound on the truss);
 bad input is refused by name; the pipeline's ``refine="ml"`` brings the truss's coupled-block
-Xi error at 5 % noise from ERA's 0.061 to 0.014 (docs/uncertainty.md, "The Cramer-Rao bound
-of the Xi goal").
+Xi error at 5 % noise, seed 0, from ERA's 0.061 to 0.014 (the medians over 49 trials: 0.035
+and 0.0138; docs/uncertainty.md, "The Cramer-Rao bound of the Xi goal").
 """
 
 from __future__ import annotations
@@ -110,12 +110,17 @@ def test_noisy_data_the_close_pair_damping_is_better_than_eras():
     ({"refine": [1, 1]}, "refine must list"),
     ({"refine": []}, "refine must list"),
     ({"dt": 0.0}, "dt"),
+    ({"modes": "unexcited"}, "no finite, nonzero input row"),
 ])
 def test_bad_input_is_refused_by_name(kw, words):
     exact = close_pair(1)
     mk = markov_of(exact)
     args = {"markov": mk, "dt": DT, "modes": exact, "refine": [0, 1], "fit": mk,
             "noise_std": np.ones((6, 2))}
+    if kw.get("modes") == "unexcited":
+        b = exact.b.copy()
+        b[0] = 0.0
+        kw["modes"] = ComplexModes(lam=exact.lam, b=b, c=exact.c, d=exact.d)
     args.update(kw)
     with pytest.raises(idn.IdentificationError, match=words):
         refine_modes(**args)
@@ -143,6 +148,24 @@ def test_refined_intervals_are_the_refined_estimators():
     assert np.all(width[True] < width[False]), width
 
 
+def test_refined_intervals_compare_alternatives_refined_too():
+    """ERA at other orders is an alternative estimate; with the refinement its group modes
+    are refined before the comparison, so ERA's own scatter does not stretch the refined
+    interval (measured: 2.3x wider for the 2.00 Hz mode when the alternatives stayed ERA's)."""
+    exact = close_pair(0)
+    mk = markov_of(exact)
+    rms = np.sqrt(np.mean(mk[1:] ** 2, axis=0))
+    noisy = mk + 0.05 * rms * np.random.default_rng(7).standard_normal(mk.shape)
+    noisy[0] = 0.0
+    others = tuple(idn.era(noisy, dt=DT, order=o, rows=40, cols=40) for o in (8, 10))
+    kw = dict(collocated={}, rows=40, cols=40, groups=[[0, 1]], n_boot=20, seed=1,
+              workers=1, refine=True)
+    alone = modal_intervals(noisy, DT, 6, **kw)
+    both = modal_intervals(noisy, DT, 6, other_orders=others, **kw)
+    np.testing.assert_allclose(both.zeta_hi[:2] - both.zeta_lo[:2],
+                               alone.zeta_hi[:2] - alone.zeta_lo[:2], rtol=0.2)
+
+
 @pytest.fixture(scope="module")
 def truss_5pct():
     return {r: harness.run("planar_truss_36dof", noise=0.05, seed=0, n_boot=0,
@@ -163,8 +186,9 @@ def test_refine_choices_are_checked_before_any_work():
         harness.run("spring_mass_3dof", refine="mle", figures=False, n_boot=0)
 
 
-def test_noise_free_truss_is_unchanged_by_refinement():
-    """On exact data ERA's modes are the maximum-likelihood ones already."""
+def test_noise_free_3dof_is_unchanged_by_refinement():
+    """On exact data ERA's modes are the maximum-likelihood ones already (the paper's
+    3-DOF system, well-determined case)."""
     runs = {r: harness.run("spring_mass_3dof", n_boot=0, figures=False, refine=r)
             for r in ("none", "ml")}
     xi = {r: res.scores["xi_error"]["corrected"] for r, res in runs.items()}
@@ -183,4 +207,6 @@ def test_the_noise_level_weights_only_by_their_ratios():
     s = noise_level(noisy, r, fit)
     a = refine_modes(noisy, DT, cm, [0, 1], fit, s)
     b = refine_modes(noisy, DT, cm, [0, 1], fit, 7.0 * s)
+    assert a.converged and b.converged
+    assert not np.allclose(a.modes.lam, cm.lam, rtol=1e-9, atol=0)  # it moved
     np.testing.assert_allclose(a.modes.lam, b.modes.lam, rtol=1e-9)

@@ -228,6 +228,8 @@ def estimators(clean, exm, trials: int) -> None:
             continue
         sub = sorted(i for grp in groups for i in grp)
         t0 = time.process_time()
+        # ident.modes are displacement shapes, the measured quantity here (the truss
+        # measures displacement), as refined_group_modes needs
         ref = refined_group_modes(ident.markov, ident.era, ident.modes, sub)
         t_ref += time.process_time() - t0
         for name, modes in zip(rows, (ident.modes, ref.modes), strict=True):

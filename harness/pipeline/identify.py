@@ -344,7 +344,8 @@ def identify(
     check_refine(refine)
     if refine != "none" and periodic is not None and order is None:
         raise ExperimentError("refine='ml' is for the pulse/OKID route: the periodic route "
-                              "(periodic= without order=) does not refine; pass refine='none'")
+                              "(periodic= without order=) does not refine; pass "
+                              "refine='none' (--refine none)")
     with threadpool_limits(limits=1, user_api="blas"):
         return _identify(exp, order, sensors, subset, rows, cols, n_markov, emac_min,
                          periodic, n_boot, seed, correction, boot_workers, refine)
@@ -394,6 +395,9 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         )
     measured = all_modes.subset(keep)
     modes = _displacement_modes(measured, exp.output_quantity, notes)
+    # the standard technique's shapes are ERA's, whatever refine does: the baseline the
+    # other methods are compared with
+    standard = idn.standard_real_mode(modes.c)
     cb = idn.cbsi(modes, collocated=colloc)
     p = markov.shape[1]
     sens = list(range(p)) if sensors is None else list(sensors)
@@ -436,7 +440,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         cbsi=cb,
         corrected=corrected,
         subset=tuple(int(i) for i in sub),
-        standard=idn.standard_real_mode(modes.c),
+        standard=standard,
         sensors=tuple(sens),
         correction_error=err,
         notes=tuple(notes),
@@ -466,7 +470,11 @@ def _refined_modes(markov: np.ndarray, r: idn.EraResult, modes: idn.ComplexModes
     (with a note why) where the refinement kept ERA's."""
     from identification.uncertainty import refined_group_modes
 
-    res = refined_group_modes(markov, r, modes, [int(i) for i in indices])
+    try:
+        res = refined_group_modes(markov, r, modes, [int(i) for i in indices])
+    except idn.IdentificationError as exc:
+        notes.append(f"refine='ml' kept ERA's modes {[int(i) for i in indices]}: {exc}")
+        return None
     if not res.converged:
         notes.append(f"refine='ml' kept ERA's modes {list(res.refined)}: {res.reason}")
         return None

@@ -20,6 +20,7 @@ from harness.data.experiment import SI_OUTPUT_UNITS, Experiment, unit_label
 from harness.data.mcap_io import read_experiment, write_experiment
 from harness.errors import HarnessError
 from harness.pipeline import figures as plots
+from harness.pipeline.corrections import check_refine
 from harness.pipeline.identify import Identification, identify
 from harness.pipeline.scoring import exact_modes, pair_modes, score_experiment, scores_csv
 from harness.runner import Progress, as_progress
@@ -86,6 +87,7 @@ def run(
     boot_workers : threads of the bootstrap (default the cores available; the results do
         not depend on it), see :func:`harness.pipeline.identify.identify`.
     """
+    check_refine(refine)  # before the simulation, not after it
     sc = scenes.load(scene) if isinstance(scene, str) else scene
     if out is None:
         return _run(sc, noise, seed, sensors, None, order, subset, progress, figures,
