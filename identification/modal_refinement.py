@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from ._validate import positive_float
+from ._validate import index_list, positive_float, real_array
 from .errors import IdentificationError
 from .modal import ComplexModes
 
@@ -58,8 +58,9 @@ class ModalRefinement:
         the noise level), at the nominal modes and at the refined ones.
     n_evaluations : residual evaluations the search used, its finite-difference Jacobians'
         included.
-    converged : the search met its tolerance and every refined pole stayed stable and
-        nearest to its own nominal pole; when False, ``modes`` are the nominal ones.
+    converged : the search met its tolerance, every refined pole stayed stable and
+        nearest to its own nominal pole, and the modes kept their frequency order; when
+        False, ``modes`` are the nominal ones.
     reason : why the nominal modes were kept ("" when ``converged``).
     fit : (N, p, m) Markov parameters of the model: the held modes' response (``fit``
         of :func:`refine_modes` less the refined modes' nominal part) plus the refined
@@ -122,18 +123,24 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
     Returns
     -------
     ModalRefinement. The nominal modes come back (``converged=False``, with the reason)
-    when the search does not converge, a refined pole leaves the stable half-plane, or it
-    moves nearer another nominal pole than its own: the data do not support the refined
-    estimate then, and the nominal one is the safe answer.
+    when the search fails or does not converge, a refined pole leaves the stable
+    half-plane, it moves nearer another nominal pole than its own, or the refined modes
+    change the modes' frequency order: the data do not support the refined estimate then,
+    and the nominal one is the safe answer.
 
     Raises
     ------
-    IdentificationError for arrays of the wrong shape, a non-positive noise level, or
-    indices that are not modes.
+    IdentificationError for ``modes`` that are not ComplexModes, arrays of the wrong shape
+    or with NaN/inf, a non-positive ``dt`` or noise level, indices that are not distinct
+    modes, or a mode to refine that no input excites (its input row is zero).
     """
     dt = positive_float(dt, "dt")
-    markov = np.asarray(markov, dtype=float)
-    fit = np.asarray(fit, dtype=float)
+    if not isinstance(modes, ComplexModes):
+        raise IdentificationError(
+            f"modes must be ComplexModes, got {type(modes).__name__}: pass "
+            "complex_modes_discrete(realization) of the realization fit comes from")
+    markov = real_array(markov, "markov")
+    fit = real_array(fit, "fit")
     if markov.ndim != 3 or markov.shape[0] < 3:
         raise IdentificationError(
             f"markov must be (N, p, m) with N >= 3 Markov parameters, got {markov.shape}")
@@ -146,15 +153,17 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         raise IdentificationError(
             f"the modes have {modes.c.shape[0]} outputs and {modes.b.shape[1]} inputs, the "
             f"Markov parameters {p} and {m}: refine the modes of this record's realization")
-    sigma = np.asarray(noise_std, dtype=float)
-    if sigma.shape != (p, m) or not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
+    sigma = real_array(noise_std, "noise_std")
+    if sigma.shape != (p, m):
         raise IdentificationError(
-            f"noise_std must be ({p}, {m}) positive numbers (noise_level of the record), "
-            f"got shape {sigma.shape}")
-    idx = [int(i) for i in refine]
-    if not idx or len(set(idx)) != len(idx) or min(idx) < 0 or max(idx) >= modes.n_modes:
+            f"noise_std must be ({p}, {m}), one noise level per output and input "
+            f"(noise_level of the record), got shape {sigma.shape}")
+    if np.any(sigma <= 0):
+        bad = tuple(int(i) for i in np.argwhere(sigma <= 0)[0])
         raise IdentificationError(
-            f"refine must list distinct mode indices in 0..{modes.n_modes - 1}, got {refine!r}")
+            f"noise_std must be positive, got {float(sigma[bad]):.3g} at (output, input) {bad}: a "
+            "channel without noise has no likelihood weight; estimate it with noise_level")
+    idx = index_list(refine, "refine", modes.n_modes, "mode").tolist()
     lam0 = modes.lam[idx]
     g_all = _discrete_rows(modes, dt)[idx]                   # (K, m)
     if not np.all(np.isfinite(g_all)) or np.any(np.max(np.abs(g_all), axis=1) == 0):

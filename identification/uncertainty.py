@@ -19,6 +19,11 @@ Method (docs/uncertainty.md gives the reasoning and the coverage it reaches):
    modes is sought among its unstable underdamped pairs (frequency, damping and MPC only):
    a lightly damped mode's estimate scatters across zero damping, and dropping those draws
    would censor its damping's lower tail (the beam's 51 Hz mode, 4 of 30 replicates).
+   With ``refine=True`` (``identify(refine="ml")``) the nominal's group modes are their
+   maximum-likelihood estimates (:mod:`identification.modal_refinement`), the noise level
+   is the refined model's residual's, the replicates re-simulate the refined model and
+   refine their own group (keeping ERA's modes where the refinement refuses, as the
+   nominal does), and the alternatives of 6 and 7 have their group refined too.
 4. Interval per quantity from the replicates' spread. ``kind="normal"`` (default):
    ``q0 - bias +- t s`` with ``s`` the replicates' standard deviation (outliers beyond five
    robust sigmas, e.g. a mis-paired mode, left out), ``bias`` their mean minus the nominal
@@ -297,9 +302,11 @@ def _refined_alternative(alternative: DiscreteRealization | ComplexModes,
                          coupled: list[int], sigma: np.ndarray,
                          output_quantity: str) -> DiscreteRealization | ComplexModes:
     """An alternative estimate (another order's realization or modes, the unmodelled
-    refit) with its modes of the nominal's ``coupled`` modes refined as the nominal's were,
-    so that the interval compares like with like; the alternative as it is where a coupled
-    mode is missing from it or the refinement does not run."""
+    refit) with its modes of the nominal's ``coupled`` modes refined by maximum likelihood,
+    weighted by ``sigma`` (the refined nominal model's noise level), so that the interval
+    compares like with like; the alternative as it is (ERA's modes, as a refused
+    refinement leaves the nominal's) where a coupled mode is missing from it or the
+    refinement refuses."""
     try:
         cm = (alternative if isinstance(alternative, ComplexModes)
               else complex_modes_discrete(alternative))
@@ -337,12 +344,21 @@ def corrected_owner(corrected: CorrectedModel | None) -> np.ndarray:
     return owner
 
 
+def _undamped(omega2: np.ndarray) -> np.ndarray:
+    """Undamped natural frequencies (rad/s, complex for the pairing) of a corrected model's
+    ``omega2``; NaN where it is negative (an indefinite Kh): such a mode pairs with none and
+    has no frequency, without numpy's invalid-value warning on the user's console."""
+    om2 = np.asarray(omega2, dtype=float)
+    return np.sqrt(np.where(om2 >= 0, om2, np.nan)).astype(complex)
+
+
 def _pair_corrected(co: CorrectedModel, co0: CorrectedModel, owner0: np.ndarray,
                     coupled: list[int]) -> np.ndarray | None:
-    """For each nominal corrected mode, its replicate corrected mode; None when a coupled
-    one has no partner. Both models correct CBSI models in the nominal's mode order, so an
-    uncoupled corrected mode is its CBSI mode in both (paired by that owner); only the
-    coupled ones, which T mixes within their group, are paired by frequency and shape.
+    """For each nominal corrected mode, its partner in ``co`` (a replicate's correction or
+    another order's); None when a coupled one has no partner. Both models correct CBSI
+    models in the nominal's mode order, so an uncoupled corrected mode is its CBSI mode in
+    both (paired by that owner); only the coupled ones, which T mixes within their group,
+    are paired by frequency and shape.
     Pairing every corrected mode that way threw a replicate's whole correction away when
     one far, noisy uncoupled mode missed its partner (truss at 5 %, seed 0: 21 of 30
     replicates, so the corrected quantities had no interval)."""
@@ -355,13 +371,38 @@ def _pair_corrected(co: CorrectedModel, co0: CorrectedModel, owner0: np.ndarray,
     if free0.size:
         if free.size == 0:
             return None
-        sub = pair_to_nominal(np.sqrt(co.omega2[free]).astype(complex), co.phi_y[:, free],
-                              np.sqrt(co0.omega2[free0]).astype(complex),
+        sub = pair_to_nominal(_undamped(co.omega2[free]), co.phi_y[:, free],
+                              _undamped(co0.omega2[free0]),
                               co0.phi_y[:, free0])
         if np.any(sub < 0):
             return None
         pm[free0] = free[sub]
     return None if np.any(pm < 0) else pm
+
+
+def _corrected_at_nominal(co: CorrectedModel, co0: CorrectedModel, owner0: np.ndarray,
+                          coupled: list[int], paired: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The corrected shapes (sensors x modes), natural frequencies (modes,) in Hz and Xi
+    (modes x modes) of ``co`` in the nominal corrected model's mode order and shape signs,
+    as a replicate or another model order gives them: NaN for a corrected mode whose CBSI
+    mode did not pair (``paired``, (n_cbsi,) bool), which is the nominal's copy and says
+    nothing; None when a coupled mode has no partner (:func:`_pair_corrected`)."""
+    pm = _pair_corrected(co, co0, owner0, coupled)
+    if pm is None:
+        return None
+    s = np.sign(np.sum(co.phi_y[:, pm] * co0.phi_y, axis=0))
+    s = np.where(s == 0, 1.0, s)
+    real = paired[owner0]
+    n = owner0.size
+    phi = np.full(co0.phi_y.shape, np.nan)
+    phi[:, real] = (co.phi_y[:, pm] * s)[:, real]
+    freq = np.full(n, np.nan)
+    freq[real] = _undamped(co.omega2[pm])[real].real / (2 * np.pi)
+    xi = np.full((n, n), np.nan)
+    both = real[:, None] & real[None, :]
+    xi[both] = (co.Xi[np.ix_(pm, pm)] * np.outer(s, s))[both]
+    return phi, freq, xi
 
 
 def _warm_start(r0: DiscreteRealization, rows: int, cols: int, seed: int) -> np.ndarray | None:
@@ -553,14 +594,10 @@ def _values_at(alternative: DiscreteRealization | ComplexModes, nom: Nominal,
         co = correct(cb, sensors=sensors, modes=groups, weights=weights, mass=mass)
     except IdentificationError:
         return out
-    pm = pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
-                         np.sqrt(co0.omega2).astype(complex), co0.phi_y)
-    if np.any(pm < 0):
-        return out
-    sg = np.sign(np.sum(co.phi_y[:, pm] * co0.phi_y, axis=0))
-    sg = np.where(sg == 0, 1.0, sg)
-    out.update(xi=co.Xi[np.ix_(pm, pm)] * np.outer(sg, sg), phi_c=co.phi_y[:, pm] * sg,
-               freq_c=np.sqrt(co.omega2[pm]) / (2 * np.pi))
+    coupled = sorted(i for g in (groups or []) for i in g)
+    at_nominal = _corrected_at_nominal(co, co0, corrected_owner(co0), coupled, ok)
+    if at_nominal is not None:
+        out["phi_c"], out["freq_c"], out["xi"] = at_nominal
     return out
 
 
@@ -760,7 +797,9 @@ def modal_intervals(
     refine : the modes of ``groups`` refined by maximum likelihood
         (:func:`refined_group_modes`) in the nominal and in every replicate, so that the
         intervals are those of the refined estimator; the ``other_orders`` and unmodelled
-        alternatives have their modes of the groups refined the same way.
+        alternatives have their modes of the groups refined the same way. A replicate (or
+        alternative) whose refinement refuses, or that misses a group mode, keeps ERA's
+        modes, as the nominal estimate does where its refinement refuses.
 
     Returns
     -------
@@ -835,16 +874,17 @@ def modal_intervals(
         ok = match >= 0
         if refine and groups and np.all(ok[coupled]):
             # the replicate's own maximum-likelihood estimates of the coupled modes (the
-            # refinement keeps the modes' order, so ``match`` still holds); a replicate the
-            # refinement refuses is no draw of the refined estimator: left out
+            # refinement keeps the modes' order, so ``match`` still holds). Where it refuses,
+            # the replicate keeps ERA's modes, as the pipeline's estimate does: leaving such
+            # a replicate out dropped every mode's draw, and on the 3-DOF at 5 %, seed 2,
+            # 11 of 30 went, so no mode was resolved and the run read "too noisy"
             try:
                 ref_b = refined_group_modes(noisy, rb, modes_b, match[coupled].tolist())
             except IdentificationError:
-                return False
-            if not ref_b.converged:
-                return False
-            modes_b = ref_b.modes
-            cm = _displacement(modes_b, output_quantity)
+                ref_b = None
+            if ref_b is not None and ref_b.converged:
+                modes_b = ref_b.modes
+                cm = _displacement(modes_b, output_quantity)
         # A nominal mode unpaired among the stable ones may be there with its damping
         # estimate across zero: its frequency, damping and MPC are this replicate's draw.
         # Second stage only, so it never displaces a stable pair; CBSI and the correction
@@ -898,18 +938,10 @@ def modal_intervals(
             co = correct(cb, sensors=sensors, modes=groups, weights=weights, mass=mass)
         except IdentificationError:
             return False
-        pm = _pair_corrected(co, co0, owner0, coupled)
-        if pm is None:
+        at_nominal = _corrected_at_nominal(co, co0, owner0, coupled, cb_ok)
+        if at_nominal is None:
             return False
-        s = np.sign(np.sum(co.phi_y[:, pm] * co0.phi_y, axis=0))
-        s = np.where(s == 0, 1.0, s)
-        # a corrected mode whose CBSI mode did not pair is the nominal's copy: left out
-        real_c = cb_ok[owner0]
-        pc[b][:, real_c] = (co.phi_y[:, pm] * s)[:, real_c]
-        fc[b, real_c] = np.sqrt(co.omega2[pm])[real_c] / (2 * np.pi)
-        xi_b = co.Xi[np.ix_(pm, pm)] * np.outer(s, s)
-        both = real_c[:, None] & real_c[None, :]
-        xi[b][both] = xi_b[both]
+        pc[b], fc[b], xi[b] = at_nominal
         both_cb = cb_ok[:, None] & cb_ok[None, :]
         vd[b][both_cb] = co.Vd[both_cb]
         return True
@@ -956,7 +988,7 @@ def modal_intervals(
     if co0 is not None:
         iv["xi"] = replicate_interval(xi, co0.Xi, level, kind, min_valid, at("xi"))
         iv["phi_c"] = replicate_interval(pc, co0.phi_y, level, kind, min_valid, at("phi_c"))
-        iv["freq_c"] = replicate_interval(fc, np.sqrt(co0.omega2) / (2 * np.pi), level, kind,
+        iv["freq_c"] = replicate_interval(fc, _undamped(co0.omega2).real / (2 * np.pi), level, kind,
                                           min_valid, at("freq_c"))
     else:
         iv["freq_c"] = (np.full(n, nan),) * 2

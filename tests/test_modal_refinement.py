@@ -106,10 +106,15 @@ def test_noisy_data_the_close_pair_damping_is_better_than_eras():
     ({"fit": np.zeros((N - 1, 6, 2))}, "fit must have"),
     ({"noise_std": np.zeros((6, 2))}, "noise_std must be"),
     ({"noise_std": np.ones((2, 6))}, "noise_std must be"),
-    ({"refine": [0, 5]}, "refine must list"),
-    ({"refine": [1, 1]}, "refine must list"),
-    ({"refine": []}, "refine must list"),
+    ({"noise_std": -np.ones((6, 2))}, r"noise_std must be positive, got -1 at \(output, input\)"),
+    ({"refine": [0, 5]}, r"refine \[5\] out of range: there are 3 modes"),
+    ({"refine": [1, 1]}, "refine has repeated indices"),
+    ({"refine": []}, "refine is empty"),
+    ({"refine": [0.5]}, "refine must hold integers"),
+    ({"refine": None}, "refine must hold integers"),
     ({"dt": 0.0}, "dt"),
+    ({"markov": np.full((N, 6, 2), np.nan)}, "markov holds .* NaN"),
+    ({"modes": "not modes"}, "modes must be ComplexModes, got str"),
     ({"modes": "unexcited"}, "no finite, nonzero input row"),
 ])
 def test_bad_input_is_refused_by_name(kw, words):
@@ -179,6 +184,31 @@ def test_truss_5pct_refinement_brings_the_coupled_xi_near_its_bound(truss_5pct):
     notes = truss_5pct["ml"].identification.notes
     assert any("refine='ml': modes [8, 9, 10] refined" in n for n in notes), notes
     assert not any("refine" in n for n in truss_5pct["none"].identification.notes)
+    # what refine did is in scores.json too, not only on the console
+    assert truss_5pct["ml"].scores["refine"]["method"] == "ml"
+    assert truss_5pct["ml"].scores["refine"]["notes"] == [
+        n for n in notes if n.startswith("refine=")]
+    assert truss_5pct["none"].scores["refine"] == {"method": "none", "notes": []}
+
+
+def test_reported_mpc_is_the_refined_shapes(truss_5pct):
+    """identify's MPC of the physical modes (what `identify` prints and the trust rules
+    read) is that of the modes it reports, the refined ones under refine='ml'."""
+    for res in truss_5pct.values():
+        ident = res.identification
+        np.testing.assert_allclose(ident.mpc[ident.physical], idn.mpc(ident.modes.c),
+                                   rtol=1e-12)
+    a, b = (truss_5pct[r].identification for r in ("none", "ml"))
+    assert not np.allclose(a.mpc[a.physical][8:11], b.mpc[b.physical][8:11])
+
+
+def test_a_replicate_the_refinement_refuses_keeps_eras_modes():
+    """The estimate keeps ERA's modes where its refinement refuses, so a replicate does
+    too: leaving such replicates out dropped every mode's draw (the 3-DOF at 5 %, seed 2:
+    11 of 30, no mode resolved, verdict "too noisy"; with refine='none' the run is ok)."""
+    res = harness.run("spring_mass_3dof", noise=0.05, seed=2, refine="ml", figures=False)
+    assert res.scores["verdict"] == "ok"
+    assert res.identification.trust.intervals.n_valid.tolist() == [30, 30, 30]
 
 
 def test_refine_choices_are_checked_before_any_work():

@@ -350,3 +350,40 @@ def test_shrink_vd_keeps_confident_entries_and_zeroes_uncertain_ones(seed):
     assert np.max(np.abs(out)) < 1e-9 * max(1.0, np.max(np.abs(vd)))
     mid = idn.correction.shrink_vd(vd, np.ones((3, 3)))
     assert np.all(np.abs(mid) <= np.abs(vd)) and np.all(mid * vd >= 0)
+
+
+def test_an_uncoupled_corrected_mode_off_its_partner_keeps_the_coupled_block():
+    """An uncoupled corrected mode is its CBSI mode in both models, so a replicate's or
+    another order's is paired to the nominal's by its CBSI owner, not by frequency and
+    shape: one that has moved off its partner (here 1.5x its frequency) still leaves the
+    coupled block's Xi, shapes and frequencies, which the pairing by frequency and shape
+    over every corrected mode threw away (the truss's alternatives at 5 % noise)."""
+    from dataclasses import replace
+
+    from identification.uncertainty import (
+        _corrected_at_nominal,
+        corrected_owner,
+        pair_to_nominal,
+    )
+
+    cb = idn.cbsi(idn.complex_modes_discrete(idn.era(_exact(), DT, 6, **KW)),
+                  collocated={0: 1})
+    co0 = idn.correct(cb, modes=[[0, 1]])
+    owner0 = corrected_owner(co0)
+    far = int(np.flatnonzero(owner0 == 2)[0])
+    omega2 = co0.omega2.copy()
+    omega2[far] *= 2.25
+    co = replace(co0, omega2=omega2)
+    assert np.any(pair_to_nominal(np.sqrt(co.omega2).astype(complex), co.phi_y,
+                                  np.sqrt(co0.omega2).astype(complex), co0.phi_y) < 0)
+    phi, freq, xi = _corrected_at_nominal(co, co0, owner0, [0, 1], np.ones(3, bool))
+    block = [int(np.flatnonzero(owner0 == i)[0]) for i in (0, 1)]
+    assert np.array_equal(xi, co0.Xi)
+    assert np.array_equal(phi, co0.phi_y)
+    assert np.allclose(freq[block] * 2 * np.pi, np.sqrt(co0.omega2[block]), rtol=1e-14)
+    assert freq[far] * 2 * np.pi == pytest.approx(1.5 * np.sqrt(co0.omega2[far]))
+    # a corrected mode whose CBSI mode did not pair is the nominal's copy: NaN, not data
+    _, freq_u, xi_u = _corrected_at_nominal(co, co0, owner0, [0, 1],
+                                            np.array([True, True, False]))
+    assert np.isnan(freq_u[far]) and np.all(np.isnan(xi_u[far])) and np.all(
+        np.isfinite(xi_u[np.ix_(block, block)]))

@@ -166,6 +166,9 @@ def _write(out: Path, exp, ident, s: dict, scores: dict | None, source: str) -> 
              data_units_line(exp), "", "```", table(s), "```", ""]
     if s["correction_error"]:
         lines += [f"Correction failed: {s['correction_error']}", ""]
+    refined = [n for n in s["notes"] if n.startswith("refine=")]
+    if refined:
+        lines += [*(f"{n}." for n in refined), ""]
     for cap, path in figs.items():
         lines += [f"## {cap}", "", f"![{cap}]({path.relative_to(out).as_posix()})", ""]
     files.append(write_text(out / "report.md", "\n".join(lines)))

@@ -64,9 +64,11 @@ class Identification:
     ----------
     markov : (N, p, m) Markov parameters.
     era : the ERA realization.
-    all_modes : every complex mode of the realization; ``emac`` and ``mpc`` per mode.
+    all_modes : every complex mode of the realization; ``emac`` and ``mpc`` per mode
+        (``mpc[physical]`` is that of ``modes``: the refined shapes' under ``refine="ml"``).
     physical : indices into ``all_modes`` of the modes kept as physical.
-    modes : the physical complex modes; ``cbsi`` their CBSI model.
+    modes : the physical complex modes (the correction's group refined under
+        ``refine="ml"``); ``cbsi`` their CBSI model.
     corrected : the corrected model, or None when the correction failed (``correction_error``).
     subset : the CBSI modes coupled by the correction; ``groups`` the same as the groups
         each solved on its own (their union is ``subset``).
@@ -323,12 +325,15 @@ def identify(
     refine : "none" (default): the correction reads ERA's modes. "ml": the modes of the
         correction's groups are first replaced by their maximum-likelihood estimates on the
         Markov parameters, the other modes held at ERA's
-        (:func:`identification.modal_refinement.refine_modes`; pulse/OKID route only).
+        (:func:`identification.modal_refinement.refine_modes`; not the periodic route's
+        own ERA: ``periodic=`` needs ``order=`` with it).
         On the truss at 5 % noise it brings the coupled-block Xi error from 0.035 to 0.014
         (median of 49 trials; the Cramer-Rao bound of the record is 0.013) and the
         coupled shapes' MAC from 0.989 to 0.999 (docs/uncertainty.md, "The Cramer-Rao
         bound of the Xi goal"). The bootstrap replicates (``n_boot``) refine theirs too,
-        so the intervals are the refined estimator's.
+        so the intervals are the refined estimator's; a replicate whose refinement is
+        refused keeps ERA's modes, as the estimate itself does. Where there is no group
+        (nothing to couple) nothing is refined, and a note says so.
 
     The ``markov``, ``era``, ``all_modes``, ``emac`` and ``mpc`` fields are in the measured
     quantity; ``modes``, ``cbsi``, ``corrected`` and ``standard`` in displacement.
@@ -411,12 +416,18 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
         groups = [subset_modes(mpc_kept, emac[keep], len(sens), subset)]
     sub = np.sort(np.concatenate(groups)) if groups else np.zeros(0, dtype=int)
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
+    if refine == "ml" and not sub.size:
+        notes.append("refine='ml': nothing refined (no correction group)")
     if refine == "ml" and sub.size:
         refined = _refined_modes(markov, r, measured, sub, notes)
         if refined is not None:
             # CBSI is per mode: only the refined modes' CBSI shapes change
             modes = _displacement_modes(refined, exp.output_quantity, [])
             cb = idn.cbsi(modes, collocated=colloc)
+            # the reported modes' MPC is the refined shapes' (the intervals centre on it)
+            mpc_kept = np.atleast_1d(idn.mpc(refined.c))
+            mpc_all = mpc_all.copy()
+            mpc_all[keep] = mpc_kept
     corrected, err = _run_correction(cb, sens, [g.tolist() for g in groups], correction)
     if not groups:
         notes.append("no correction: no complex mode to couple")

@@ -156,6 +156,9 @@ def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Pat
                      correction=correction, boot_workers=boot_workers, refine=refine, **boot)
     scores = score_experiment(ident, exp, noise)
     scores["seed"] = int(seed)
+    # what refine did, in the files as on the console (extends the pinned keys)
+    scores["refine"] = {"method": refine,
+                        "notes": [n for n in ident.notes if n.startswith("refine=")]}
     scores["wall_time_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
         _log(progress, "[4/4] writing scores, figures and report")
@@ -336,6 +339,8 @@ def _report_text(sc: Scene, exp: Experiment, scores: dict, files: dict[str, Path
         f"ERA order {scores['era_order']}, {scores['n_identified']} physical modes kept "
         f"(EMAC), correction subset {len(scores['subset'])} lowest-MPC modes.",
         "",
+        *[f"{n}." for n in (scores.get("refine") or {}).get("notes", [])],
+        *([""] if (scores.get("refine") or {}).get("notes") else []),
         "```",
         modal_table(scores, exp),
         "```",
