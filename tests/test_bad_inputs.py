@@ -21,6 +21,7 @@ import harness
 import identification as idn
 import scenes
 from harness.cli import main
+from identification.modal_refinement import refine_modes
 
 TINY = ["spring_mass_3dof", "--samples", "200"]
 
@@ -118,6 +119,8 @@ CLI_USAGE = [
     ("BI-52", ["sweep", "chain:foo=1", "--trials", "1", "--out", "DIR"], ["foo"]),
     ("BI-54", ["table1", "chain:n=3", "--out", "DIR"], ["without keywords", "'chain'"]),
     ("BI-55", ["table1", "bridge", "--out", "DIR"], ["unknown scene 'bridge'"]),
+    ("BI-59", ["run", "spring_mass_3dof", "--refine", "mle", "--out", "DIR"],
+     ["invalid choice: 'mle'"]),
 ]
 
 
@@ -297,6 +300,12 @@ LIBRARY = [
         P.continuous().to_statespace()), "sampling interval"),
     ("BI-49", lambda: scenes.load("chain", n="abc"), "n must be an integer"),
     ("BI-50", lambda: idn.markov_from_statespace(R.to_statespace(), 0), "positive integer"),
+    ("BI-60", lambda: refine_modes(MARKOV, 0.1, idn.complex_modes_discrete(R), [0.5], MARKOV,
+                                   np.ones((3, 1))), "refine must hold integers, got [0.5]"),
+    ("BI-61", lambda: refine_modes(MARKOV, 0.1, R, [0], MARKOV, np.ones((3, 1))),
+     "modes must be ComplexModes, got EraResult"),
+    ("BI-62", lambda: refine_modes(MARKOV, 0.1, idn.complex_modes_discrete(R), [0], MARKOV,
+                                   -np.ones((3, 1))), "noise_std must be positive, got -1"),
 ]
 
 
