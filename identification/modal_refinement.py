@@ -32,17 +32,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ._validate import index_list, positive_float, real_array
 from .errors import IdentificationError
+from .levenberg_marquardt import levenberg_marquardt
 from .modal import ComplexModes
 
-#: The search stops when no step changes the weighted cost by this fraction.
+#: The search stops when a step lowers the weighted cost by at most this fraction (or no
+#: step lowers it).
 TOLERANCE = 1e-10
-#: At most this many steps' evaluations per refined unknown (scipy's count for MINPACK's
-#: LM, which leaves out the finite-difference Jacobian's own evaluations).
-MAX_EVALUATIONS_PER_UNKNOWN = 60
+#: At most this many Levenberg-Marquardt steps (the truss's close group takes 4-6).
+MAX_ITERATIONS = 100
 
 
 @dataclass(frozen=True)
@@ -56,8 +56,8 @@ class ModalRefinement:
     refined : indices into ``modes`` of the refined modes.
     cost_start, cost : mean squared weighted residual (about 1 for a model that fits to
         the noise level), at the nominal modes and at the refined ones.
-    n_evaluations : residual evaluations the search used, its finite-difference Jacobians'
-        included.
+    n_evaluations : residual evaluations the search used (each accepted one also gives
+        the normal equations of the next step, from its analytic Jacobian).
     converged : the search met its tolerance, every refined pole stayed stable and
         nearest to its own nominal pole, and the modes kept their frequency order; when
         False, ``modes`` are the nominal ones.
@@ -193,48 +193,100 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         ge = g.T[:, :, None] * e[None]                       # (m, K, N - 1)
         return np.concatenate([2 * ge.real, -2 * ge.imag], axis=1).transpose(0, 2, 1)
 
-    def solve(a: np.ndarray) -> np.ndarray:
+    def normal_solve(a: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         # per output s the weighted least squares over every input's rows: the normal
-        # equations of the stacked rows, sum_j w[s, j]^2 A_j^T A_j
+        # equations of the stacked rows, sum_j w[s, j]^2 A_j^T A_j; rhs (s, 2K, q)
         gram = np.einsum("jka,jkb->jab", a, a)               # (m, 2K, 2K)
         lhs = np.einsum("sj,jab->sab", w**2, gram)
-        rhs = np.einsum("sj,jka,jks->sa", w, a, data)
         try:
-            return np.linalg.solve(lhs, rhs[..., None])[..., 0].T  # (2K, p)
+            return np.linalg.solve(lhs, rhs)
         except np.linalg.LinAlgError:
             # two refined poles met (singular columns): the minimum-norm columns, so the
             # search can step back out
-            return (np.linalg.pinv(lhs) @ rhs[..., None])[..., 0].T
+            return np.linalg.pinv(lhs) @ rhs
+
+    def solve(a: np.ndarray) -> np.ndarray:
+        rhs = np.einsum("sj,jka,jks->sa", w, a, data)
+        return normal_solve(a, rhs[..., None])[..., 0].T     # (2K, p)
 
     calls = [0]
 
-    def residual(x: np.ndarray) -> np.ndarray:
+    def evaluate(x: np.ndarray) -> tuple[float, tuple]:
+        # the weighted cost at x, and what the normal equations there reuse
         calls[0] += 1
-        a = columns(x)
-        coef = solve(a)
-        model = np.einsum("jka,as->jks", a, coef) * w.T[:, None, :]
-        return (data - model).ravel()
+        lam, g = unpack(x)
+        # a trial step far into the right half-plane overflows: an inf or NaN cost, which
+        # the search refuses like any step that does not lower the cost
+        with np.errstate(over="ignore", invalid="ignore"):
+            a = columns(x)
+            if not np.all(np.isfinite(a)):
+                return np.inf, None
+            coef = solve(a)
+            model = np.einsum("jka,as->jks", a, coef) * w.T[:, None, :]
+            r = (data - model).ravel()
+            return float(r @ r), (r, lam, g, a, coef)
+
+    def normal(x: np.ndarray, state: tuple) -> tuple[np.ndarray, np.ndarray]:
+        r, lam, g, a, coef = state
+        d = model_derivatives(lam, g, a, coef)               # J = -d^T
+        return d @ d.T, -(d @ r)
+
+    k_dt = dt * steps
+
+    def model_derivatives(lam: np.ndarray, g: np.ndarray, a: np.ndarray,
+                          coef: np.ndarray) -> np.ndarray:
+        # (n_x, rows) = -J^T: Kaufman's variable-projection Jacobian (Golub & Pereyra 2003,
+        # Sec. 3), the part of d(model)/dx at the projected-out columns orthogonal to the
+        # columns, per output. MINPACK's LM with finite differences (one residual per
+        # unknown, and a QR of the 144000 x 12 Jacobian per step) took 2-2.5x as long for
+        # the same minima (benchmarks/bench_refine.py: 5.5-6.4 u -> 1.6-2.1 u).
+        res = coef[:n_k] + 1j * coef[n_k:]                   # (K, p) complex output columns
+        e = np.exp(np.outer(lam * dt, steps))                # (K, N - 1)
+        d = np.zeros((n_x, m, n - 1, p))
+        # d/d Re lam_i of g_ij e_i c_is is dt k g_ij e_i c_is; d/d Im lam_i is i times it
+        q = (g.T[:, :, None, None] * (e * k_dt)[None, :, :, None]
+             * res[None, :, None, :])                        # (m, K, N - 1, p)
+        d[:n_k] = 2 * q.real.transpose(1, 0, 2, 3)
+        d[n_k:2 * n_k] = -2 * q.imag.transpose(1, 0, 2, 3)
+        for t, (i, j) in enumerate(free):
+            r = e[i][:, None] * res[i][None, :]              # (N - 1, p)
+            d[2 * n_k + 2 * t, j] = 2 * r.real
+            d[2 * n_k + 2 * t + 1, j] = -2 * r.imag
+        d *= w.T[None, :, None, :]
+        # project out the columns, per output s: d - Phi_s (Phi_s^T Phi_s)^-1 Phi_s^T d
+        # (tensordot per input: einsum over the six indices at once was 5x slower)
+        rhs = sum(np.tensordot(a[j], d[:, j], axes=([0], [1])) * w[:, j]
+                  for j in range(m))                         # (2K, n_x, p)
+        y = normal_solve(a, rhs.transpose(2, 0, 1))          # (p, 2K, n_x)
+        for j in range(m):
+            d[:, j] -= (np.tensordot(a[j], y, axes=([1], [1]))
+                        * w[:, j][None, :, None]).transpose(2, 0, 1)
+        return d.reshape(n_x, -1)
 
     x0 = np.concatenate([lam0.real, lam0.imag] +
                         [[g0[i, j].real, g0[i, j].imag] for i, j in free])
-    scale = np.concatenate([np.abs(lam0.real), np.abs(lam0.real),
-                            np.ones(2 * len(free))])
-    cost_start = float(np.mean(residual(x0) ** 2))
+    n_x = x0.size
+    start = evaluate(x0)
+    n_rows = start[1][0].size
+    cost_start = start[0] / n_rows
 
     def nominal(reason: str, nfev: int, cost: float) -> ModalRefinement:
         return ModalRefinement(modes, tuple(idx), cost_start, cost, nfev, False, reason, fit)
 
+    if not np.isfinite(cost_start):
+        return nominal("the weighted residual is not finite at ERA's modes", calls[0],
+                       cost_start)
     try:
-        sol = least_squares(residual, x0, method="lm", x_scale=scale, xtol=TOLERANCE,
-                            ftol=TOLERANCE, gtol=TOLERANCE,
-                            max_nfev=MAX_EVALUATIONS_PER_UNKNOWN * x0.size)
+        x, state, iterations = levenberg_marquardt(
+            lambda v: start if v is x0 else evaluate(v), normal, x0,
+            max_iter=MAX_ITERATIONS, ftol=TOLERANCE)
     except (np.linalg.LinAlgError, ValueError) as exc:
         return nominal(f"the search failed: {exc}", calls[0], cost_start)
-    cost = float(np.mean(sol.fun ** 2))
+    cost = float(state[0] @ state[0]) / n_rows
     nfev = calls[0]
-    if not sol.success:
-        return nominal(f"the search did not converge: {sol.message}", nfev, cost)
-    lam, g = unpack(sol.x)
+    if iterations >= MAX_ITERATIONS:
+        return nominal(f"the search did not converge in {MAX_ITERATIONS} steps", nfev, cost)
+    lam, g = unpack(x)
     if np.any(lam.real >= 0):
         return nominal("a refined pole is not stable", nfev, cost)
     others = np.delete(modes.lam, idx)
@@ -244,7 +296,7 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         if rivals.size and own >= np.min(np.abs(rivals - lr)):
             return nominal(f"the refined pole {lr:.4g} rad/s is nearer another mode than "
                            "its own", nfev, cost)
-    coef = solve(columns(sol.x))
+    coef = solve(columns(x))
     c_new = (coef[:n_k] + 1j * coef[n_k:]).T                # (p, K)
     z = np.exp(lam * dt)
     lam_all, b_all, c_all = modes.lam.copy(), modes.b.copy(), modes.c.copy()
