@@ -297,6 +297,18 @@ def refined_group_modes(markov: np.ndarray, realization: DiscreteRealization,
                         noise_level(markov, realization, fit))
 
 
+def _alternative_modes(alternative: DiscreteRealization | ComplexModes,
+                       output_quantity: str) -> tuple[ComplexModes, ComplexModes] | None:
+    """An alternative estimate's complex modes in the measured quantity and in
+    displacement (the nominal's pairing quantity); None where it has none."""
+    try:
+        cm = (alternative if isinstance(alternative, ComplexModes)
+              else complex_modes_discrete(alternative))
+        return cm, _displacement(cm, output_quantity)
+    except IdentificationError:
+        return None
+
+
 def _refined_alternative(alternative: DiscreteRealization | ComplexModes,
                          markov: np.ndarray, dt: float, nominal: ComplexModes,
                          coupled: list[int], sigma: np.ndarray,
@@ -307,12 +319,10 @@ def _refined_alternative(alternative: DiscreteRealization | ComplexModes,
     compares like with like; the alternative as it is (ERA's modes, as a refused
     refinement leaves the nominal's) where a coupled mode is missing from it or the
     refinement refuses."""
-    try:
-        cm = (alternative if isinstance(alternative, ComplexModes)
-              else complex_modes_discrete(alternative))
-        disp = _displacement(cm, output_quantity)
-    except IdentificationError:
+    modes = _alternative_modes(alternative, output_quantity)
+    if modes is None:
         return alternative
+    cm, disp = modes
     match = pair_to_nominal(disp.lam, disp.c, nominal.lam, nominal.c)
     if not coupled or np.any(match[coupled] < 0):
         return alternative
@@ -563,12 +573,10 @@ def _values_at(alternative: DiscreteRealization | ComplexModes, nom: Nominal,
     if co0 is not None:
         out.update(xi=np.full((n, n), np.nan), phi_c=np.full((p, n), np.nan),
                    freq_c=np.full(n, np.nan))
-    try:
-        cm = (alternative if isinstance(alternative, ComplexModes)
-              else complex_modes_discrete(alternative))
-        cm = _displacement(cm, output_quantity)
-    except IdentificationError:
+    modes = _alternative_modes(alternative, output_quantity)
+    if modes is None:
         return out
+    cm = modes[1]
     match = pair_to_nominal(cm.lam, cm.c, cm0.lam, cm0.c)
     ok = match >= 0
     if not np.any(ok):
