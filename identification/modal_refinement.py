@@ -186,9 +186,8 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
             g[i, j] = x[2 * n_k + 2 * t] + 1j * x[2 * n_k + 2 * t + 1]
         return lam, g
 
-    def columns(x: np.ndarray) -> np.ndarray:
+    def columns(lam: np.ndarray, g: np.ndarray) -> np.ndarray:
         # (m, N - 1, 2K): per input j, the response of Re c and Im c of each mode
-        lam, g = unpack(x)
         e = np.exp(np.outer(lam * dt, steps))                # (K, N - 1)
         ge = g.T[:, :, None] * e[None]                       # (m, K, N - 1)
         return np.concatenate([2 * ge.real, -2 * ge.imag], axis=1).transpose(0, 2, 1)
@@ -218,18 +217,13 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         # a trial step far into the right half-plane overflows: an inf or NaN cost, which
         # the search refuses like any step that does not lower the cost
         with np.errstate(over="ignore", invalid="ignore"):
-            a = columns(x)
+            a = columns(lam, g)
             if not np.all(np.isfinite(a)):
                 return np.inf, None
             coef = solve(a)
             model = np.einsum("jka,as->jks", a, coef) * w.T[:, None, :]
             r = (data - model).ravel()
             return float(r @ r), (r, lam, g, a, coef)
-
-    def normal(x: np.ndarray, state: tuple) -> tuple[np.ndarray, np.ndarray]:
-        r, lam, g, a, coef = state
-        d = model_derivatives(lam, g, a, coef)               # J = -d^T
-        return d @ d.T, -(d @ r)
 
     k_dt = dt * steps
 
@@ -238,8 +232,8 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         # (n_x, rows) = -J^T: Kaufman's variable-projection Jacobian (Golub & Pereyra 2003,
         # Sec. 3), the part of d(model)/dx at the projected-out columns orthogonal to the
         # columns, per output. MINPACK's LM with finite differences (one residual per
-        # unknown, and a QR of the 144000 x 12 Jacobian per step) took 2-2.5x as long for
-        # the same minima (benchmarks/bench_refine.py: 5.5-6.4 u -> 1.6-2.1 u).
+        # unknown, and a QR of the 144000 x 12 Jacobian per step) took about 3x as long
+        # for the same minima (benchmarks/bench_refine.py: 5.5-6.4 u -> 1.6-2.1 u).
         res = coef[:n_k] + 1j * coef[n_k:]                   # (K, p) complex output columns
         e = np.exp(np.outer(lam * dt, steps))                # (K, N - 1)
         d = np.zeros((n_x, m, n - 1, p))
@@ -263,12 +257,16 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
                         * w[:, j][None, :, None]).transpose(2, 0, 1)
         return d.reshape(n_x, -1)
 
+    def normal(x: np.ndarray, state: tuple) -> tuple[np.ndarray, np.ndarray]:
+        r, lam, g, a, coef = state
+        d = model_derivatives(lam, g, a, coef)               # J = -d^T
+        return d @ d.T, -(d @ r)
+
     x0 = np.concatenate([lam0.real, lam0.imag] +
                         [[g0[i, j].real, g0[i, j].imag] for i, j in free])
     n_x = x0.size
     start = evaluate(x0)
-    n_rows = start[1][0].size
-    cost_start = start[0] / n_rows
+    cost_start = start[0] / data.size
 
     def nominal(reason: str, nfev: int, cost: float) -> ModalRefinement:
         return ModalRefinement(modes, tuple(idx), cost_start, cost, nfev, False, reason, fit)
@@ -277,12 +275,13 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         return nominal("the weighted residual is not finite at ERA's modes", calls[0],
                        cost_start)
     try:
+        # the search's first evaluation is the start's, already made for cost_start
         x, state, iterations = levenberg_marquardt(
             lambda v: start if v is x0 else evaluate(v), normal, x0,
             max_iter=MAX_ITERATIONS, ftol=TOLERANCE)
     except (np.linalg.LinAlgError, ValueError) as exc:
         return nominal(f"the search failed: {exc}", calls[0], cost_start)
-    cost = float(state[0] @ state[0]) / n_rows
+    cost = float(state[0] @ state[0]) / data.size
     nfev = calls[0]
     if iterations >= MAX_ITERATIONS:
         return nominal(f"the search did not converge in {MAX_ITERATIONS} steps", nfev, cost)
@@ -296,7 +295,7 @@ def refine_modes(markov: np.ndarray, dt: float, modes: ComplexModes, refine: lis
         if rivals.size and own >= np.min(np.abs(rivals - lr)):
             return nominal(f"the refined pole {lr:.4g} rad/s is nearer another mode than "
                            "its own", nfev, cost)
-    coef = solve(columns(x))
+    coef = state[4]                                          # at x: the evaluate state
     c_new = (coef[:n_k] + 1j * coef[n_k:]).T                # (p, K)
     z = np.exp(lam * dt)
     lam_all, b_all, c_all = modes.lam.copy(), modes.b.copy(), modes.c.copy()

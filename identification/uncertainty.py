@@ -355,11 +355,11 @@ def corrected_owner(corrected: CorrectedModel | None) -> np.ndarray:
 
 
 def _undamped(omega2: np.ndarray) -> np.ndarray:
-    """Undamped natural frequencies (rad/s, complex for the pairing) of a corrected model's
-    ``omega2``; NaN where it is negative (an indefinite Kh): such a mode pairs with none and
-    has no frequency, without numpy's invalid-value warning on the user's console."""
+    """Undamped natural frequencies (rad/s) of a corrected model's ``omega2``; NaN where it
+    is negative (an indefinite Kh): such a mode pairs with none and has no frequency,
+    without numpy's invalid-value warning on the user's console."""
     om2 = np.asarray(omega2, dtype=float)
-    return np.sqrt(np.where(om2 >= 0, om2, np.nan)).astype(complex)
+    return np.sqrt(np.where(om2 >= 0, om2, np.nan))
 
 
 def _pair_corrected(co: CorrectedModel, co0: CorrectedModel, owner0: np.ndarray,
@@ -381,8 +381,8 @@ def _pair_corrected(co: CorrectedModel, co0: CorrectedModel, owner0: np.ndarray,
     if free0.size:
         if free.size == 0:
             return None
-        sub = pair_to_nominal(_undamped(co.omega2[free]), co.phi_y[:, free],
-                              _undamped(co0.omega2[free0]),
+        sub = pair_to_nominal(_undamped(co.omega2[free]).astype(complex), co.phi_y[:, free],
+                              _undamped(co0.omega2[free0]).astype(complex),
                               co0.phi_y[:, free0])
         if np.any(sub < 0):
             return None
@@ -408,7 +408,7 @@ def _corrected_at_nominal(co: CorrectedModel, co0: CorrectedModel, owner0: np.nd
     phi = np.full(co0.phi_y.shape, np.nan)
     phi[:, real] = (co.phi_y[:, pm] * s)[:, real]
     freq = np.full(n, np.nan)
-    freq[real] = _undamped(co.omega2[pm])[real].real / (2 * np.pi)
+    freq[real] = _undamped(co.omega2[pm])[real] / (2 * np.pi)
     xi = np.full((n, n), np.nan)
     both = real[:, None] & real[None, :]
     xi[both] = (co.Xi[np.ix_(pm, pm)] * np.outer(s, s))[both]
@@ -559,12 +559,15 @@ ORDER_SHIFT_SD = 0.5
 
 
 def _values_at(alternative: DiscreteRealization | ComplexModes, nom: Nominal,
-               collocated: dict[int, int], sensors: list[int] | None,
-               groups: list[list[int]] | None, weights: CorrectionWeights | None,
-               output_quantity: str, mass: str = "raise") -> dict[str, np.ndarray]:
+               owner0: np.ndarray, coupled: list[int], collocated: dict[int, int],
+               sensors: list[int] | None, groups: list[list[int]] | None,
+               weights: CorrectionWeights | None, output_quantity: str,
+               mass: str = "raise") -> dict[str, np.ndarray]:
     """The nominal quantities as another realization of the same data gives them (or its
     complex modes, e.g. one order of a stabilization diagram), paired to the nominal modes;
-    NaN where it does not have the mode, or the correction does not run on it."""
+    NaN where it does not have the mode, or the correction does not run on it. ``owner0``:
+    the CBSI mode of each nominal corrected mode (:func:`corrected_owner`); ``coupled``:
+    the modes of ``groups``."""
     cm0, cb0, co0 = nom.modes, nom.cbsi, nom.corrected
     n, p = cm0.n_modes, cm0.c.shape[0]
     out = {k: np.full(n, np.nan) for k in ("freq_hz", "zeta", "mpc")}
@@ -602,8 +605,7 @@ def _values_at(alternative: DiscreteRealization | ComplexModes, nom: Nominal,
         co = correct(cb, sensors=sensors, modes=groups, weights=weights, mass=mass)
     except IdentificationError:
         return out
-    coupled = sorted(i for g in (groups or []) for i in g)
-    at_nominal = _corrected_at_nominal(co, co0, corrected_owner(co0), coupled, ok)
+    at_nominal = _corrected_at_nominal(co, co0, owner0, coupled, ok)
     if at_nominal is not None:
         out["phi_c"], out["freq_c"], out["xi"] = at_nominal
     return out
@@ -979,8 +981,8 @@ def modal_intervals(
     if refine and groups:
         alternatives = [_refined_alternative(a, markov, dt, cm0, coupled, sigma,
                                              output_quantity) for a in alternatives]
-    alt = [_values_at(a, nom, collocated, sensors, groups, weights, output_quantity, mass)
-           for a in alternatives]
+    alt = [_values_at(a, nom, owner0, coupled, collocated, sensors, groups, weights,
+                      output_quantity, mass) for a in alternatives]
 
     def at(key: str) -> np.ndarray | None:
         return np.stack([v[key] for v in alt]) if alt else None
@@ -996,7 +998,7 @@ def modal_intervals(
     if co0 is not None:
         iv["xi"] = replicate_interval(xi, co0.Xi, level, kind, min_valid, at("xi"))
         iv["phi_c"] = replicate_interval(pc, co0.phi_y, level, kind, min_valid, at("phi_c"))
-        iv["freq_c"] = replicate_interval(fc, _undamped(co0.omega2).real / (2 * np.pi), level, kind,
+        iv["freq_c"] = replicate_interval(fc, _undamped(co0.omega2) / (2 * np.pi), level, kind,
                                           min_valid, at("freq_c"))
     else:
         iv["freq_c"] = (np.full(n, nan),) * 2

@@ -138,7 +138,7 @@ def _write(out: Path, exp, ident, s: dict, scores: dict | None, source: str) -> 
     from harness.data.atomic import write_text
     from harness.data.experiment import unit_label
     from harness.pipeline import figures
-    from harness.pipeline.run_job import _stabilization_figure, data_units_line
+    from harness.pipeline.run_job import _stabilization_figure, data_units_line, refine_lines
 
     out.mkdir(parents=True, exist_ok=True)
     files = [write_text(out / "identification.json", json.dumps(s, indent=2) + "\n"),
@@ -166,9 +166,7 @@ def _write(out: Path, exp, ident, s: dict, scores: dict | None, source: str) -> 
              data_units_line(exp), "", "```", table(s), "```", ""]
     if s["correction_error"]:
         lines += [f"Correction failed: {s['correction_error']}", ""]
-    refined = [n for n in s["notes"] if n.startswith("refine=")]
-    if refined:
-        lines += [*(f"{n}." for n in refined), ""]
+    lines += refine_lines(ident.refine_notes)
     for cap, path in figs.items():
         lines += [f"## {cap}", "", f"![{cap}]({path.relative_to(out).as_posix()})", ""]
     files.append(write_text(out / "report.md", "\n".join(lines)))
@@ -200,9 +198,8 @@ def run(args: argparse.Namespace) -> int:
     print(data_units_line(exp))
     print("frequencies Hz, damping ratios, MPC and EMAC dimensionless")
     print(table(s))
-    for note in ident.notes:
-        if note.startswith("refine="):  # what --refine did (or why it kept ERA's modes)
-            print(note)
+    for note in ident.refine_notes:  # what --refine did (or why it kept ERA's modes)
+        print(note)
     if args.out is not None:
         print(f"writing {args.out}", file=sys.stderr, flush=True)
         files = _write(args.out, exp, ident, s, scores, args.file)

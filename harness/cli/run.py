@@ -74,9 +74,8 @@ def run(args: argparse.Namespace) -> int:
                      correction=args.correction,
                      refine=args.refine)
     print(modal_table(result.scores, result.experiment))
-    for note in result.identification.notes:
-        if note.startswith("refine="):  # what --refine did (or why it kept ERA's modes)
-            print(note)
+    for note in result.identification.refine_notes:  # what --refine did, or why not
+        print(note)
     print()
     print(f"report: {result.files['report']}")
     print(f"scores: {result.files['scores.json']} and {result.files['scores.csv']}")

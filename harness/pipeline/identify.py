@@ -104,6 +104,12 @@ class Identification:
     def damping_ratios(self) -> np.ndarray:
         return self.modes.damping_ratio
 
+    @property
+    def refine_notes(self) -> list[str]:
+        """What ``refine`` did: the refined modes and the weighted residual, why ERA's
+        modes were kept, or that nothing was refined; empty under ``refine="none"``."""
+        return [n for n in self.notes if n.startswith("refine=")]
+
 
 def collocated_indices(exp: Experiment) -> dict[int, int]:
     """The experiment's collocated pairs as {input index: output index}."""
@@ -418,7 +424,7 @@ def _identify(exp: Experiment, order: int | None, sensors: list[int] | None,
     notes.append(f"correction groups (CBSI mode indices): {[g.tolist() for g in groups]}")
     if refine == "ml" and not sub.size:
         notes.append("refine='ml': nothing refined (no correction group)")
-    if refine == "ml" and sub.size:
+    elif refine == "ml":
         refined = _refined_modes(markov, r, measured, sub, notes)
         if refined is not None:
             # CBSI is per mode: only the refined modes' CBSI shapes change

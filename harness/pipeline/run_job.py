@@ -157,8 +157,7 @@ def _run(sc: Scene, noise: float, seed: int, sensors: list[int] | None, out: Pat
     scores = score_experiment(ident, exp, noise)
     scores["seed"] = int(seed)
     # what refine did, in the files as on the console (extends the pinned keys)
-    scores["refine"] = {"method": refine,
-                        "notes": [n for n in ident.notes if n.startswith("refine=")]}
+    scores["refine"] = {"method": refine, "notes": ident.refine_notes}
     scores["wall_time_s"] = round(time.perf_counter() - t0, 3)
     if out is not None:
         _log(progress, "[4/4] writing scores, figures and report")
@@ -324,6 +323,12 @@ def _stabilization_figure(ident: Identification, name: str, fig: Path) -> dict[s
     return {"fig_stabilization": path}
 
 
+def refine_lines(notes: list[str]) -> list[str]:
+    """A report's lines on what ``refine`` did (``Identification.refine_notes``), then a
+    blank line; none for ``refine="none"``."""
+    return [*(f"{n}." for n in notes), ""] if notes else []
+
+
 def _report_text(sc: Scene, exp: Experiment, scores: dict, files: dict[str, Path],
                  out: Path) -> str:
     rel = {k: v.relative_to(out).as_posix() for k, v in files.items() if k.startswith("fig_")}
@@ -339,8 +344,7 @@ def _report_text(sc: Scene, exp: Experiment, scores: dict, files: dict[str, Path
         f"ERA order {scores['era_order']}, {scores['n_identified']} physical modes kept "
         f"(EMAC), correction subset {len(scores['subset'])} lowest-MPC modes.",
         "",
-        *[f"{n}." for n in (scores.get("refine") or {}).get("notes", [])],
-        *([""] if (scores.get("refine") or {}).get("notes") else []),
+        *refine_lines((scores.get("refine") or {}).get("notes", [])),
         "```",
         modal_table(scores, exp),
         "```",
